@@ -1,0 +1,48 @@
+"""From the controller's force to an attitude-and-thrust setpoint, eq. (7).
+
+tau(1:3) is the force wanted in the world frame (N). The flight controller
+makes thrust T along body z, so R_WB e3 T = tau(1:3). With ZYX angles and yaw
+psi, Rz(psi)^T tau(1:3) / T = (sin(theta) cos(phi), -sin(phi), cos(theta) cos(phi)).
+Its small-angle form is (7) with our axes (x forward, z up): phi = -(tau_y')/T,
+theta = tau_x'/T in the yaw-rotated frame; the paper's printing of (7) swaps roll
+and pitch for these axes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from onboard.model.frames import Array
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """Roll, pitch, yaw (rad) and collective thrust (N)."""
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    thrust_n: float
+    tilt_limited: bool
+
+
+def attitude_from_force(
+    force_W_n: Array, yaw_rad: float, max_tilt_rad: float, min_thrust_n: float = 0.5
+) -> AttitudeSetpoint:
+    """Exact inverse of thrust direction: roll and pitch that point body z along force_W_n."""
+    fx, fy, fz = (float(v) for v in force_W_n[:3])
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    bx = cy * fx + sy * fy  # force in the yaw-rotated frame
+    by = -sy * fx + cy * fy
+    bz = max(fz, min_thrust_n)
+    horizontal = math.hypot(bx, by)
+    limited = False
+    max_h = bz * math.tan(max_tilt_rad)
+    if horizontal > max_h:
+        bx, by = bx * max_h / horizontal, by * max_h / horizontal
+        limited = True
+    thrust = math.sqrt(bx * bx + by * by + bz * bz)
+    roll = math.asin(max(-1.0, min(1.0, -by / thrust)))
+    pitch = math.atan2(bx, bz)
+    return AttitudeSetpoint(roll, pitch, yaw_rad, thrust, limited)

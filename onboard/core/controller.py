@@ -1,0 +1,91 @@
+"""Adaptive sliding-mode controller, eqs. (20)-(26).
+
+e_c = q - q_d, s = e_c-dot + Lambda e_c, q_r-dot = q_d-dot - Lambda e_c and
+tau = D_hat q_r-ddot + C_hat q_r-dot + G_hat - (K_s + delta) s + xi_f + Delta_hat,
+with D_hat = M + m_hat H1, C_hat = Q + m_hat H2, G_hat = W + m_hat H3, the filter
+(22) alpha xi_f-dot + xi_f = xi and the update (26) Delta_hat-dot = -K_Delta s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard.model.frames import Array
+from onboard.model.params import N_DOF, ControllerGains
+
+YAW = 5
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """The vehicle's desired trajectory q_d, q_d-dot, q_d-ddot (paper order, SI)."""
+
+    q: Array
+    qdot: Array
+    qddot: Array
+
+    @staticmethod
+    def hold(q: Array) -> Setpoint:
+        return Setpoint(np.array(q, dtype=np.float64), np.zeros(N_DOF), np.zeros(N_DOF))
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """xi_f of (22) (None before the first step: xi_f(0) = xi(0)) and Delta_hat of (26)."""
+
+    xi_f: Array | None
+    delta_hat: Array
+
+    @staticmethod
+    def initial() -> ControllerState:
+        return ControllerState(None, np.zeros(N_DOF))
+
+
+@dataclass(frozen=True)
+class SlidingTerms:
+    """Reference velocity and acceleration and the sliding variable, (20)."""
+
+    qr_dot: Array
+    qr_ddot: Array
+    s: Array
+
+
+class SlidingModeController:
+    """The gains as arrays, made once."""
+
+    def __init__(self, gains: ControllerGains) -> None:
+        self.gains = gains
+        self.k_s = np.array(gains.k_s)
+        self.lam = np.array(gains.lambda_)
+        self.k_delta = np.array(gains.k_delta)
+
+    def sliding(self, q: Array, qdot: Array, sp: Setpoint) -> SlidingTerms:
+        """q_r-dot, q_r-ddot and s of (20), yaw error wrapped to [-pi, pi)."""
+        e = q - sp.q
+        e[YAW] = (e[YAW] + math.pi) % (2.0 * math.pi) - math.pi
+        e_dot = qdot - sp.qdot
+        lam = self.lam
+        return SlidingTerms(sp.qdot - lam * e, sp.qddot - lam * e_dot, e_dot + lam * e)
+
+    def torque(
+        self,
+        state: ControllerState,
+        st: SlidingTerms,
+        model_force: Array,
+        delta_s: Array,
+        xi: Array,
+        dt_s: float,
+    ) -> tuple[ControllerState, Array]:
+        """tau of (21) and the updated state.
+
+        model_force = D_hat q_r-ddot + C_hat q_r-dot + G_hat, delta_s = delta_i s (both (8,)),
+        xi = C* e-dot + K* e from the estimator.
+        """
+        xi_f = xi.copy() if state.xi_f is None else state.xi_f
+        tau = model_force - self.k_s * st.s - delta_s + xi_f + state.delta_hat
+        blend = 1.0 - math.exp(-dt_s / self.gains.xi_filter_time_constant_s)
+        new = ControllerState(xi_f + blend * (xi - xi_f), state.delta_hat - dt_s * self.k_delta * st.s)
+        return new, tau

@@ -1,0 +1,85 @@
+"""Payload estimator with consensus, eqs. (15)-(18).
+
+The state kept is e = q_hat - q (so q_hat = q + e): the estimator's ODE (17) in
+e is C* e-dot + K* e = U - m_hat Y, with Y = H1 qddot + H2 qdot + H3 and
+U = tau - M qddot - Q qdot - W of (16). One step is a consensus step over the
+neighbours' estimates that have arrived, then the trapezoidal (Crank-Nicolson)
+rule on (e, m_hat) with Y and U held over the step. That rule keeps the
+Lyapunov function of Appendix A, V = 1/2 e^T C* e + m_tilde^2 / (2 Gamma_1),
+non-increasing for any step size, as the continuous law does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard.model.frames import Array
+from onboard.model.params import N_DOF, EstimatorGains
+
+
+@dataclass(frozen=True)
+class NeighbourEstimate:
+    """A neighbour's payload-mass estimate as received, and how old it is."""
+
+    mass_kg: float
+    age_ns: int
+
+
+@dataclass(frozen=True)
+class EstimatorState:
+    """e = q_hat - q (paper order) and m_hat (kg)."""
+
+    e: Array
+    mass_kg: float
+
+    @staticmethod
+    def initial(gains: EstimatorGains, e0: Array | None = None) -> EstimatorState:
+        """Start at the configured mass; e0 != 0 is what the paper recommends, q_hat(0) != q(0)."""
+        e = np.full(N_DOF, 1e-3) if e0 is None else np.asarray(e0, dtype=np.float64)
+        return EstimatorState(e.copy(), gains.initial_mass_kg)
+
+
+def fresh_neighbours(
+    gains: EstimatorGains, neighbours: Sequence[NeighbourEstimate]
+) -> list[float]:
+    """The neighbours' masses young enough to use (age <= neighbour_max_age_s)."""
+    max_age_ns = int(gains.neighbour_max_age_s * 1e9)
+    return [n.mass_kg for n in neighbours if 0 <= n.age_ns <= max_age_ns]
+
+
+def estimator_step(
+    gains: EstimatorGains,
+    state: EstimatorState,
+    Y: Array,
+    U: Array,
+    neighbour_masses_kg: Sequence[float],
+    dt_s: float,
+) -> tuple[EstimatorState, Array]:
+    """One step of (17)-(18). Returns the new state and xi = C* e-dot + K* e (for (22)).
+
+    Y and U as above (8,), neighbour_masses_kg the fresh neighbours' m_hat_j.
+    """
+    m = state.mass_kg
+    if neighbour_masses_kg:
+        m += dt_s * gains.consensus_rate * sum(mj - m for mj in neighbour_masses_kg)
+    c, k, g1 = gains.c_star, gains.k_star, gains.learning_rate
+    d = c / dt_s + 0.5 * k
+    f = ((c / dt_s - 0.5 * k) * state.e + U - 0.5 * m * Y) / d  # e+ = f - g m+
+    g = Y / (2.0 * d)
+    a = 0.5 * dt_s * g1
+    m_new = (m + a * float(Y @ (f + state.e))) / (1.0 + a * float(Y @ g))
+    e_new = f - g * m_new
+    xi = U - 0.5 * (m + m_new) * Y
+    return EstimatorState(e_new, m_new), xi
+
+
+def lyapunov(gains: EstimatorGains, states: Sequence[EstimatorState], true_mass_kg: float) -> float:
+    """V of (46)-(47) over all agents (needs the true mass: analysis and tests only)."""
+    return sum(
+        0.5 * gains.c_star * float(s.e @ s.e)
+        + (s.mass_kg - true_mass_kg) ** 2 / (2.0 * gains.learning_rate)
+        for s in states
+    )

@@ -1,0 +1,278 @@
+"""Dynamics of one aerial manipulator and its share of the payload, eqs. (2)-(16).
+
+Coordinates are the paper's, q = [p_WB (3), Phi = (roll, pitch, yaw), eta (2)],
+with qdot = v. Pinocchio builds the model as a translation joint, revolute
+joints about z, y, x (ZYX Euler angles, so Pinocchio stores yaw, pitch, roll)
+and two revolute joints about the body y axis; PERM reorders between the two,
+here only.
+The end-effector Jacobian J is world-aligned: rows [linear (3); angular (3)].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from onboard.model.frames import Array, skew
+from onboard.model.params import GRAVITY_M_S2, N_DOF, Setup, VehicleParams
+
+# paper order <-> Pinocchio order (the permutation is its own inverse)
+PERM = np.array([0, 1, 2, 5, 4, 3, 6, 7])
+PITCH = 4  # index of theta in q
+ETA = slice(6, 8)
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def _rod_inertia(mass_kg: float, length_m: float, com_m: float) -> pin.Inertia:
+    """A thin link along x from its joint, CoM at com_m."""
+    i_perp = mass_kg * length_m**2 / 12.0
+    return pin.Inertia(mass_kg, np.array([com_m, 0.0, 0.0]), np.diag([1e-6, i_perp, i_perp]))
+
+
+def build_model(vehicle: VehicleParams) -> pin.Model:
+    """Pinocchio model of one aerial manipulator, gravity along -z."""
+    hexa, arm = vehicle.hexacopter, vehicle.arm
+    model = pin.Model()
+    model.gravity.linear = np.array([0.0, 0.0, -GRAVITY_M_S2])
+    # ZYX Euler angles as a chain of revolute joints (massless links between them):
+    # Pinocchio 4.1's Coriolis matrix is wrong for JointModelSphericalZYX (its
+    # RNEA is right); for revolute joints both are right.
+    eye = pin.SE3.Identity()
+    j = model.addJoint(0, pin.JointModelTranslation(), eye, "base_translation")
+    j = model.addJoint(j, pin.JointModelRZ(), eye, "base_yaw")
+    j = model.addJoint(j, pin.JointModelRY(), eye, "base_pitch")
+    j_base = model.addJoint(j, pin.JointModelRX(), eye, "base_roll")
+    body = pin.Inertia(hexa.mass_kg, np.zeros(3), np.diag(hexa.inertia_kgm2))
+    mount = np.array(arm.mount_offset_m)
+    body += pin.Inertia(arm.base_mass_kg, mount, np.zeros((3, 3)))
+    model.appendBodyToJoint(j_base, body, pin.SE3.Identity())
+    j1 = model.addJoint(j_base, pin.JointModelRY(), pin.SE3(np.eye(3), mount), "arm_1")
+    model.appendBodyToJoint(
+        j1, _rod_inertia(arm.link_mass_kg[0], arm.link_length_m[0], arm.link_com_m[0]),
+        pin.SE3.Identity(),
+    )
+    j2 = model.addJoint(
+        j1, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([arm.link_length_m[0], 0, 0])), "arm_2"
+    )
+    model.appendBodyToJoint(
+        j2, _rod_inertia(arm.link_mass_kg[1], arm.link_length_m[1], arm.link_com_m[1]),
+        pin.SE3.Identity(),
+    )
+    tip = pin.SE3(np.eye(3), np.array([arm.link_length_m[1], 0.0, 0.0]))
+    model.addFrame(pin.Frame("end_effector", j2, tip, pin.FrameType.OP_FRAME))
+    return model
+
+
+@dataclass(frozen=True)
+class VehicleTerms:
+    """The vehicle's own terms of (2) at (q, qdot), paper order, SI units."""
+
+    M: Array  # (8, 8) inertia
+    Q: Array  # (8, 8) Coriolis
+    W: Array  # (8,) gravity
+    J: Array  # (6, 8) end-effector Jacobian, world-aligned [v; omega]
+    Jdot: Array  # (6, 8) its time derivative
+    p_WE: Array  # (3,) end-effector position
+    R_WE: Array  # (3, 3) end-effector orientation
+
+
+class VehicleDynamics:
+    """Pinocchio model and a scratch data, created once and reused."""
+
+    def __init__(self, vehicle: VehicleParams) -> None:
+        self.model = build_model(vehicle)
+        self.data = self.model.createData()
+        self.ee_frame = self.model.getFrameId("end_effector")
+        # Pinocchio 3 fills only the upper triangle of M; 4 fills both. Check once.
+        q = np.linspace(0.1, 0.8, N_DOF)
+        M = pin.crba(self.model, self.data, q)
+        self._mirror_M = not np.allclose(M, M.T)
+
+    def terms(self, q: Array, qdot: Array) -> VehicleTerms:
+        """M, Q, W, J, J-dot and the end-effector pose at (q, qdot), paper order."""
+        model, data = self.model, self.data
+        qp = q.take(PERM)
+        vp = qdot.take(PERM)
+        pin.crba(model, data, qp)
+        pin.computeCoriolisMatrix(model, data, qp, vp)
+        pin.computeGeneralizedGravity(model, data, qp)
+        pin.computeJointJacobiansTimeVariation(model, data, qp, vp)
+        pin.updateFramePlacement(model, data, self.ee_frame)
+        J = pin.getFrameJacobian(model, data, self.ee_frame, _LWA)
+        Jdot = pin.getFrameJacobianTimeVariation(model, data, self.ee_frame, _LWA)
+        M = data.M
+        if self._mirror_M:
+            M = np.triu(M) + np.triu(M, 1).T
+        oMf = data.oMf[self.ee_frame]
+        return VehicleTerms(
+            M=M.take(PERM, 0).take(PERM, 1),
+            Q=data.C.take(PERM, 0).take(PERM, 1),
+            W=data.g.take(PERM),
+            J=J.take(PERM, 1),
+            Jdot=Jdot.take(PERM, 1),
+            p_WE=oMf.translation.copy(),
+            R_WE=oMf.rotation.copy(),
+        )
+
+    def rnea(self, q: Array, qdot: Array, qddot: Array) -> Array:
+        """Generalised forces M qddot + Q qdot + W by Pinocchio's RNEA, paper order."""
+        tau = pin.rnea(self.model, self.data, q[PERM], qdot[PERM], qddot[PERM])
+        return np.asarray(tau)[PERM]
+
+    def end_effector_in_body(self, eta: Array) -> tuple[Array, Array]:
+        """p_BE (3,) and its Jacobian d p_BE / d eta (3, 2), body frame."""
+        q = np.zeros(N_DOF)
+        q[ETA] = eta
+        qp = q[PERM]
+        pin.computeJointJacobians(self.model, self.data, qp)
+        pin.updateFramePlacement(self.model, self.data, self.ee_frame)
+        J = pin.getFrameJacobian(self.model, self.data, self.ee_frame, _LWA)
+        return self.data.oMf[self.ee_frame].translation.copy(), J[:3, PERM][:, ETA].copy()
+
+    def arm_pitch_torque_nm(self, eta: Array) -> float:
+        """Gravity torque of the arm about the body's pitch axis, level body (N m)."""
+        q = np.zeros(N_DOF)
+        q[ETA] = eta
+        g = pin.computeGeneralizedGravity(self.model, self.data, q[PERM])
+        return float(np.asarray(g)[PERM][PITCH])
+
+
+# --- the payload's share: grasp matrix (4), weighted pseudo-inverse (6), (12)-(16) ---
+
+
+def grasp_matrix(r_m: Array) -> Array:
+    """E_i of (4): maps the end-effector wrench [f; m] to the object-CoM wrench."""
+    E = np.eye(6)
+    E[3:, :3] = skew(r_m)
+    return E
+
+
+def grasp_pinv_blocks(r_m: Array, weights: Array) -> list[Array]:
+    """E_i^dagger of (6) for every grasp, such that sum_i E_i c_i E_i^dagger = I.
+
+    The weighted pseudo-inverse of [E_1 ... E_N]: c_i E_i^dagger = c_i E_i^T (sum_j c_j E_j
+    E_j^T)^-1. It is (6) exactly when sum_i c_i r_i = 0, and stays right when it is not
+    (the 'L' rod). r_m is (N, 3), any common frame.
+    """
+    Es = [grasp_matrix(r) for r in r_m]
+    gram = sum(c * E @ E.T for c, E in zip(weights, Es, strict=True))
+    inv = np.linalg.inv(gram)
+    return [E.T @ inv for E in Es]
+
+
+def grasp_pinv_paper(r_m: Array, weights: Array, i: int) -> Array:
+    """E_i^dagger written out as in (6), valid when sum_i c_i r_i = 0."""
+    Pi = np.eye(3) + sum(c * skew(r) @ skew(r).T for c, r in zip(weights, r_m, strict=True))
+    Pi_inv = np.linalg.inv(Pi)
+    out = np.zeros((6, 6))
+    out[:3, :3] = np.eye(3)
+    out[:3, 3:] = -skew(r_m[i]) @ Pi_inv
+    out[3:, 3:] = Pi_inv
+    return out
+
+
+@dataclass(frozen=True)
+class GraspModel:
+    """What vehicle i knows of the payload: geometry, its grasp and weight; not the mass.
+
+    Constant matrices are kept in the object frame O, where r_i and the inertia are fixed.
+    """
+
+    weight: float  # c_i
+    r_O_m: Array  # (3,) object CoM -> end effector, object frame
+    pinv_O: Array  # (6, 6) E_i^dagger in the object frame
+    unit_inertia_O: Array  # (3, 3) inertia per kg, object frame
+    R_EO: Array  # (3, 3) object frame in the end-effector frame (rigid grasp)
+    cpinv_O: Array  # (6, 6) c_i E_i^dagger
+    K1_O: Array  # (6, 6) c_i E_i^dagger diag(I, Ibar) E_i^-T
+
+    @staticmethod
+    def create(
+        weight: float, r_O_m: Array, pinv_O: Array, unit_inertia_O: Array, R_EO: Array
+    ) -> GraspModel:
+        E_inv_T = np.eye(6)
+        E_inv_T[:3, 3:] = skew(r_O_m)
+        H6 = np.eye(6)
+        H6[3:, 3:] = unit_inertia_O
+        cpinv = weight * pinv_O
+        return GraspModel(weight, r_O_m, pinv_O, unit_inertia_O, R_EO, cpinv, cpinv @ H6 @ E_inv_T)
+
+    @staticmethod
+    def for_vehicle(setup: Setup, i: int) -> GraspModel:
+        r = np.array([g.r_O_m for g in setup.grasps])
+        c = np.array([g.weight for g in setup.grasps])
+        return GraspModel.create(
+            float(c[i]), r[i], grasp_pinv_blocks(r, c)[i], setup.payload.unit_inertia_O(), np.eye(3)
+        )
+
+
+@dataclass(frozen=True)
+class PayloadForces:
+    """The payload's generalised forces per kg, (14): D = M + m H1, C = Q + m H2, G = W + m H3.
+
+    Products with given columns, not the matrices, to keep the 1 kHz path short:
+    H1 @ acc, H2 @ vel, H3, and delta_i / m_hat of (25) @ s.
+    """
+
+    H1_acc: Array  # (8, k_acc)
+    H2_vel: Array  # (8, k_vel)
+    H3: Array  # (8,)
+    delta_s: Array  # (8, k_s)
+
+
+def payload_forces(
+    grasp: GraspModel, vt: VehicleTerms, qdot: Array, acc: Array, vel: Array, s: Array
+) -> PayloadForces:
+    """H1 @ acc, H2 @ vel, H3 and delta/m @ s at the vehicle's state; columns are (8, k).
+
+    Worked in the object frame. q_o-dot = E^-T J qdot and q_o-ddot = E^-T (J qddot +
+    J-dot qdot) + (E^-T)-dot J qdot; the last term (r_i turning with the object) is
+    kept, where the paper's (12) drops it.
+    """
+    ka, kv = acc.shape[1], vel.shape[1]
+    R_OW = (vt.R_WE @ grasp.R_EO).T
+    JJ = (R_OW @ np.concatenate((vt.J, vt.Jdot), axis=1).reshape(2, 3, 2 * N_DOF)).reshape(6, -1)
+    J, Jdot = JJ[:, :N_DOF], JJ[:, N_DOF:]
+    tw = J @ np.concatenate((qdot[:, None], acc, vel, s), axis=1)
+    omega = tw[3:, 0]
+    a, v, js = tw[:, 1 : 1 + ka], tw[:, 1 + ka : 1 + ka + kv], tw[3:, 1 + ka + kv :]
+    vd = Jdot @ vel
+    S_w = skew(omega)
+    Ibar = grasp.unit_inertia_O
+    w_ang = v[3:]
+    # B J vel with B = [[0, S(omega x r)], [0, S(omega) Ibar]]; skew part of (24) times J s
+    rhs = np.empty((6, kv + 1 + js.shape[1]))
+    rhs[:3, :kv] = skew(S_w @ grasp.r_O_m) @ w_ang
+    rhs[3:, :kv] = S_w @ (Ibar @ w_ang)
+    rhs[:, kv] = 0.0
+    rhs[:3, kv] = R_OW[:, 2] * GRAVITY_M_S2  # G_o per kg, +g e3 (z up), in O
+    rhs[:3, kv + 1 :] = 0.0
+    rhs[3:, kv + 1 :] = -0.5 * (S_w @ (Ibar @ js) + Ibar @ (S_w @ js))
+    wrench = np.concatenate((grasp.K1_O @ np.concatenate((a, vd), axis=1), grasp.cpinv_O @ rhs), 1)
+    wrench[:, ka : ka + kv] += wrench[:, ka + kv : ka + 2 * kv]
+    gen = J.T @ wrench
+    return PayloadForces(
+        H1_acc=gen[:, :ka],
+        H2_vel=gen[:, ka : ka + kv],
+        H3=gen[:, ka + 2 * kv],
+        delta_s=gen[:, ka + 2 * kv + 1 :],
+    )
+
+
+@dataclass(frozen=True)
+class PayloadTerms:
+    """H1, H2, H3 of (14) and delta_i / m_hat of (25) as matrices (for analysis and tests)."""
+
+    H1: Array  # (8, 8)
+    H2: Array  # (8, 8)
+    H3: Array  # (8,)
+    delta_per_kg: Array  # (8, 8)
+
+
+def payload_terms(grasp: GraspModel, vt: VehicleTerms, qdot: Array) -> PayloadTerms:
+    """The matrices of (14) and (25) at the vehicle's state."""
+    eye = np.eye(N_DOF)
+    f = payload_forces(grasp, vt, qdot, eye, eye, eye)
+    return PayloadTerms(f.H1_acc, f.H2_vel, f.H3, f.delta_s)

@@ -1,0 +1,96 @@
+"""Rotations and frames: the one place for Euler and quaternion conventions.
+
+World frame W is ENU-like (z up, gravity along -z). Body frame B: x forward,
+z up. Euler angles Phi = (roll phi, pitch theta, yaw psi) in rad, ZYX order:
+R_WB = Rz(psi) @ Ry(theta) @ Rx(phi). Quaternions are w-first (as MAVLink).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def skew(v: Array) -> Array:
+    """S(v), so that S(v) @ u == cross(v, u)."""
+    x, y, z = v.tolist()
+    return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
+
+
+def rotation_zyx(phi: float, theta: float, psi: float) -> Array:
+    """R_WB from roll, pitch, yaw (rad), ZYX order."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array(
+        [
+            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+            [-st, ct * sf, ct * cf],
+        ],
+        dtype=np.float64,
+    )
+
+
+def euler_zyx(R: Array) -> Array:
+    """(roll, pitch, yaw) in rad of a rotation matrix, ZYX order."""
+    theta = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
+    phi = math.atan2(float(R[2, 1]), float(R[2, 2]))
+    psi = math.atan2(float(R[1, 0]), float(R[0, 0]))
+    return np.array([phi, theta, psi], dtype=np.float64)
+
+
+def euler_rate_matrix(Phi: Array) -> Array:
+    """T(Phi) with omega_B = T @ Phi_dot (body rates from ZYX Euler rates)."""
+    cf, sf = math.cos(Phi[0]), math.sin(Phi[0])
+    ct, st = math.cos(Phi[1]), math.sin(Phi[1])
+    return np.array(
+        [[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]], dtype=np.float64
+    )
+
+
+def world_rate_matrix(Phi: Array) -> Array:
+    """T_W(Phi) with omega_W = T_W @ Phi_dot (world-frame rates from ZYX Euler rates)."""
+    return rotation_zyx(Phi[0], Phi[1], Phi[2]) @ euler_rate_matrix(Phi)
+
+
+def quat_wxyz_from_rotation(R: Array) -> Array:
+    """Unit quaternion (w, x, y, z) of a rotation matrix, w >= 0."""
+    tr = float(R[0, 0] + R[1, 1] + R[2, 2])
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2.0
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2.0
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2.0
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    out = np.array(q, dtype=np.float64)
+    out /= np.linalg.norm(out)
+    return out if out[0] >= 0.0 else -out
+
+
+def rotation_from_quat_wxyz(q: Array) -> Array:
+    """Rotation matrix of a quaternion (w, x, y, z); normalises it first."""
+    w, x, y, z = (float(c) for c in np.asarray(q, dtype=np.float64) / np.linalg.norm(q))
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ],
+        dtype=np.float64,
+    )
+
+
+def wrap_angle(a: float) -> float:
+    """Angle wrapped to [-pi, pi) rad."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
