@@ -1,0 +1,53 @@
+"""The object's desired trajectory: a hover, then the paper's eq. (45)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard.model.frames import Array, world_rate_matrix
+
+
+@dataclass(frozen=True)
+class ObjectSample:
+    """Desired object pose and rates at one time: p_WO (m), Phi_O (rad), omega_W (rad/s)."""
+
+    t_s: float
+    p_WO_m: Array
+    v_WO_m_s: Array
+    Phi_rad: Array
+    Phi_dot_rad_s: Array
+    omega_W_rad_s: Array
+
+
+@dataclass(frozen=True)
+class PaperTrajectory:
+    """Hover for hover_s holding eq. (45) at its t = 0, then eq. (45) for transport_s."""
+
+    hover_s: float = 22.0
+    transport_s: float = 40.0
+    origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def duration_s(self) -> float:
+        return self.hover_s + self.transport_s
+
+    def sample(self, t_s: float) -> ObjectSample:
+        tau = min(max(t_s - self.hover_s, 0.0), self.transport_s)
+        moving = 0.0 < t_s - self.hover_s < self.transport_s
+        w1, w2, w3 = math.pi / 10.0, math.pi / 40.0, math.pi / 50.0
+        d = math.radians(1.0)
+        p = np.array(
+            [0.3 * math.sin(w1 * tau), 0.3 * (math.cos(w1 * tau) - 1.0), 0.45]
+        ) + np.array(self.origin_m)
+        Phi = np.array([0.0, d * (25.0 * math.sin(w2 * tau) - 25.0), -d * 10.0 * math.sin(w3 * tau)])
+        if moving:
+            v = np.array([0.3 * w1 * math.cos(w1 * tau), -0.3 * w1 * math.sin(w1 * tau), 0.0])
+            Phi_dot = np.array(
+                [0.0, d * 25.0 * w2 * math.cos(w2 * tau), -d * 10.0 * w3 * math.cos(w3 * tau)]
+            )
+        else:
+            v, Phi_dot = np.zeros(3), np.zeros(3)
+        return ObjectSample(t_s, p, v, Phi, Phi_dot, world_rate_matrix(Phi) @ Phi_dot)

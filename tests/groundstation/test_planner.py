@@ -1,0 +1,75 @@
+"""Coordination (36), the trajectory (45) and the three-task planner."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.coordination import end_effector_target
+from groundstation.dryrun import dry_run
+from groundstation.planner import VehiclePlanner, nu_from_target
+from groundstation.trajectory import PaperTrajectory
+from onboard.model.params import Setup
+
+
+def test_trajectory_is_eq45() -> None:
+    traj = PaperTrajectory()
+    s = traj.sample(22.0 + 5.0)
+    np.testing.assert_allclose(s.p_WO_m, [0.3, 0.3 * (math.cos(math.pi / 2) - 1), 0.45])
+    np.testing.assert_allclose(
+        np.degrees(s.Phi_rad), [0, 25 * math.sin(math.pi / 8) - 25, -10 * math.sin(math.pi / 10)]
+    )
+    hover = traj.sample(10.0)
+    np.testing.assert_allclose(hover.v_WO_m_s, 0.0)
+    np.testing.assert_allclose(np.degrees(hover.Phi_rad), [0, -25, 0])
+    # velocities are the derivatives of the positions
+    h = 1e-6
+    a, b = traj.sample(30.0 - h), traj.sample(30.0 + h)
+    np.testing.assert_allclose((b.p_WO_m - a.p_WO_m) / (2 * h), traj.sample(30.0).v_WO_m_s, atol=1e-7)
+
+
+def test_coordination_keeps_the_grasp_rigid(i_rod: Setup) -> None:
+    traj = PaperTrajectory()
+    r = [np.array(g.r_O_m) for g in i_rod.grasps]
+    for t in (0.0, 30.0, 45.0, 60.0):
+        e = [end_effector_target(traj.sample(t), ri) for ri in r]
+        assert np.linalg.norm(e[0].p_WE_m - e[1].p_WE_m) == pytest.approx(1.6)
+    h = 1e-6
+    a = end_effector_target(traj.sample(40 - h), r[0])
+    b = end_effector_target(traj.sample(40 + h), r[0])
+    mid = end_effector_target(traj.sample(40), r[0])
+    np.testing.assert_allclose((b.p_WE_m - a.p_WE_m) / (2 * h), mid.v_WE_m_s, atol=1e-7)
+
+
+def test_planner_tracks_the_end_effector_target(i_rod: Setup) -> None:
+    traces, summary = dry_run(i_rod, i_rod.payload.mass_kg)
+    assert max(summary.ee_error_max_m) < 0.02
+    eta = np.array(traces[0].eta_rad)
+    pitch = eta.sum(axis=1)
+    traj = PaperTrajectory()
+    want = np.array([traj.sample(t).Phi_rad[1] for t in traces[0].t_s])
+    assert np.abs(pitch - want).max() < math.radians(2.0)
+
+
+def test_envelope_supervision_keeps_the_end_effector_inside(l_rod: Setup) -> None:
+    """A heavy estimate pulls x_e inside x-bar_e; with no payload nothing is active."""
+    heavy = 0.4
+    traces, summary = dry_run(l_rod, heavy)
+    assert min(summary.active_s) > 1.0
+    assert max(summary.x_violation_m) < 0.005
+    assert min(traces[0].x_bar_m) < max(traces[0].x_e_m)  # the limit did cut into the motion
+    free, none = dry_run(l_rod, 0.0)
+    assert max(none.active_s) == 0.0
+    assert min(traces[0].x_e_m) < min(free[0].x_e_m) - 0.05
+
+
+def test_planner_starts_at_its_target(i_rod: Setup) -> None:
+    obj = PaperTrajectory().sample(0.0)
+    g = i_rod.grasps[0]
+    target = end_effector_target(obj, np.array(g.r_O_m))
+    probe = VehiclePlanner(i_rod.vehicle, np.zeros(5))
+    nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
+    out = VehiclePlanner(i_rod.vehicle, nu0).step(0.04, target, 0.14)
+    np.testing.assert_allclose(out.p_WE_m, target.p_WE_m, atol=1e-12)

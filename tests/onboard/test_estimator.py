@@ -1,0 +1,89 @@
+"""Estimator (17)-(18) on a synthetic plant driven by known inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from onboard.core.estimator import (
+    EstimatorState,
+    NeighbourEstimate,
+    estimator_step,
+    fresh_neighbours,
+)
+from onboard.model.params import Setup
+from tests.onboard.synthetic_plant import simulate
+
+DT_S = 0.005
+
+
+@pytest.fixture(scope="module")
+def runs(i_rod: Setup, l_rod: Setup) -> dict[tuple[str, bool], object]:
+    out = {}
+    for name, setup in (("i_rod", i_rod), ("l_rod", l_rod)):
+        for consensus in (True, False):
+            out[(name, consensus)] = simulate(setup, 120.0, DT_S, consensus, [0.0, 0.6])
+    return out
+
+
+@pytest.mark.parametrize("name", ["i_rod", "l_rod"])
+def test_mass_converges_to_the_truth(name: str, runs: dict, request: pytest.FixtureRequest) -> None:
+    setup: Setup = request.getfixturevalue(name)
+    run = runs[(name, True)]
+    final = np.array(run.mass_kg[-1])
+    assert np.all(np.abs(final - setup.payload.mass_kg) < 0.02 * setup.payload.mass_kg), final
+    start_error = abs(run.mass_kg[0][0] - setup.payload.mass_kg)
+    assert start_error > 0.5 * setup.payload.mass_kg
+
+
+@pytest.mark.parametrize("name", ["i_rod", "l_rod"])
+def test_mass_converges_without_consensus_too(
+    name: str, runs: dict, request: pytest.FixtureRequest
+) -> None:
+    setup: Setup = request.getfixturevalue(name)
+    final = np.array(runs[(name, False)].mass_kg[-1])
+    assert np.all(np.abs(final - setup.payload.mass_kg) < 0.05 * setup.payload.mass_kg), final
+
+
+@pytest.mark.parametrize("name", ["i_rod", "l_rod"])
+def test_consensus_closes_the_spread_faster(name: str, runs: dict) -> None:
+    def spread(run: object, t_s: float) -> float:
+        m = run.mass_kg[int(t_s / DT_S)]  # type: ignore[attr-defined]
+        return max(m) - min(m)
+
+    with_c, without = runs[(name, True)], runs[(name, False)]
+    assert spread(with_c, 0.0) == pytest.approx(0.6)
+    for t in (10.0, 20.0, 40.0):
+        assert spread(with_c, t) < 0.7 * spread(without, t), t
+    assert spread(with_c, 119.0) < 1e-3
+
+
+@pytest.mark.parametrize("name", ["i_rod", "l_rod"])
+@pytest.mark.parametrize("consensus", [True, False])
+def test_lyapunov_function_never_increases(name: str, consensus: bool, runs: dict) -> None:
+    V = np.array(runs[(name, consensus)].lyapunov)
+    assert V[0] > 1.0
+    increase = np.diff(V)
+    assert increase.max() <= 1e-12 * V[0], increase.max()
+    assert V[-1] < 1e-3 * V[0]
+
+
+def test_no_excitation_no_update() -> None:
+    """With Y = 0 the mass stays; with U = m Y the state error decays."""
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.05, 0.05, 10.0, 20.0, 0.1, 0.5)
+    s = EstimatorState(np.zeros(8), 0.1)
+    s2, _ = estimator_step(g, s, np.zeros(8), np.zeros(8), [], 0.001)
+    assert s2.mass_kg == 0.1
+    assert np.all(s2.e == 0.0)
+
+
+def test_stale_neighbours_are_ignored() -> None:
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.05, 0.05, 10.0, 20.0, 0.1, 0.5)
+    got = fresh_neighbours(
+        g, [NeighbourEstimate(0.2, 100_000_000), NeighbourEstimate(0.9, 600_000_000)]
+    )
+    assert got == [0.2]
