@@ -4,7 +4,9 @@ readings -> q, q-dot, q-ddot (paper order).
 Three constant-acceleration Kalman filters (filterpy), each state laid out
 [x (k), x-dot (k), x-ddot (k)]: position p_WB (k = 3), Euler angles Phi
 (k = 3) and joint angles eta (k = 2). Measurements update whichever filter they
-observe; predict() runs every control tick with the tick's dt.
+observe; predict() runs every control tick with the tick's dt. Measurements go
+to filterpy as column vectors: with a 1-D z, filterpy 2.0 broadcasts the state
+to a matrix.
 """
 
 from __future__ import annotations
@@ -152,22 +154,22 @@ class StateFilter:
     def update(self, m: Measurement) -> None:
         """Fuse one measurement."""
         if isinstance(m, MocapPose):
-            self._pos.update(m.p_WB_m, R=self._R["mocap_pos"], H=self._H[(3, 0)])
+            self._pos.update(m.p_WB_m[:, None], R=self._R["mocap_pos"], H=self._H[(3, 0)])
             Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
-            self._att.update(Phi, R=self._R["mocap_att"], H=self._H[(3, 0)])
+            self._att.update(Phi[:, None], R=self._R["mocap_att"], H=self._H[(3, 0)])
         elif isinstance(m, AttitudeSample):
             Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
-            self._att.update(Phi, R=self._R["attitude"], H=self._H[(3, 0)])
+            self._att.update(Phi[:, None], R=self._R["attitude"], H=self._H[(3, 0)])
         elif isinstance(m, ImuSample):
             Phi = self._att.x[:3, 0]
             R_WB = rotation_zyx(float(Phi[0]), float(Phi[1]), float(Phi[2]))
             a_W = R_WB @ m.accel_B_m_s2 + np.array([0.0, 0.0, -GRAVITY_M_S2])
-            self._pos.update(a_W, R=self._R["accel"], H=self._H[(3, 2)])
+            self._pos.update(a_W[:, None], R=self._R["accel"], H=self._H[(3, 2)])
             Phi_dot = np.linalg.solve(euler_rate_matrix(Phi), m.gyro_B_rad_s)
-            self._att.update(Phi_dot, R=self._R["gyro"], H=self._H[(3, 1)])
+            self._att.update(Phi_dot[:, None], R=self._R["gyro"], H=self._H[(3, 1)])
         else:
-            self._joint.update(m.eta_rad, R=self._R["joint"], H=self._H[(2, 0)])
-            self._joint.update(m.eta_dot_rad_s, R=self._R["joint_rate"], H=self._H[(2, 1)])
+            self._joint.update(m.eta_rad[:, None], R=self._R["joint"], H=self._H[(2, 0)])
+            self._joint.update(m.eta_dot_rad_s[:, None], R=self._R["joint_rate"], H=self._H[(2, 1)])
 
     def state(self) -> tuple[Array, Array, Array]:
         """q, q-dot, q-ddot (8,) each, paper order."""

@@ -1,0 +1,107 @@
+"""Adaptive sliding-mode controller (20)-(26) with the estimator in the loop, on the
+combined dynamics (5) of each vehicle with the true payload."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from onboard.core.controller import ControllerState, Setpoint, SlidingModeController
+from onboard.core.estimator import EstimatorState, estimator_step
+from onboard.core.step import OnboardCore
+from onboard.core.state_filter import AttitudeSample, JointSample, MocapPose
+from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces, payload_terms
+from onboard.model.frames import quat_wxyz_from_rotation, rotation_zyx
+from onboard.model.params import Setup
+from tests.onboard.synthetic_plant import q_start
+
+
+def _closed_loop(setup: Setup, duration_s: float, dt_s: float, adapt: bool):
+    v = setup.vehicle
+    gains = v.estimator if adapt else type(v.estimator)(**{**v.estimator.__dict__, "learning_rate": 0.0})
+    dyn = VehicleDynamics(v)
+    grasp = GraspModel.for_vehicle(setup, 0)
+    ctrl = SlidingModeController(v.controller)
+    q = q_start(setup, 0)
+    q0 = q.copy()
+    qd = np.zeros(8)
+    est, cs = EstimatorState.initial(gains), ControllerState.initial()
+    tau = np.zeros(8)
+    m = setup.payload.mass_kg
+    err, masses = [], []
+    for k in range(int(duration_s / dt_s)):
+        t = k * dt_s
+        amp = np.array([0.2, 0.2, 0.1, 0, 0, 0.3, 0.2, 0.2])
+        w = 2 * np.pi / 10
+        sp = Setpoint(q0 + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t))
+        vt = dyn.terms(q, qd)
+        pt = payload_terms(grasp, vt, qd)
+        D = vt.M + m * pt.H1
+        qdd = np.linalg.solve(D, tau - (vt.Q + m * pt.H2) @ qd - (vt.W + m * pt.H3))
+        st = ctrl.sliding(q, qd, sp)
+        pf = payload_forces(grasp, vt, qd, np.stack((qdd, st.qr_ddot), 1), np.stack((qd, st.qr_dot), 1), st.s[:, None])
+        Y = pf.H1_acc[:, 0] + pf.H2_vel[:, 0] + pf.H3
+        U = tau - vt.M @ qdd - vt.Q @ qd - vt.W
+        est, xi = estimator_step(gains, est, Y, U, [], dt_s)
+        mh = est.mass_kg
+        model = vt.M @ st.qr_ddot + vt.Q @ st.qr_dot + vt.W + mh * (pf.H1_acc[:, 1] + pf.H2_vel[:, 1] + pf.H3)
+        cs, tau = ctrl.torque(cs, st, model, mh * pf.delta_s[:, 0], xi, dt_s)
+        qd = qd + dt_s * qdd
+        q = q + dt_s * qd
+        err.append(q - sp.q)
+        masses.append(mh)
+    return np.array(err), np.array(masses)
+
+
+@pytest.fixture(scope="module")
+def loops(i_rod: Setup):
+    return {adapt: _closed_loop(i_rod, 80.0, 0.002, adapt) for adapt in (True, False)}
+
+
+def test_tracks_a_moving_setpoint_with_an_unknown_payload(loops) -> None:
+    err, masses = loops[True]
+    late = err[-10000:]  # the last 20 s
+    assert np.sqrt((late[:, :3] ** 2).mean(axis=0)).max() < 0.01
+    assert np.sqrt((late[:, 6:] ** 2).mean(axis=0)).max() < 0.02
+    assert np.abs(err).max() < 0.5
+
+
+def test_estimate_converges_in_closed_loop(loops, i_rod: Setup) -> None:
+    _, masses = loops[True]
+    assert masses[-1] == pytest.approx(i_rod.payload.mass_kg, rel=0.05)
+
+
+def test_adaptation_improves_tracking(loops) -> None:
+    with_m, _ = loops[True]
+    without, masses = loops[False]
+    assert masses[-1] == 0.0
+    late = slice(-10000, None)
+    assert np.abs(with_m[late, 2]).mean() < np.abs(without[late, 2]).mean()
+
+
+def _measurements(t_ns: int, q: np.ndarray, qd: np.ndarray):
+    R = rotation_zyx(*q[3:6])
+    quat = quat_wxyz_from_rotation(R)
+    return [MocapPose(t_ns, q[:3].copy(), quat), AttitudeSample(t_ns, quat), JointSample(t_ns, q[6:].copy(), qd[6:].copy())]
+
+
+def test_onboard_core_is_deterministic_and_holds_hover(i_rod: Setup) -> None:
+    def run() -> list[tuple[float, ...]]:
+        q = q_start(i_rod, 0)
+        core = OnboardCore(i_rod, 0, q)
+        sp = Setpoint.hold(q)
+        out = []
+        for k in range(1, 501):
+            o = core.step(k * 1_000_000, _measurements(k * 1_000_000, q, np.zeros(8)), sp)
+            out.append((o.attitude.roll_rad, o.attitude.pitch_rad, o.attitude.thrust_n, o.mass_estimate_kg))
+        return out
+
+    a, b = run(), run()
+    assert a == b
+    thrust = a[-1][2]
+    weight = i_rod.vehicle.total_mass_kg * 9.81
+    assert weight < thrust < weight + 0.5 * i_rod.payload.mass_kg * 9.81 * 1.5
+    with pytest.raises(ValueError, match="time must increase"):
+        core = OnboardCore(i_rod, 0, q_start(i_rod, 0))
+        core.step(5, [], Setpoint.hold(q_start(i_rod, 0)))
+        core.step(5, [], Setpoint.hold(q_start(i_rod, 0)))

@@ -1,0 +1,65 @@
+"""State filter: q, q-dot, q-ddot from noisy mocap, IMU, attitude and joint readings."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from onboard.core.state_filter import (
+    AttitudeSample,
+    ImuSample,
+    JointSample,
+    MocapPose,
+    StateFilter,
+)
+from onboard.model.frames import euler_rate_matrix, quat_wxyz_from_rotation, rotation_zyx
+
+AMP = np.array([0.3, 0.2, 0.1, 0.1, 0.1, 0.5, 0.3, 0.3])
+W = np.array([1.0, 1.3, 0.7, 2.0, 1.7, 0.5, 1.1, 0.9])
+Q0 = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 3.0, 1.2, -1.5])  # yaw near pi: it will wrap
+
+
+def truth(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return Q0 + AMP * np.sin(W * t), AMP * W * np.cos(W * t), -AMP * W * W * np.sin(W * t)
+
+
+def _run(duration_s: float = 6.0, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    f = StateFilter(truth(0.0)[0])
+    errs = []
+    for k in range(1, int(duration_s * 1000) + 1):
+        t_ns = k * 1_000_000
+        t = t_ns * 1e-9
+        f.predict(1_000_000)
+        q, qd, qdd = truth(t)
+        R = rotation_zyx(*q[3:6])
+        if k % 10 == 0:  # mocap 100 Hz
+            noisy = R @ rotation_zyx(*rng.normal(0, math.radians(0.2), 3))
+            f.update(MocapPose(t_ns, q[:3] + rng.normal(0, 1e-3, 3), quat_wxyz_from_rotation(noisy)))
+            f.update(JointSample(t_ns, q[6:] + rng.normal(0, 1e-3, 2), qd[6:] + rng.normal(0, 0.01, 2)))
+        if k % 4 == 0:  # flight controller 250 Hz
+            f.update(AttitudeSample(t_ns, quat_wxyz_from_rotation(R)))
+            f_B = R.T @ (qdd[:3] + np.array([0, 0, 9.81])) + rng.normal(0, 0.05, 3)
+            gyro = euler_rate_matrix(q[3:6]) @ qd[3:6] + rng.normal(0, 5e-3, 3)
+            f.update(ImuSample(t_ns, f_B, gyro))
+        if k > 1000:
+            eq, eqd, eqdd = f.state()
+            errs.append((eq - q, eqd - qd, eqdd - qdd))
+    return np.array(errs)
+
+
+def test_filter_tracks_a_moving_vehicle() -> None:
+    errs = _run()
+    rms = np.sqrt((errs**2).mean(axis=0))  # (3, 8)
+    assert rms[0, :3].max() < 2e-3  # position, m
+    assert rms[0, 3:6].max() < math.radians(0.5)  # attitude
+    assert rms[0, 6:].max() < 3e-3  # joints
+    assert rms[1, :3].max() < 0.03  # velocity, m/s
+    assert rms[1, 3:6].max() < 0.03  # Euler rates, rad/s
+    assert rms[2, :3].max() < 0.2  # acceleration from the IMU, m/s^2
+
+
+def test_yaw_stays_continuous_across_pi() -> None:
+    errs = _run(duration_s=4.0)
+    assert np.abs(errs[:, 0, 5]).max() < 0.05
