@@ -1,0 +1,193 @@
+"""groundstation: flight-ops command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.envelope import Envelope
+from onboard.errors import ConfigError
+from onboard.model.dynamics import VehicleDynamics
+from onboard.model.params import VehicleParams, builtin_setups, load_vehicle, resolve_setup
+
+PAPER_ARM_TORQUE_NM = 0.21
+
+
+def envelope_rows(vehicle: VehicleParams, step_m: float) -> list[dict[str, float]]:
+    """Fig. 4 as rows: at each offset x, the allowable payload, and the virtual payload of
+    the arm held straight so that its tip is at x."""
+    env = Envelope.of(vehicle)
+    dyn = VehicleDynamics(vehicle)
+    reach = vehicle.arm.reach_m
+    rows = []
+    n = int(math.floor(reach / step_m + 1e-9))
+    for k in range(n + 1):
+        x = min(k * step_m, reach)
+        eta = np.array([math.acos(min(1.0, x / reach)), 0.0])
+        tau = abs(dyn.arm_pitch_torque_nm(eta))
+        virtual = env.virtual_payload_kg(tau, x)
+        allowable = env.allowable_payload_kg(x)
+        rows.append(
+            {
+                "x_m": round(x, 6),
+                "max_kg": env.max_payload_kg(x),
+                "allowable_kg": allowable,
+                "arm_torque_nm": tau,
+                "virtual_kg": virtual,
+                "net_kg": allowable - virtual,
+            }
+        )
+    return rows
+
+
+def _vehicle_from(args: argparse.Namespace) -> VehicleParams:
+    if args.vehicle:
+        return load_vehicle(args.vehicle)
+    return resolve_setup(args.setup).vehicle
+
+
+def cmd_envelope(args: argparse.Namespace) -> int:
+    vehicle = _vehicle_from(args)
+    if not 0.001 <= args.step <= vehicle.arm.reach_m:
+        raise ConfigError(f"--step: must be in [0.001, {vehicle.arm.reach_m:g}] m, got {args.step:g}")
+    env = Envelope.of(vehicle)
+    rows = envelope_rows(vehicle, args.step)
+    reach = vehicle.arm.reach_m
+    check = {
+        "arm_torque_nm": args.arm_torque,
+        "x_m": reach,
+        "virtual_kg": env.virtual_payload_kg(args.arm_torque, reach),
+    }
+    if args.json:
+        print(json.dumps({"vehicle": vehicle.name, "margin": env.margin, "rows": rows,
+                          "virtual_payload_check": check}, indent=2))
+    else:
+        print(f"Allowable payload of '{vehicle.name}' (eqs. 34-35, {env.margin:.0%} margin)")
+        print(f"{'x (m)':>7} {'m_max (kg)':>11} {'allowable (kg)':>15} {'arm torque (N m)':>17}"
+              f" {'arm virtual (kg)':>17} {'net (kg)':>9}")
+        for r in rows:
+            print(f"{r['x_m']:7.3f} {r['max_kg']:11.3f} {r['allowable_kg']:15.3f}"
+                  f" {r['arm_torque_nm']:17.3f} {r['virtual_kg']:17.3f} {r['net_kg']:9.3f}")
+        print(f"arm torque {check['arm_torque_nm']:.3f} N m at x = {reach:.3f} m is a virtual "
+              f"payload of {check['virtual_kg']:.4f} kg (eq. 35)")
+    if args.plot:
+        from groundstation.plots import plot_envelope
+
+        plot_envelope(rows, Path(args.plot), f"Allowable payload, {vehicle.name} (Fig. 4)")
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+def cmd_dryrun(args: argparse.Namespace) -> int:
+    from groundstation.dryrun import dry_run
+    from groundstation.trajectory import PaperTrajectory
+
+    setup = resolve_setup(args.setup)
+    mass = setup.payload.mass_kg if args.mass_kg is None else args.mass_kg
+    if not 0.0 <= mass <= 100.0:
+        raise ConfigError(f"--mass-kg: must be in [0, 100] kg, got {mass:g}")
+    traj = PaperTrajectory(hover_s=args.hover_s, transport_s=args.transport_s)
+    traces, summary = dry_run(setup, mass, traj)
+    result = {
+        "setup": setup.name,
+        "mass_estimate_kg": mass,
+        "duration_s": traj.duration_s,
+        "vehicles": [
+            {
+                "x_violation_m": summary.x_violation_m[i],
+                "z_violation_m": summary.z_violation_m[i],
+                "constraint_active_s": summary.active_s[i],
+                "ee_error_max_m": summary.ee_error_max_m[i],
+                "x_bar_final_m": summary.x_bar_final_m[i],
+            }
+            for i in range(setup.n_vehicles)
+        ],
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"Planner dry run: {setup.name}, mass estimate {mass:.3f} kg, "
+              f"{traj.hover_s:g} s hover + {traj.transport_s:g} s of eq. (45)")
+        print(f"{'vehicle':>7} {'x over limit (m)':>17} {'z over limit (m)':>17}"
+              f" {'constraint active (s)':>22} {'max EE error (m)':>17} {'final x-bar (m)':>16}")
+        for i, v in enumerate(result["vehicles"]):  # type: ignore[arg-type]
+            print(f"{i:7d} {v['x_violation_m']:17.4f} {v['z_violation_m']:17.4f}"
+                  f" {v['constraint_active_s']:22.2f} {v['ee_error_max_m']:17.4f}"
+                  f" {v['x_bar_final_m']:16.3f}")
+    if args.plot:
+        from groundstation.plots import plot_dry_run
+
+        plot_dry_run(traces, traj.hover_s, Path(args.plot), f"Planner dry run: {setup.name}")
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+def cmd_setups(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
+    for name in builtin_setups():
+        s = resolve_setup(name)
+        print(f"{name:14s} {s.description}")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="groundstation",
+        description="aerocarry flight operations: envelope supervision and kinematic "
+        "coordination for cooperative aerial manipulators (Lee & Kim 2017).",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    e = sub.add_parser(
+        "envelope",
+        help="allowable payload against end-effector offset (Fig. 4)",
+        description="Print the allowable payload of one aerial manipulator against its end "
+        "effector's x offset from the body (eq. 34 with the margin; the paper's Fig. 4), "
+        "and the virtual payload of the arm's own torque (eq. 35).",
+    )
+    src = e.add_mutually_exclusive_group()
+    src.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the setup's)")
+    src.add_argument("--setup", default="paper-i-rod", help="setup name or TOML (default: %(default)s)")
+    e.add_argument("--step", type=float, default=0.03, metavar="M", help="x step in m (default: %(default)s)")
+    e.add_argument("--arm-torque", type=float, default=PAPER_ARM_TORQUE_NM, metavar="NM",
+                   help="arm torque for the virtual-payload line, N m (default: %(default)s, the paper's)")
+    e.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    e.add_argument("--plot", metavar="FILE", help="also write a PNG plot")
+    e.set_defaults(func=cmd_envelope)
+
+    d = sub.add_parser(
+        "dryrun",
+        help="run the planners along the paper's trajectory, no vehicles",
+        description="Run each vehicle's task-priority planner (eqs. 36-44) along the paper's "
+        "object trajectory (a hover, then eq. 45), assuming perfect tracking and a mass estimate "
+        "that rises to --mass-kg during the hover. Reports how the envelope supervision acted.",
+    )
+    d.add_argument("setup", nargs="?", default="paper-i-rod", help="setup name or TOML (default: %(default)s)")
+    d.add_argument("--mass-kg", type=float, default=None, help="mass estimate (default: the payload's)")
+    d.add_argument("--hover-s", type=float, default=22.0, help="hover time, s (default: %(default)s)")
+    d.add_argument("--transport-s", type=float, default=40.0, help="eq. (45) time, s (default: %(default)s)")
+    d.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    d.add_argument("--plot", metavar="FILE", help="also write a PNG plot")
+    d.set_defaults(func=cmd_dryrun)
+
+    s = sub.add_parser("setups", help="list the built-in setups", description="List the built-in setups.")
+    s.set_defaults(func=cmd_setups)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"groundstation: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""onboard: the vehicle daemon's command line (the daemon itself arrives with flight ops)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from onboard.core.allocation import Allocator
+from onboard.errors import ConfigError
+from onboard.model.params import GRAVITY_M_S2, VehicleParams, load_setup, load_vehicle
+
+
+def _summary(v: VehicleParams) -> list[str]:
+    alloc = Allocator(v.hexacopter)
+    hover = alloc.allocate(v.total_mass_kg * GRAVITY_M_S2, np.zeros(3))
+    return [
+        f"vehicle        {v.name} ({v.source})",
+        f"mass           {v.hexacopter.mass_kg:.3f} kg body + {v.arm.mass_kg:.3f} kg arm",
+        f"arm reach      {v.arm.reach_m:.3f} m",
+        f"hover rotor    {hover.speed_rpm[0]:.0f} RPM "
+        f"(limits {v.hexacopter.rotor_speed_min_rpm:.0f} to {v.hexacopter.rotor_speed_max_rpm:.0f})",
+    ]
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    path = Path(args.config)
+    try:
+        with path.open("rb") as f:
+            is_setup = "payload" in tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    if is_setup:
+        s = load_setup(path)
+        lines = [f"setup          {s.name}: {s.description}", *_summary(s.vehicle)]
+        lines.append(f"payload        {s.payload.shape}, {s.payload.mass_kg:.3f} kg, "
+                     f"{s.n_vehicles} vehicles")
+    else:
+        lines = _summary(load_vehicle(path))
+    print("\n".join(lines))
+    print("ok")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="onboard",
+        description="aerocarry onboard: the 1 kHz payload estimator and adaptive sliding-mode "
+        "controller of one aerial manipulator.",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    c = sub.add_parser(
+        "check",
+        help="validate a vehicle or setup TOML",
+        description="Load and validate a vehicle or setup TOML file and print a summary; "
+        "a bad field is named with its file and allowed range.",
+    )
+    c.add_argument("config", metavar="FILE", help="vehicle or setup TOML")
+    c.set_defaults(func=cmd_check)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"onboard: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
