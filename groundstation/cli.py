@@ -26,7 +26,7 @@ def envelope_rows(vehicle: VehicleParams, step_m: float) -> list[dict[str, float
     dyn = VehicleDynamics(vehicle)
     reach = vehicle.arm.reach_m
     rows = []
-    n = int(math.floor(reach / step_m + 1e-9))
+    n = math.floor(reach / step_m + 1e-9)
     for k in range(n + 1):
         x = min(k * step_m, reach)
         eta = np.array([math.acos(min(1.0, x / reach)), 0.0])
@@ -55,7 +55,9 @@ def _vehicle_from(args: argparse.Namespace) -> VehicleParams:
 def cmd_envelope(args: argparse.Namespace) -> int:
     vehicle = _vehicle_from(args)
     if not 0.001 <= args.step <= vehicle.arm.reach_m:
-        raise ConfigError(f"--step: must be in [0.001, {vehicle.arm.reach_m:g}] m, got {args.step:g}")
+        raise ConfigError(
+            f"--step: must be in [0.001, {vehicle.arm.reach_m:g}] m, got {args.step:g}"
+        )
     env = Envelope.of(vehicle)
     rows = envelope_rows(vehicle, args.step)
     reach = vehicle.arm.reach_m
@@ -65,17 +67,32 @@ def cmd_envelope(args: argparse.Namespace) -> int:
         "virtual_kg": env.virtual_payload_kg(args.arm_torque, reach),
     }
     if args.json:
-        print(json.dumps({"vehicle": vehicle.name, "margin": env.margin, "rows": rows,
-                          "virtual_payload_check": check}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "vehicle": vehicle.name,
+                    "margin": env.margin,
+                    "rows": rows,
+                    "virtual_payload_check": check,
+                },
+                indent=2,
+            )
+        )
     else:
         print(f"Allowable payload of '{vehicle.name}' (eqs. 34-35, {env.margin:.0%} margin)")
-        print(f"{'x (m)':>7} {'m_max (kg)':>11} {'allowable (kg)':>15} {'arm torque (N m)':>17}"
-              f" {'arm virtual (kg)':>17} {'net (kg)':>9}")
+        print(
+            f"{'x (m)':>7} {'m_max (kg)':>11} {'allowable (kg)':>15} {'arm torque (N m)':>17}"
+            f" {'arm virtual (kg)':>17} {'net (kg)':>9}"
+        )
         for r in rows:
-            print(f"{r['x_m']:7.3f} {r['max_kg']:11.3f} {r['allowable_kg']:15.3f}"
-                  f" {r['arm_torque_nm']:17.3f} {r['virtual_kg']:17.3f} {r['net_kg']:9.3f}")
-        print(f"arm torque {check['arm_torque_nm']:.3f} N m at x = {reach:.3f} m is a virtual "
-              f"payload of {check['virtual_kg']:.4f} kg (eq. 35)")
+            print(
+                f"{r['x_m']:7.3f} {r['max_kg']:11.3f} {r['allowable_kg']:15.3f}"
+                f" {r['arm_torque_nm']:17.3f} {r['virtual_kg']:17.3f} {r['net_kg']:9.3f}"
+            )
+        print(
+            f"arm torque {check['arm_torque_nm']:.3f} N m at x = {reach:.3f} m is a virtual "
+            f"payload of {check['virtual_kg']:.4f} kg (eq. 35)"
+        )
     if args.plot:
         from groundstation.plots import plot_envelope
 
@@ -112,14 +129,20 @@ def cmd_dryrun(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"Planner dry run: {setup.name}, mass estimate {mass:.3f} kg, "
-              f"{traj.hover_s:g} s hover + {traj.transport_s:g} s of eq. (45)")
-        print(f"{'vehicle':>7} {'x over limit (m)':>17} {'z over limit (m)':>17}"
-              f" {'constraint active (s)':>22} {'max EE error (m)':>17} {'final x-bar (m)':>16}")
+        print(
+            f"Planner dry run: {setup.name}, mass estimate {mass:.3f} kg, "
+            f"{traj.hover_s:g} s hover + {traj.transport_s:g} s of eq. (45)"
+        )
+        print(
+            f"{'vehicle':>7} {'x over limit (m)':>17} {'z over limit (m)':>17}"
+            f" {'constraint active (s)':>22} {'max EE error (m)':>17} {'final x-bar (m)':>16}"
+        )
         for i, v in enumerate(result["vehicles"]):  # type: ignore[arg-type]
-            print(f"{i:7d} {v['x_violation_m']:17.4f} {v['z_violation_m']:17.4f}"
-                  f" {v['constraint_active_s']:22.2f} {v['ee_error_max_m']:17.4f}"
-                  f" {v['x_bar_final_m']:16.3f}")
+            print(
+                f"{i:7d} {v['x_violation_m']:17.4f} {v['z_violation_m']:17.4f}"
+                f" {v['constraint_active_s']:22.2f} {v['ee_error_max_m']:17.4f}"
+                f" {v['x_bar_final_m']:16.3f}"
+            )
     if args.plot:
         from groundstation.plots import plot_dry_run
 
@@ -152,10 +175,19 @@ def parser() -> argparse.ArgumentParser:
     )
     src = e.add_mutually_exclusive_group()
     src.add_argument("--vehicle", metavar="FILE", help="vehicle TOML (default: the setup's)")
-    src.add_argument("--setup", default="paper-i-rod", help="setup name or TOML (default: %(default)s)")
-    e.add_argument("--step", type=float, default=0.03, metavar="M", help="x step in m (default: %(default)s)")
-    e.add_argument("--arm-torque", type=float, default=PAPER_ARM_TORQUE_NM, metavar="NM",
-                   help="arm torque for the virtual-payload line, N m (default: %(default)s, the paper's)")
+    src.add_argument(
+        "--setup", default="paper-i-rod", help="setup name or TOML (default: %(default)s)"
+    )
+    e.add_argument(
+        "--step", type=float, default=0.03, metavar="M", help="x step in m (default: %(default)s)"
+    )
+    e.add_argument(
+        "--arm-torque",
+        type=float,
+        default=PAPER_ARM_TORQUE_NM,
+        metavar="NM",
+        help="arm torque for the virtual-payload line, N m (default: %(default)s, the paper's)",
+    )
     e.add_argument("--json", action="store_true", help="print JSON instead of a table")
     e.add_argument("--plot", metavar="FILE", help="also write a PNG plot")
     e.set_defaults(func=cmd_envelope)
@@ -167,15 +199,25 @@ def parser() -> argparse.ArgumentParser:
         "object trajectory (a hover, then eq. 45), assuming perfect tracking and a mass estimate "
         "that rises to --mass-kg during the hover. Reports how the envelope supervision acted.",
     )
-    d.add_argument("setup", nargs="?", default="paper-i-rod", help="setup name or TOML (default: %(default)s)")
-    d.add_argument("--mass-kg", type=float, default=None, help="mass estimate (default: the payload's)")
-    d.add_argument("--hover-s", type=float, default=22.0, help="hover time, s (default: %(default)s)")
-    d.add_argument("--transport-s", type=float, default=40.0, help="eq. (45) time, s (default: %(default)s)")
+    d.add_argument(
+        "setup", nargs="?", default="paper-i-rod", help="setup name or TOML (default: %(default)s)"
+    )
+    d.add_argument(
+        "--mass-kg", type=float, default=None, help="mass estimate (default: the payload's)"
+    )
+    d.add_argument(
+        "--hover-s", type=float, default=22.0, help="hover time, s (default: %(default)s)"
+    )
+    d.add_argument(
+        "--transport-s", type=float, default=40.0, help="eq. (45) time, s (default: %(default)s)"
+    )
     d.add_argument("--json", action="store_true", help="print JSON instead of a table")
     d.add_argument("--plot", metavar="FILE", help="also write a PNG plot")
     d.set_defaults(func=cmd_dryrun)
 
-    s = sub.add_parser("setups", help="list the built-in setups", description="List the built-in setups.")
+    s = sub.add_parser(
+        "setups", help="list the built-in setups", description="List the built-in setups."
+    )
     s.set_defaults(func=cmd_setups)
     return p
 

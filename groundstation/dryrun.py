@@ -76,7 +76,7 @@ def dry_run(
         nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
         planners.append(VehiclePlanner(setup.vehicle, nu0))
         traces.append(VehicleTrace())
-    steps = int(round(traj.duration_s * rate))
+    steps = round(traj.duration_s * rate)
     for k in range(steps + 1):
         t = k * dt
         obj = traj.sample(t)

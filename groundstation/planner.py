@@ -42,10 +42,8 @@ class PlannerOutput:
     arm_torque_nm: float
 
 
-def nu_from_target(
-    dynamics: VehicleDynamics, target: EndEffectorTarget, eta_rad: Array
-) -> Array:
-    """The configuration nu that puts the end effector on target with arm angles eta (level body)."""
+def nu_from_target(dynamics: VehicleDynamics, target: EndEffectorTarget, eta_rad: Array) -> Array:
+    """nu = [p_WB, eta] putting the end effector on target with arm angles eta, body level."""
     p_BE, _ = dynamics.end_effector_in_body(eta_rad)
     R = rotation_zyx(0.0, 0.0, target.yaw_rad)
     return np.concatenate((target.p_WE_m - R @ p_BE, eta_rad))
@@ -74,7 +72,9 @@ class VehiclePlanner:
         """One planning step. Phi, Phi-dot: the vehicle's attitude (default: level, target yaw)."""
         p = self.params
         Phi = np.array([0.0, 0.0, target.yaw_rad]) if Phi_rad is None else Phi_rad
-        Phi_dot = np.array([0.0, 0.0, target.yaw_rate_rad_s]) if Phi_dot_rad_s is None else Phi_dot_rad_s
+        Phi_dot = (
+            np.array([0.0, 0.0, target.yaw_rate_rad_s]) if Phi_dot_rad_s is None else Phi_dot_rad_s
+        )
         eta = self.nu[3:]
         p_BE, J_eta = self.dynamics.end_effector_in_body(eta)
         R = rotation_zyx(float(Phi[0]), float(Phi[1]), float(Phi[2]))

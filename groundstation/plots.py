@@ -8,16 +8,18 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from groundstation.dryrun import VehicleTrace  # noqa: E402
+from groundstation.dryrun import VehicleTrace
 
 
 def plot_envelope(rows: Sequence[dict[str, float]], out: Path, title: str) -> None:
     """Allowable payload against the end-effector offset, and the arm's share."""
     x = [r["x_m"] for r in rows]
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
-    ax.plot(x, [r["allowable_kg"] for r in rows], "b-", lw=2, label="allowable payload (20 % margin)")
+    ax.plot(
+        x, [r["allowable_kg"] for r in rows], "b-", lw=2, label="allowable payload (20 % margin)"
+    )
     ax.plot(x, [r["max_kg"] for r in rows], "b:", label="m_max of (34), no margin")
     ax.plot(x, [r["virtual_kg"] for r in rows], "r--", label="arm's virtual payload (35)")
     ax.plot(x, [r["net_kg"] for r in rows], "g-", label="allowable less the arm's share")

@@ -24,7 +24,7 @@ def damped_pinv(A: Array, threshold: float, damping: float) -> Array:
     U, S, Vt = np.linalg.svd(A, full_matrices=False)
     lam2 = np.zeros_like(S)
     if threshold > 0.0:
-        near = S < threshold
+        near = threshold > S
         lam2[near] = damping**2 * (1.0 - (S[near] / threshold) ** 2)
     denom = S * S + lam2
     S_inv = np.divide(S, denom, out=np.zeros_like(S), where=denom > 1e-24)

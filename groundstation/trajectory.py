@@ -39,10 +39,12 @@ class PaperTrajectory:
         moving = 0.0 < t_s - self.hover_s < self.transport_s
         w1, w2, w3 = math.pi / 10.0, math.pi / 40.0, math.pi / 50.0
         d = math.radians(1.0)
-        p = np.array(
-            [0.3 * math.sin(w1 * tau), 0.3 * (math.cos(w1 * tau) - 1.0), 0.45]
-        ) + np.array(self.origin_m)
-        Phi = np.array([0.0, d * (25.0 * math.sin(w2 * tau) - 25.0), -d * 10.0 * math.sin(w3 * tau)])
+        p = np.array([0.3 * math.sin(w1 * tau), 0.3 * (math.cos(w1 * tau) - 1.0), 0.45]) + np.array(
+            self.origin_m
+        )
+        Phi = np.array(
+            [0.0, d * (25.0 * math.sin(w2 * tau) - 25.0), -d * 10.0 * math.sin(w3 * tau)]
+        )
         if moving:
             v = np.array([0.3 * w1 * math.cos(w1 * tau), -0.3 * w1 * math.sin(w1 * tau), 0.0])
             Phi_dot = np.array(

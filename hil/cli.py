@@ -25,8 +25,10 @@ def cmd_check(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handl
             continue
         print(f"{name:10s} {getattr(mod, '__version__', 'present')}")
     if missing:
-        print(f"hil: error: missing {', '.join(missing)}: run `make test` or `make demo` to install",
-              file=sys.stderr)
+        print(
+            f"hil: error: missing {', '.join(missing)}: run `make test` or `make demo` to install",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -37,9 +39,11 @@ def parser() -> argparse.ArgumentParser:
         description="aerocarry HIL bench: swaps the vehicles' hardware for a simulated plant.",
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    c = sub.add_parser("check", help="check the bench's dependencies",
-                       description="Import every library the bench's plants and links use and "
-                       "print its version.")
+    c = sub.add_parser(
+        "check",
+        help="check the bench's dependencies",
+        description="Import every library the bench's plants and links use and print its version.",
+    )
     c.set_defaults(func=cmd_check)
     return p
 

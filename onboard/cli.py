@@ -16,14 +16,15 @@ from onboard.model.params import GRAVITY_M_S2, VehicleParams, load_setup, load_v
 
 
 def _summary(v: VehicleParams) -> list[str]:
-    alloc = Allocator(v.hexacopter)
+    h = v.hexacopter
+    alloc = Allocator(h)
     hover = alloc.allocate(v.total_mass_kg * GRAVITY_M_S2, np.zeros(3))
     return [
         f"vehicle        {v.name} ({v.source})",
         f"mass           {v.hexacopter.mass_kg:.3f} kg body + {v.arm.mass_kg:.3f} kg arm",
         f"arm reach      {v.arm.reach_m:.3f} m",
         f"hover rotor    {hover.speed_rpm[0]:.0f} RPM "
-        f"(limits {v.hexacopter.rotor_speed_min_rpm:.0f} to {v.hexacopter.rotor_speed_max_rpm:.0f})",
+        f"(limits {h.rotor_speed_min_rpm:.0f} to {h.rotor_speed_max_rpm:.0f})",
     ]
 
 
@@ -39,8 +40,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     if is_setup:
         s = load_setup(path)
         lines = [f"setup          {s.name}: {s.description}", *_summary(s.vehicle)]
-        lines.append(f"payload        {s.payload.shape}, {s.payload.mass_kg:.3f} kg, "
-                     f"{s.n_vehicles} vehicles")
+        lines.append(
+            f"payload        {s.payload.shape}, {s.payload.mass_kg:.3f} kg, {s.n_vehicles} vehicles"
+        )
     else:
         lines = _summary(load_vehicle(path))
     print("\n".join(lines))

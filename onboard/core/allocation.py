@@ -77,4 +77,4 @@ def body_torque_from_generalized(Phi: Array, tau_Phi: Array) -> Array:
 
     Power balance: tau_Phi . Phi-dot = tau_B . omega_B with omega_B = T(Phi) Phi-dot.
     """
-    return np.linalg.solve(euler_rate_matrix(Phi).T, tau_Phi)
+    return np.asarray(np.linalg.solve(euler_rate_matrix(Phi).T, tau_Phi), np.float64)

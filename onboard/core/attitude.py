@@ -11,13 +11,12 @@ and pitch for these axes.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from onboard.model.frames import Array
 
 
-@dataclass(frozen=True)
-class AttitudeSetpoint:
+class AttitudeSetpoint(NamedTuple):
     """Roll, pitch, yaw (rad) and collective thrust (N)."""
 
     roll_rad: float
@@ -28,21 +27,28 @@ class AttitudeSetpoint:
 
 
 def attitude_from_force(
-    force_W_n: Array, yaw_rad: float, max_tilt_rad: float, min_thrust_n: float = 0.5
+    force_W_n: Array,
+    yaw_rad: float,
+    yaw_setpoint_rad: float,
+    max_tilt_rad: float,
+    min_thrust_n: float = 0.5,
 ) -> AttitudeSetpoint:
-    """Exact inverse of thrust direction: roll and pitch that point body z along force_W_n."""
-    fx, fy, fz = (float(v) for v in force_W_n[:3])
+    """Roll and pitch that point body z along force_W_n[:3] at the current yaw, and thrust.
+
+    The exact inverse of the thrust direction; the tilt is limited to max_tilt_rad by
+    shortening the horizontal part. The yaw setpoint is passed through.
+    """
+    fx, fy, fz = force_W_n[:3].tolist()
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
     bx = cy * fx + sy * fy  # force in the yaw-rotated frame
     by = -sy * fx + cy * fy
     bz = max(fz, min_thrust_n)
     horizontal = math.hypot(bx, by)
-    limited = False
     max_h = bz * math.tan(max_tilt_rad)
-    if horizontal > max_h:
+    limited = horizontal > max_h
+    if limited:
         bx, by = bx * max_h / horizontal, by * max_h / horizontal
-        limited = True
     thrust = math.sqrt(bx * bx + by * by + bz * bz)
     roll = math.asin(max(-1.0, min(1.0, -by / thrust)))
     pitch = math.atan2(bx, bz)
-    return AttitudeSetpoint(roll, pitch, yaw_rad, thrust, limited)
+    return AttitudeSetpoint(roll, pitch, yaw_setpoint_rad, thrust, limited)

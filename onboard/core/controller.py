@@ -9,18 +9,18 @@ with D_hat = M + m_hat H1, C_hat = Q + m_hat H2, G_hat = W + m_hat H3, the filte
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from onboard.jit import jit
 from onboard.model.frames import Array
 from onboard.model.params import N_DOF, ControllerGains
 
 YAW = 5
 
 
-@dataclass(frozen=True)
-class Setpoint:
+class Setpoint(NamedTuple):
     """The vehicle's desired trajectory q_d, q_d-dot, q_d-ddot (paper order, SI)."""
 
     q: Array
@@ -32,8 +32,7 @@ class Setpoint:
         return Setpoint(np.array(q, dtype=np.float64), np.zeros(N_DOF), np.zeros(N_DOF))
 
 
-@dataclass(frozen=True)
-class ControllerState:
+class ControllerState(NamedTuple):
     """xi_f of (22) (None before the first step: xi_f(0) = xi(0)) and Delta_hat of (26)."""
 
     xi_f: Array | None
@@ -44,13 +43,41 @@ class ControllerState:
         return ControllerState(None, np.zeros(N_DOF))
 
 
-@dataclass(frozen=True)
-class SlidingTerms:
+class SlidingTerms(NamedTuple):
     """Reference velocity and acceleration and the sliding variable, (20)."""
 
     qr_dot: Array
     qr_ddot: Array
     s: Array
+
+
+@jit
+def sliding_kernel(
+    q: Array, qdot: Array, q_d: Array, qdot_d: Array, qddot_d: Array, lam: Array
+) -> tuple[Array, Array, Array]:
+    """q_r-dot, q_r-ddot and s of (20), yaw error wrapped to [-pi, pi)."""
+    e = q - q_d
+    e[YAW] = (e[YAW] + math.pi) % (2.0 * math.pi) - math.pi
+    e_dot = qdot - qdot_d
+    return qdot_d - lam * e, qddot_d - lam * e_dot, e_dot + lam * e
+
+
+@jit
+def torque_kernel(
+    s: Array,
+    model_force: Array,
+    delta_s: Array,
+    xi: Array,
+    xi_f: Array,
+    delta_hat: Array,
+    k_s: Array,
+    k_delta: Array,
+    blend: float,
+    dt_s: float,
+) -> tuple[Array, Array, Array]:
+    """tau of (21), then xi_f of (22) and Delta_hat of (26) one step on."""
+    tau = model_force - k_s * s - delta_s + xi_f + delta_hat
+    return tau, xi_f + blend * (xi - xi_f), delta_hat - dt_s * k_delta * s
 
 
 class SlidingModeController:
@@ -62,13 +89,13 @@ class SlidingModeController:
         self.lam = np.array(gains.lambda_)
         self.k_delta = np.array(gains.k_delta)
 
+    def blend(self, dt_s: float) -> float:
+        """The step of the first-order filter (22) over dt_s."""
+        return 1.0 - math.exp(-dt_s / self.gains.xi_filter_time_constant_s)
+
     def sliding(self, q: Array, qdot: Array, sp: Setpoint) -> SlidingTerms:
         """q_r-dot, q_r-ddot and s of (20), yaw error wrapped to [-pi, pi)."""
-        e = q - sp.q
-        e[YAW] = (e[YAW] + math.pi) % (2.0 * math.pi) - math.pi
-        e_dot = qdot - sp.qdot
-        lam = self.lam
-        return SlidingTerms(sp.qdot - lam * e, sp.qddot - lam * e_dot, e_dot + lam * e)
+        return SlidingTerms(*sliding_kernel(q, qdot, sp.q, sp.qdot, sp.qddot, self.lam))
 
     def torque(
         self,
@@ -85,7 +112,16 @@ class SlidingModeController:
         xi = C* e-dot + K* e from the estimator.
         """
         xi_f = xi.copy() if state.xi_f is None else state.xi_f
-        tau = model_force - self.k_s * st.s - delta_s + xi_f + state.delta_hat
-        blend = 1.0 - math.exp(-dt_s / self.gains.xi_filter_time_constant_s)
-        new = ControllerState(xi_f + blend * (xi - xi_f), state.delta_hat - dt_s * self.k_delta * st.s)
-        return new, tau
+        tau, xi_f_new, delta_new = torque_kernel(
+            st.s,
+            model_force,
+            delta_s,
+            xi,
+            xi_f,
+            state.delta_hat,
+            self.k_s,
+            self.k_delta,
+            self.blend(dt_s),
+            dt_s,
+        )
+        return ControllerState(xi_f_new, delta_new), tau

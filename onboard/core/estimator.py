@@ -13,9 +13,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from onboard.jit import jit
 from onboard.model.frames import Array
 from onboard.model.params import N_DOF, EstimatorGains
 
@@ -28,8 +30,7 @@ class NeighbourEstimate:
     age_ns: int
 
 
-@dataclass(frozen=True)
-class EstimatorState:
+class EstimatorState(NamedTuple):
     """e = q_hat - q (paper order) and m_hat (kg)."""
 
     e: Array
@@ -42,12 +43,34 @@ class EstimatorState:
         return EstimatorState(e.copy(), gains.initial_mass_kg)
 
 
-def fresh_neighbours(
-    gains: EstimatorGains, neighbours: Sequence[NeighbourEstimate]
-) -> list[float]:
+def fresh_neighbours(gains: EstimatorGains, neighbours: Sequence[NeighbourEstimate]) -> list[float]:
     """The neighbours' masses young enough to use (age <= neighbour_max_age_s)."""
     max_age_ns = int(gains.neighbour_max_age_s * 1e9)
     return [n.mass_kg for n in neighbours if 0 <= n.age_ns <= max_age_ns]
+
+
+@jit
+def estimator_kernel(
+    e: Array,
+    m: float,
+    Y: Array,
+    U: Array,
+    neighbour_sum_kg: float,
+    n_neighbours: int,
+    dt_s: float,
+    c: float,
+    k: float,
+    g1: float,
+    g2: float,
+) -> tuple[Array, float, Array]:
+    """(e+, m+, xi) of one step; see estimator_step."""
+    m = m + dt_s * g2 * (neighbour_sum_kg - n_neighbours * m)
+    d = c / dt_s + 0.5 * k
+    f = ((c / dt_s - 0.5 * k) * e + U - 0.5 * m * Y) / d  # e+ = f - g m+
+    g = Y / (2.0 * d)
+    a = 0.5 * dt_s * g1
+    m_new = (m + a * np.dot(Y, f + e)) / (1.0 + a * np.dot(Y, g))
+    return f - g * m_new, m_new, U - 0.5 * (m + m_new) * Y
 
 
 def estimator_step(
@@ -62,18 +85,20 @@ def estimator_step(
 
     Y and U as above (8,), neighbour_masses_kg the fresh neighbours' m_hat_j.
     """
-    m = state.mass_kg
-    if neighbour_masses_kg:
-        m += dt_s * gains.consensus_rate * sum(mj - m for mj in neighbour_masses_kg)
-    c, k, g1 = gains.c_star, gains.k_star, gains.learning_rate
-    d = c / dt_s + 0.5 * k
-    f = ((c / dt_s - 0.5 * k) * state.e + U - 0.5 * m * Y) / d  # e+ = f - g m+
-    g = Y / (2.0 * d)
-    a = 0.5 * dt_s * g1
-    m_new = (m + a * float(Y @ (f + state.e))) / (1.0 + a * float(Y @ g))
-    e_new = f - g * m_new
-    xi = U - 0.5 * (m + m_new) * Y
-    return EstimatorState(e_new, m_new), xi
+    e, m, xi = estimator_kernel(
+        state.e,
+        state.mass_kg,
+        Y,
+        U,
+        float(sum(neighbour_masses_kg)),
+        len(neighbour_masses_kg),
+        dt_s,
+        gains.c_star,
+        gains.k_star,
+        gains.learning_rate,
+        gains.consensus_rate,
+    )
+    return EstimatorState(e, float(m)), xi
 
 
 def lyapunov(gains: EstimatorGains, states: Sequence[EstimatorState], true_mass_kg: float) -> float:

@@ -8,29 +8,35 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from onboard.core.attitude import AttitudeSetpoint, attitude_from_force
-from onboard.core.controller import ControllerState, Setpoint, SlidingModeController
+from onboard.core.controller import (
+    ControllerState,
+    Setpoint,
+    SlidingModeController,
+    sliding_kernel,
+    torque_kernel,
+)
 from onboard.core.estimator import (
     EstimatorState,
     NeighbourEstimate,
-    estimator_step,
+    estimator_kernel,
     fresh_neighbours,
 )
 from onboard.core.state_filter import Measurement, StateFilter
-from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces
+from onboard.jit import jit, mv
+from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_kernel
 from onboard.model.frames import Array
-from onboard.model.params import Setup
+from onboard.model.params import GRAVITY_M_S2, Setup
 
 NOMINAL_DT_NS = 1_000_000
 ROLL, PITCH, YAW = 3, 4, 5
 
 
-@dataclass(frozen=True)
-class OnboardOutput:
+class OnboardOutput(NamedTuple):
     """What one step commands and reports."""
 
     t_ns: int
@@ -42,6 +48,69 @@ class OnboardOutput:
     q: Array  # (8,) filtered state
     qdot: Array  # (8,)
     s: Array  # (8,) sliding variable
+
+
+@jit
+def control_kernel(
+    q: Array,
+    qd: Array,
+    qdd: Array,
+    q_d: Array,
+    qd_d: Array,
+    qdd_d: Array,
+    M: Array,
+    Q: Array,
+    W: Array,
+    R_OW: Array,
+    JJdot: Array,
+    tau_applied: Array,
+    e: Array,
+    m: float,
+    neighbour_sum_kg: float,
+    n_neighbours: int,
+    c_star: float,
+    k_star: float,
+    gamma1: float,
+    gamma2: float,
+    xi_f: Array,
+    xi_f_unset: bool,
+    delta_hat: Array,
+    lam: Array,
+    k_s: Array,
+    k_delta: Array,
+    blend: float,
+    dt: float,
+    r_O: Array,
+    Ibar_O: Array,
+    cpinv_O: Array,
+    K1_O: Array,
+    gravity: float,
+) -> tuple[Array, Array, float, Array, Array, Array]:
+    """Estimator (17)-(18) then controller (20)-(26) at the filtered state.
+
+    Returns tau, e, m_hat, xi_f, Delta_hat and s.
+    """
+    qr_dot, qr_ddot, s = sliding_kernel(q, qd, q_d, qd_d, qdd_d, lam)
+    X = np.empty((q.size, 6))  # [qdot | qddot, q_r-ddot | qdot, q_r-dot | s]
+    X[:, 0] = qd
+    X[:, 1] = qdd
+    X[:, 2] = qr_ddot
+    X[:, 3] = qd
+    X[:, 4] = qr_dot
+    X[:, 5] = s
+    gen = payload_kernel(R_OW, JJdot, X, 2, 2, r_O, Ibar_O, cpinv_O, K1_O, gravity)
+    Y = gen[:, 0] + gen[:, 2] + gen[:, 6]
+    U = tau_applied - mv(M, qdd) - mv(Q, qd) - W
+    e_new, m_new, xi = estimator_kernel(
+        e, m, Y, U, neighbour_sum_kg, n_neighbours, dt, c_star, k_star, gamma1, gamma2
+    )
+    model_force = mv(M, qr_ddot) + mv(Q, qr_dot) + W + m_new * (gen[:, 1] + gen[:, 3] + gen[:, 6])
+    if xi_f_unset:
+        xi_f = xi.copy()  # xi_f(0) = xi(0), (22)
+    tau, xi_f_new, delta_new = torque_kernel(
+        s, model_force, m_new * gen[:, 7], xi, xi_f, delta_hat, k_s, k_delta, blend, dt
+    )
+    return tau, e_new, m_new, xi_f_new, delta_new, s
 
 
 class OnboardCore:
@@ -58,7 +127,7 @@ class OnboardCore:
         self.estimator_state = EstimatorState.initial(v.estimator)
         self.controller_state = ControllerState.initial()
         self.tau_applied = np.zeros(8)
-        self.tau_applied[2] = (v.total_mass_kg) * 9.81
+        self.tau_applied[2] = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None
         self._attitude_d = np.zeros(2)  # roll, pitch wanted by (7) last step: part of q_d (44)
 
@@ -84,35 +153,53 @@ class OnboardCore:
             self.filter.update(m)
         q, qd, qdd = self.filter.state()
 
+        est = self.vehicle.estimator
+        fresh = fresh_neighbours(est, neighbours)
         sp_q = setpoint.q.copy()
         sp_q[ROLL:YAW] = self._attitude_d
-        sp = Setpoint(sp_q, setpoint.qdot, setpoint.qddot)
         vt = self.dynamics.terms(q, qd)
-        st = self.controller.sliding(q, qd, sp)
-        pf = payload_forces(
-            self.grasp,
-            vt,
+        cs, es, g = self.controller_state, self.estimator_state, self.grasp
+        ctrl = self.controller
+        tau, e, m_hat, xi_f, delta_hat, s = control_kernel(
+            q,
             qd,
-            np.stack((qdd, st.qr_ddot), axis=1),
-            np.stack((qd, st.qr_dot), axis=1),
-            st.s[:, None],
+            qdd,
+            sp_q,
+            setpoint.qdot,
+            setpoint.qddot,
+            vt.M,
+            vt.Q,
+            vt.W,
+            np.ascontiguousarray(vt.R_WE.T),
+            vt.JJdot,
+            self.tau_applied,
+            es.e,
+            es.mass_kg,
+            float(sum(fresh)),
+            len(fresh),
+            est.c_star,
+            est.k_star,
+            est.learning_rate,
+            est.consensus_rate,
+            cs.delta_hat if cs.xi_f is None else cs.xi_f,
+            cs.xi_f is None,
+            cs.delta_hat,
+            ctrl.lam,
+            ctrl.k_s,
+            ctrl.k_delta,
+            ctrl.blend(dt),
+            dt,
+            g.r_O_m,
+            g.unit_inertia_O,
+            g.cpinv_O,
+            g.K1_O,
+            GRAVITY_M_S2,
         )
-        Y = pf.H1_acc[:, 0] + pf.H2_vel[:, 0] + pf.H3
-        rigid = vt.M @ np.stack((qdd, st.qr_ddot), axis=1) + vt.Q @ np.stack((qd, st.qr_dot), 1)
-        U = self.tau_applied - rigid[:, 0] - vt.W
-        est = self.vehicle.estimator
-        self.estimator_state, xi = estimator_step(
-            est, self.estimator_state, Y, U, fresh_neighbours(est, neighbours), dt
-        )
-        m_hat = self.estimator_state.mass_kg
-        model_force = rigid[:, 1] + vt.W + m_hat * (pf.H1_acc[:, 1] + pf.H2_vel[:, 1] + pf.H3)
-        self.controller_state, tau = self.controller.torque(
-            self.controller_state, st, model_force, m_hat * pf.delta_s[:, 0], xi, dt
-        )
-        att = attitude_from_force(tau[:3], float(q[YAW]), self.max_tilt_rad)
-        att = AttitudeSetpoint(att.roll_rad, att.pitch_rad, float(setpoint.q[YAW]), att.thrust_n,
-                               att.tilt_limited)
-        self._attitude_d = np.array([att.roll_rad, att.pitch_rad])
+        self.estimator_state = EstimatorState(e, m_hat)
+        self.controller_state = ControllerState(xi_f, delta_hat)
+        att = attitude_from_force(tau, float(q[YAW]), float(setpoint.q[YAW]), self.max_tilt_rad)
+        self._attitude_d[0] = att.roll_rad
+        self._attitude_d[1] = att.pitch_rad
         self.tau_applied = tau
         return OnboardOutput(
             t_ns=t_ns,
@@ -123,5 +210,5 @@ class OnboardCore:
             mass_estimate_kg=m_hat,
             q=q,
             qdot=qd,
-            s=st.s,
+            s=s,
         )

@@ -11,15 +11,18 @@ The end-effector Jacobian J is world-aligned: rows [linear (3); angular (3)].
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
+from onboard.jit import cross, cross_cols, jit, mm, mtm
 from onboard.model.frames import Array, skew
 from onboard.model.params import GRAVITY_M_S2, N_DOF, Setup, VehicleParams
 
 # paper order <-> Pinocchio order (the permutation is its own inverse)
 PERM = np.array([0, 1, 2, 5, 4, 3, 6, 7])
+_PERM2 = np.concatenate((PERM, PERM + 8))
 PITCH = 4  # index of theta in q
 ETA = slice(6, 8)
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -50,14 +53,16 @@ def build_model(vehicle: VehicleParams) -> pin.Model:
     model.appendBodyToJoint(j_base, body, pin.SE3.Identity())
     j1 = model.addJoint(j_base, pin.JointModelRY(), pin.SE3(np.eye(3), mount), "arm_1")
     model.appendBodyToJoint(
-        j1, _rod_inertia(arm.link_mass_kg[0], arm.link_length_m[0], arm.link_com_m[0]),
+        j1,
+        _rod_inertia(arm.link_mass_kg[0], arm.link_length_m[0], arm.link_com_m[0]),
         pin.SE3.Identity(),
     )
     j2 = model.addJoint(
         j1, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([arm.link_length_m[0], 0, 0])), "arm_2"
     )
     model.appendBodyToJoint(
-        j2, _rod_inertia(arm.link_mass_kg[1], arm.link_length_m[1], arm.link_com_m[1]),
+        j2,
+        _rod_inertia(arm.link_mass_kg[1], arm.link_length_m[1], arm.link_com_m[1]),
         pin.SE3.Identity(),
     )
     tip = pin.SE3(np.eye(3), np.array([arm.link_length_m[1], 0.0, 0.0]))
@@ -65,8 +70,7 @@ def build_model(vehicle: VehicleParams) -> pin.Model:
     return model
 
 
-@dataclass(frozen=True)
-class VehicleTerms:
+class VehicleTerms(NamedTuple):
     """The vehicle's own terms of (2) at (q, qdot), paper order, SI units."""
 
     M: Array  # (8, 8) inertia
@@ -74,6 +78,7 @@ class VehicleTerms:
     W: Array  # (8,) gravity
     J: Array  # (6, 8) end-effector Jacobian, world-aligned [v; omega]
     Jdot: Array  # (6, 8) its time derivative
+    JJdot: Array  # (6, 16) [J | Jdot], of which J and Jdot are views
     p_WE: Array  # (3,) end-effector position
     R_WE: Array  # (3, 3) end-effector orientation
 
@@ -106,14 +111,16 @@ class VehicleDynamics:
         if self._mirror_M:
             M = np.triu(M) + np.triu(M, 1).T
         oMf = data.oMf[self.ee_frame]
+        JJ = np.concatenate((J, Jdot), axis=1).take(_PERM2, 1)
         return VehicleTerms(
-            M=M.take(PERM, 0).take(PERM, 1),
-            Q=data.C.take(PERM, 0).take(PERM, 1),
-            W=data.g.take(PERM),
-            J=J.take(PERM, 1),
-            Jdot=Jdot.take(PERM, 1),
-            p_WE=oMf.translation.copy(),
-            R_WE=oMf.rotation.copy(),
+            M.take(PERM, 0).take(PERM, 1),
+            data.C.take(PERM, 0).take(PERM, 1),
+            data.g.take(PERM),
+            JJ[:, :N_DOF],
+            JJ[:, N_DOF:],
+            JJ,
+            oMf.translation.copy(),
+            oMf.rotation.copy(),
         )
 
     def rnea(self, q: Array, qdot: Array, qddot: Array) -> Array:
@@ -184,13 +191,13 @@ class GraspModel:
     r_O_m: Array  # (3,) object CoM -> end effector, object frame
     pinv_O: Array  # (6, 6) E_i^dagger in the object frame
     unit_inertia_O: Array  # (3, 3) inertia per kg, object frame
-    R_EO: Array  # (3, 3) object frame in the end-effector frame (rigid grasp)
+    R_EO: Array | None  # object frame in the end-effector frame (rigid grasp); None: identity
     cpinv_O: Array  # (6, 6) c_i E_i^dagger
     K1_O: Array  # (6, 6) c_i E_i^dagger diag(I, Ibar) E_i^-T
 
     @staticmethod
     def create(
-        weight: float, r_O_m: Array, pinv_O: Array, unit_inertia_O: Array, R_EO: Array
+        weight: float, r_O_m: Array, pinv_O: Array, unit_inertia_O: Array, R_EO: Array | None
     ) -> GraspModel:
         E_inv_T = np.eye(6)
         E_inv_T[:3, 3:] = skew(r_O_m)
@@ -204,12 +211,15 @@ class GraspModel:
         r = np.array([g.r_O_m for g in setup.grasps])
         c = np.array([g.weight for g in setup.grasps])
         return GraspModel.create(
-            float(c[i]), r[i], grasp_pinv_blocks(r, c)[i], setup.payload.unit_inertia_O(), np.eye(3)
+            float(c[i]), r[i], grasp_pinv_blocks(r, c)[i], setup.payload.unit_inertia_O(), None
         )
 
+    @property
+    def R_EO_matrix(self) -> Array:
+        return np.eye(3) if self.R_EO is None else self.R_EO
 
-@dataclass(frozen=True)
-class PayloadForces:
+
+class PayloadForces(NamedTuple):
     """The payload's generalised forces per kg, (14): D = M + m H1, C = Q + m H2, G = W + m H3.
 
     Products with given columns, not the matrices, to keep the 1 kHz path short:
@@ -222,42 +232,75 @@ class PayloadForces:
     delta_s: Array  # (8, k_s)
 
 
-def payload_forces(
-    grasp: GraspModel, vt: VehicleTerms, qdot: Array, acc: Array, vel: Array, s: Array
-) -> PayloadForces:
-    """H1 @ acc, H2 @ vel, H3 and delta/m @ s at the vehicle's state; columns are (8, k).
-
-    Worked in the object frame. q_o-dot = E^-T J qdot and q_o-ddot = E^-T (J qddot +
-    J-dot qdot) + (E^-T)-dot J qdot; the last term (r_i turning with the object) is
-    kept, where the paper's (12) drops it.
-    """
-    ka, kv = acc.shape[1], vel.shape[1]
-    R_OW = (vt.R_WE @ grasp.R_EO).T
-    JJ = (R_OW @ np.concatenate((vt.J, vt.Jdot), axis=1).reshape(2, 3, 2 * N_DOF)).reshape(6, -1)
-    J, Jdot = JJ[:, :N_DOF], JJ[:, N_DOF:]
-    tw = J @ np.concatenate((qdot[:, None], acc, vel, s), axis=1)
-    omega = tw[3:, 0]
-    a, v, js = tw[:, 1 : 1 + ka], tw[:, 1 + ka : 1 + ka + kv], tw[3:, 1 + ka + kv :]
-    vd = Jdot @ vel
-    S_w = skew(omega)
-    Ibar = grasp.unit_inertia_O
-    w_ang = v[3:]
-    # B J vel with B = [[0, S(omega x r)], [0, S(omega) Ibar]]; skew part of (24) times J s
-    rhs = np.empty((6, kv + 1 + js.shape[1]))
-    rhs[:3, :kv] = skew(S_w @ grasp.r_O_m) @ w_ang
-    rhs[3:, :kv] = S_w @ (Ibar @ w_ang)
-    rhs[:, kv] = 0.0
-    rhs[:3, kv] = R_OW[:, 2] * GRAVITY_M_S2  # G_o per kg, +g e3 (z up), in O
-    rhs[:3, kv + 1 :] = 0.0
-    rhs[3:, kv + 1 :] = -0.5 * (S_w @ (Ibar @ js) + Ibar @ (S_w @ js))
-    wrench = np.concatenate((grasp.K1_O @ np.concatenate((a, vd), axis=1), grasp.cpinv_O @ rhs), 1)
+@jit
+def payload_kernel(
+    R_OW: Array,
+    JJdot: Array,
+    X: Array,
+    ka: int,
+    kv: int,
+    r_O: Array,
+    Ibar_O: Array,
+    cpinv_O: Array,
+    K1_O: Array,
+    gravity: float,
+) -> Array:
+    """The generalised forces per kg of payload_forces, as columns
+    [H1 acc (ka) | H2 vel (kv) | (scratch, kv) | H3 | delta s (ks)], (8, ka + 2 kv + 1 + ks)."""
+    n = JJdot.shape[1] // 2
+    JJ = np.empty((6, 2 * n))
+    JJ[:3] = mm(R_OW, JJdot[:3])
+    JJ[3:] = mm(R_OW, JJdot[3:])
+    J, Jdot = JJ[:, :n], JJ[:, n:]
+    tw = mm(J, X)
+    omega = tw[3:, 0].copy()
+    ks = X.shape[1] - 1 - ka - kv
+    vel = X[:, 1 + ka : 1 + ka + kv]
+    w_ang = tw[3:, 1 + ka : 1 + ka + kv]
+    js = tw[3:, 1 + ka + kv :]
+    acc_like = np.empty((6, ka + kv))  # E^-T J acc and E^-T J-dot vel go through K1
+    acc_like[:, :ka] = tw[:, 1 : 1 + ka]
+    acc_like[:, ka:] = mm(Jdot, vel)
+    # B J vel with B = [[0, S(omega x r)], [0, S(omega) Ibar]]; G_o per kg (+g e3, z up,
+    # in O); and the skew part of (24) times J s
+    rhs = np.zeros((6, kv + 1 + ks))
+    rhs[:3, :kv] = cross_cols(cross(omega, r_O), w_ang)
+    rhs[3:, :kv] = cross_cols(omega, mm(Ibar_O, w_ang))
+    rhs[:3, kv] = R_OW[:, 2] * gravity
+    Ijs = mm(Ibar_O, js)
+    rhs[3:, kv + 1 :] = -0.5 * (cross_cols(omega, Ijs) + mm(Ibar_O, cross_cols(omega, js)))
+    wrench = np.empty((6, ka + 2 * kv + 1 + ks))
+    wrench[:, : ka + kv] = mm(K1_O, acc_like)
+    wrench[:, ka + kv :] = mm(cpinv_O, rhs)
     wrench[:, ka : ka + kv] += wrench[:, ka + kv : ka + 2 * kv]
-    gen = J.T @ wrench
+    return mtm(J, wrench)
+
+
+def payload_forces(
+    grasp: GraspModel, vt: VehicleTerms, X: Array, ka: int, kv: int
+) -> PayloadForces:
+    """H1 @ acc, H2 @ vel, H3 and delta/m @ s at the vehicle's state.
+
+    X = [qdot | acc (ka columns) | vel (kv columns) | s (the rest)], (8, 1 + ka + kv + ks),
+    qdot being the state's velocity. Worked in the object frame. q_o-dot = E^-T J qdot and
+    q_o-ddot = E^-T (J qddot + J-dot qdot) + (E^-T)-dot J qdot; the last term (r_i turning
+    with the object) is kept, where the paper's (12) drops it.
+    """
+    R_OW = np.ascontiguousarray((vt.R_WE @ grasp.R_EO_matrix).T)
+    gen = payload_kernel(
+        R_OW,
+        vt.JJdot,
+        X,
+        ka,
+        kv,
+        grasp.r_O_m,
+        grasp.unit_inertia_O,
+        grasp.cpinv_O,
+        grasp.K1_O,
+        GRAVITY_M_S2,
+    )
     return PayloadForces(
-        H1_acc=gen[:, :ka],
-        H2_vel=gen[:, ka : ka + kv],
-        H3=gen[:, ka + 2 * kv],
-        delta_s=gen[:, ka + 2 * kv + 1 :],
+        gen[:, :ka], gen[:, ka : ka + kv], gen[:, ka + 2 * kv], gen[:, ka + 2 * kv + 1 :]
     )
 
 
@@ -274,5 +317,5 @@ class PayloadTerms:
 def payload_terms(grasp: GraspModel, vt: VehicleTerms, qdot: Array) -> PayloadTerms:
     """The matrices of (14) and (25) at the vehicle's state."""
     eye = np.eye(N_DOF)
-    f = payload_forces(grasp, vt, qdot, eye, eye, eye)
+    f = payload_forces(grasp, vt, np.hstack((qdot[:, None], eye, eye, eye)), N_DOF, N_DOF)
     return PayloadTerms(f.H1_acc, f.H2_vel, f.H3, f.delta_s)

@@ -48,9 +48,7 @@ def euler_rate_matrix(Phi: Array) -> Array:
     """T(Phi) with omega_B = T @ Phi_dot (body rates from ZYX Euler rates)."""
     cf, sf = math.cos(Phi[0]), math.sin(Phi[0])
     ct, st = math.cos(Phi[1]), math.sin(Phi[1])
-    return np.array(
-        [[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]], dtype=np.float64
-    )
+    return np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]], dtype=np.float64)
 
 
 def world_rate_matrix(Phi: Array) -> Array:

@@ -374,7 +374,10 @@ def _load_payload(t: _Table) -> Payload:
         payload = Payload(shape, mass, size_m=t.vector("size_m", 3, 1e-3, 10.0))  # type: ignore[arg-type]
     else:
         payload = Payload(
-            shape, mass, length_m=t.real("length_m", 1e-3, 10.0), radius_m=t.real("radius_m", 0.0, 1.0)
+            shape,
+            mass,
+            length_m=t.real("length_m", 1e-3, 10.0),
+            radius_m=t.real("radius_m", 0.0, 1.0),
         )
     t.done()
     return payload

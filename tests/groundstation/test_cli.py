@@ -44,13 +44,18 @@ def test_dryrun_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", *args], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "groundstation.cli", *args],
+        capture_output=True,
+        text=True,
+        check=False,
     )
 
 
 def test_bad_vehicle_file_is_a_clear_error(tmp_path: Path) -> None:
     bad = tmp_path / "v.toml"
-    bad.write_text((CONFIG_DIR / "firefly_2dof.toml").read_text().replace("mass_kg = 1.5", "mass_kg = -2"))
+    bad.write_text(
+        (CONFIG_DIR / "firefly_2dof.toml").read_text().replace("mass_kg = 1.5", "mass_kg = -2")
+    )
     r = _run("envelope", "--vehicle", str(bad))
     assert r.returncode == 2
     assert "Traceback" not in r.stderr

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -32,8 +33,8 @@ def test_virtual_payload_of_the_arm(env: Envelope) -> None:
 
 
 def test_allowable_payload_falls_with_reach(env: Envelope) -> None:
-    values = [env.allowable_payload_kg(x / 100) for x in range(0, 28)]
-    assert all(a > b for a, b in zip(values, values[1:], strict=False))
+    values = [env.allowable_payload_kg(x / 100) for x in range(28)]
+    assert all(a > b for a, b in itertools.pairwise(values))
 
 
 def test_x_limit_is_where_the_payload_meets_the_envelope(env: Envelope) -> None:

@@ -27,7 +27,9 @@ def test_trajectory_is_eq45() -> None:
     # velocities are the derivatives of the positions
     h = 1e-6
     a, b = traj.sample(30.0 - h), traj.sample(30.0 + h)
-    np.testing.assert_allclose((b.p_WO_m - a.p_WO_m) / (2 * h), traj.sample(30.0).v_WO_m_s, atol=1e-7)
+    np.testing.assert_allclose(
+        (b.p_WO_m - a.p_WO_m) / (2 * h), traj.sample(30.0).v_WO_m_s, atol=1e-7
+    )
 
 
 def test_coordination_keeps_the_grasp_rigid(i_rod: Setup) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -47,7 +49,9 @@ def test_inactive_task_leaves_redundancy_to_the_next() -> None:
     T1 = np.array([[1.0, 0.0, 0.0]])
     T2 = np.array([[0.0, 1.0, 0.0]])
     T3 = np.array([[0.0, 1.0, 0.0]])
-    sol = solve([Task(T1, np.array([0.5])), Task(T2, np.array([2.0]), 0.0), Task(T3, np.array([-1.0]))])
+    sol = solve(
+        [Task(T1, np.array([0.5])), Task(T2, np.array([2.0]), 0.0), Task(T3, np.array([-1.0]))]
+    )
     np.testing.assert_allclose(sol.nu_dot, [0.5, -1.0, 0.0], atol=1e-12)
 
 
@@ -68,7 +72,7 @@ def test_activation_boundaries() -> None:
     assert mid == pytest.approx(0.5)
     xs = np.linspace(x_bar - b, x_bar, 50)
     hs = [activation(float(x), x_bar, b) for x in xs]
-    assert all(a <= c for a, c in zip(hs, hs[1:], strict=False))
+    assert all(a <= c for a, c in itertools.pairwise(hs))
 
 
 def test_quintic_ends() -> None:

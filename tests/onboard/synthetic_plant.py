@@ -43,7 +43,7 @@ def simulate(
     amp = np.array([0.3, 0.3, 0.2, 0.05, 0.05, 0.2, 0.3, 0.3])
     m_true = setup.payload.mass_kg
     run = Run()
-    for k in range(int(round(duration_s / dt_s))):
+    for k in range(round(duration_s / dt_s)):
         t = k * dt_s
         masses = [e.mass_kg for e in est]
         run.t_s.append(t)

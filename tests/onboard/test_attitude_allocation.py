@@ -18,7 +18,7 @@ def test_thrust_points_along_the_wanted_force(seed: int) -> None:
     rng = np.random.default_rng(seed)
     F = np.array([*rng.normal(0, 3, 2), 15.0 + rng.uniform(0, 5)])
     yaw = rng.uniform(-math.pi, math.pi)
-    a = attitude_from_force(F, yaw, math.radians(45))
+    a = attitude_from_force(F, yaw, yaw, math.radians(45))
     assert not a.tilt_limited
     R = rotation_zyx(a.roll_rad, a.pitch_rad, yaw)
     np.testing.assert_allclose(R[:, 2] * a.thrust_n, F, atol=1e-10)
@@ -28,13 +28,13 @@ def test_small_angle_form_of_eq7() -> None:
     """phi ~ (sin psi Fx - cos psi Fy) / T, theta ~ (cos psi Fx + sin psi Fy) / T."""
     yaw, T = 0.7, 20.0
     F = np.array([0.05, -0.03, T])
-    a = attitude_from_force(F, yaw, math.radians(30))
+    a = attitude_from_force(F, yaw, yaw, math.radians(30))
     assert a.roll_rad == pytest.approx((math.sin(yaw) * F[0] - math.cos(yaw) * F[1]) / T, rel=1e-4)
     assert a.pitch_rad == pytest.approx((math.cos(yaw) * F[0] + math.sin(yaw) * F[1]) / T, rel=1e-4)
 
 
 def test_tilt_is_limited() -> None:
-    a = attitude_from_force(np.array([100.0, 0.0, 10.0]), 0.0, math.radians(30))
+    a = attitude_from_force(np.array([100.0, 0.0, 10.0]), 0.0, 0.0, math.radians(30))
     assert a.tilt_limited
     assert a.pitch_rad == pytest.approx(math.radians(30))
     assert a.thrust_n * math.cos(a.pitch_rad) == pytest.approx(10.0)

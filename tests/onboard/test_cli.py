@@ -19,7 +19,9 @@ def test_check_setup(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_check_reports_bad_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "v.toml"
-    bad.write_text((CONFIG_DIR / "firefly_2dof.toml").read_text().replace("c_star = 10.0", "c_star = -1"))
+    bad.write_text(
+        (CONFIG_DIR / "firefly_2dof.toml").read_text().replace("c_star = 10.0", "c_star = -1")
+    )
     assert main(["check", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "estimator.c_star" in err

@@ -8,8 +8,8 @@ import pytest
 
 from onboard.core.controller import ControllerState, Setpoint, SlidingModeController
 from onboard.core.estimator import EstimatorState, estimator_step
-from onboard.core.step import OnboardCore
 from onboard.core.state_filter import AttitudeSample, JointSample, MocapPose
+from onboard.core.step import OnboardCore
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces, payload_terms
 from onboard.model.frames import quat_wxyz_from_rotation, rotation_zyx
 from onboard.model.params import Setup
@@ -18,7 +18,11 @@ from tests.onboard.synthetic_plant import q_start
 
 def _closed_loop(setup: Setup, duration_s: float, dt_s: float, adapt: bool):
     v = setup.vehicle
-    gains = v.estimator if adapt else type(v.estimator)(**{**v.estimator.__dict__, "learning_rate": 0.0})
+    gains = (
+        v.estimator
+        if adapt
+        else type(v.estimator)(**{**v.estimator.__dict__, "learning_rate": 0.0})
+    )
     dyn = VehicleDynamics(v)
     grasp = GraspModel.for_vehicle(setup, 0)
     ctrl = SlidingModeController(v.controller)
@@ -33,18 +37,26 @@ def _closed_loop(setup: Setup, duration_s: float, dt_s: float, adapt: bool):
         t = k * dt_s
         amp = np.array([0.2, 0.2, 0.1, 0, 0, 0.3, 0.2, 0.2])
         w = 2 * np.pi / 10
-        sp = Setpoint(q0 + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t))
+        sp = Setpoint(
+            q0 + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t)
+        )
         vt = dyn.terms(q, qd)
         pt = payload_terms(grasp, vt, qd)
         D = vt.M + m * pt.H1
         qdd = np.linalg.solve(D, tau - (vt.Q + m * pt.H2) @ qd - (vt.W + m * pt.H3))
         st = ctrl.sliding(q, qd, sp)
-        pf = payload_forces(grasp, vt, qd, np.stack((qdd, st.qr_ddot), 1), np.stack((qd, st.qr_dot), 1), st.s[:, None])
+        X = np.stack((qd, qdd, st.qr_ddot, qd, st.qr_dot, st.s), axis=1)
+        pf = payload_forces(grasp, vt, X, 2, 2)
         Y = pf.H1_acc[:, 0] + pf.H2_vel[:, 0] + pf.H3
         U = tau - vt.M @ qdd - vt.Q @ qd - vt.W
         est, xi = estimator_step(gains, est, Y, U, [], dt_s)
         mh = est.mass_kg
-        model = vt.M @ st.qr_ddot + vt.Q @ st.qr_dot + vt.W + mh * (pf.H1_acc[:, 1] + pf.H2_vel[:, 1] + pf.H3)
+        model = (
+            vt.M @ st.qr_ddot
+            + vt.Q @ st.qr_dot
+            + vt.W
+            + mh * (pf.H1_acc[:, 1] + pf.H2_vel[:, 1] + pf.H3)
+        )
         cs, tau = ctrl.torque(cs, st, model, mh * pf.delta_s[:, 0], xi, dt_s)
         qd = qd + dt_s * qdd
         q = q + dt_s * qd
@@ -59,7 +71,7 @@ def loops(i_rod: Setup):
 
 
 def test_tracks_a_moving_setpoint_with_an_unknown_payload(loops) -> None:
-    err, masses = loops[True]
+    err, _ = loops[True]
     late = err[-10000:]  # the last 20 s
     assert np.sqrt((late[:, :3] ** 2).mean(axis=0)).max() < 0.01
     assert np.sqrt((late[:, 6:] ** 2).mean(axis=0)).max() < 0.02
@@ -82,18 +94,24 @@ def test_adaptation_improves_tracking(loops) -> None:
 def _measurements(t_ns: int, q: np.ndarray, qd: np.ndarray):
     R = rotation_zyx(*q[3:6])
     quat = quat_wxyz_from_rotation(R)
-    return [MocapPose(t_ns, q[:3].copy(), quat), AttitudeSample(t_ns, quat), JointSample(t_ns, q[6:].copy(), qd[6:].copy())]
+    return [
+        MocapPose(t_ns, q[:3].copy(), quat),
+        AttitudeSample(t_ns, quat),
+        JointSample(t_ns, q[6:].copy(), qd[6:].copy()),
+    ]
 
 
 def test_onboard_core_is_deterministic_and_holds_hover(i_rod: Setup) -> None:
-    def run() -> list[tuple[float, ...]]:
+    def run() -> list[tuple[float, float, float, float]]:
         q = q_start(i_rod, 0)
         core = OnboardCore(i_rod, 0, q)
         sp = Setpoint.hold(q)
         out = []
         for k in range(1, 501):
             o = core.step(k * 1_000_000, _measurements(k * 1_000_000, q, np.zeros(8)), sp)
-            out.append((o.attitude.roll_rad, o.attitude.pitch_rad, o.attitude.thrust_n, o.mass_estimate_kg))
+            out.append(
+                (o.attitude.roll_rad, o.attitude.pitch_rad, o.attitude.thrust_n, o.mass_estimate_kg)
+            )
         return out
 
     a, b = run(), run()

@@ -98,9 +98,7 @@ def test_grasp_pinv_is_not_eq6_off_centre(l_rod: Setup) -> None:
     """Eq. (6) assumes sum c_i r_i = 0; for the 'L' rod it does not distribute the wrench."""
     r = np.array([g.r_O_m for g in l_rod.grasps])
     c = np.array([g.weight for g in l_rod.grasps])
-    total = sum(
-        ci * grasp_matrix(r[i]) @ grasp_pinv_paper(r, c, i) for i, ci in enumerate(c)
-    )
+    total = sum(ci * grasp_matrix(r[i]) @ grasp_pinv_paper(r, c, i) for i, ci in enumerate(c))
     assert np.abs(total - np.eye(6)).max() > 0.1
 
 
@@ -111,7 +109,7 @@ def _object_motion(dyn: VehicleDynamics, grasp: GraspModel, q, qd, qdd, h=1e-4):
     def pose(t: float):
         qt = q + qd * t + 0.5 * qdd * t * t
         vt = dyn.terms(qt, qd + qdd * t)
-        R_WO = vt.R_WE @ grasp.R_EO
+        R_WO = vt.R_WE @ grasp.R_EO_matrix
         return vt.p_WE - R_WO @ grasp.r_O_m, R_WO
 
     (p_m, R_m), (p_0, R_0), (p_p, R_p) = pose(-h), pose(0.0), pose(h)
@@ -168,7 +166,7 @@ def test_parameterisation_14_is_12_with_true_mass(i_rod: Setup) -> None:
     grasp = GraspModel.for_vehicle(i_rod, 1)
     vt = dyn.terms(q, qd)
     pt = payload_terms(grasp, vt, qd)
-    R = vt.R_WE @ grasp.R_EO
+    R = vt.R_WE @ grasp.R_EO_matrix
     r = R @ grasp.r_O_m
     J_o = m * R @ grasp.unit_inertia_O @ R.T
     w = vt.J[3:] @ qd
@@ -181,7 +179,11 @@ def test_parameterisation_14_is_12_with_true_mass(i_rod: Setup) -> None:
     pinv = Rb @ grasp.pinv_O @ Rb.T
     c = grasp.weight
     D12 = vt.M + c * vt.J.T @ pinv @ H_o @ E_inv_T @ vt.J
-    C12 = vt.Q + c * vt.J.T @ pinv @ mu_o @ E_inv_T @ vt.J + c * vt.J.T @ pinv @ H_o @ E_inv_T @ vt.Jdot
+    C12 = (
+        vt.Q
+        + c * vt.J.T @ pinv @ mu_o @ E_inv_T @ vt.J
+        + c * vt.J.T @ pinv @ H_o @ E_inv_T @ vt.Jdot
+    )
     G12 = vt.W + c * vt.J.T @ pinv @ G_o
     E_inv_T_dot = np.block([[Z, skew(np.cross(w, r))], [Z, Z]])
     turning = c * vt.J.T @ pinv @ H_o @ E_inv_T_dot @ vt.J

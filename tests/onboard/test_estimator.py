@@ -12,14 +12,16 @@ from onboard.core.estimator import (
     fresh_neighbours,
 )
 from onboard.model.params import Setup
-from tests.onboard.synthetic_plant import simulate
+from tests.onboard.synthetic_plant import Run, simulate
+
+Runs = dict[tuple[str, bool], Run]
 
 DT_S = 0.005
 
 
 @pytest.fixture(scope="module")
-def runs(i_rod: Setup, l_rod: Setup) -> dict[tuple[str, bool], object]:
-    out = {}
+def runs(i_rod: Setup, l_rod: Setup) -> dict[tuple[str, bool], Run]:
+    out: dict[tuple[str, bool], Run] = {}
     for name, setup in (("i_rod", i_rod), ("l_rod", l_rod)):
         for consensus in (True, False):
             out[(name, consensus)] = simulate(setup, 120.0, DT_S, consensus, [0.0, 0.6])
@@ -27,7 +29,7 @@ def runs(i_rod: Setup, l_rod: Setup) -> dict[tuple[str, bool], object]:
 
 
 @pytest.mark.parametrize("name", ["i_rod", "l_rod"])
-def test_mass_converges_to_the_truth(name: str, runs: dict, request: pytest.FixtureRequest) -> None:
+def test_mass_converges_to_the_truth(name: str, runs: Runs, request: pytest.FixtureRequest) -> None:
     setup: Setup = request.getfixturevalue(name)
     run = runs[(name, True)]
     final = np.array(run.mass_kg[-1])
@@ -38,7 +40,7 @@ def test_mass_converges_to_the_truth(name: str, runs: dict, request: pytest.Fixt
 
 @pytest.mark.parametrize("name", ["i_rod", "l_rod"])
 def test_mass_converges_without_consensus_too(
-    name: str, runs: dict, request: pytest.FixtureRequest
+    name: str, runs: Runs, request: pytest.FixtureRequest
 ) -> None:
     setup: Setup = request.getfixturevalue(name)
     final = np.array(runs[(name, False)].mass_kg[-1])
@@ -46,9 +48,9 @@ def test_mass_converges_without_consensus_too(
 
 
 @pytest.mark.parametrize("name", ["i_rod", "l_rod"])
-def test_consensus_closes_the_spread_faster(name: str, runs: dict) -> None:
-    def spread(run: object, t_s: float) -> float:
-        m = run.mass_kg[int(t_s / DT_S)]  # type: ignore[attr-defined]
+def test_consensus_closes_the_spread_faster(name: str, runs: Runs) -> None:
+    def spread(run: Run, t_s: float) -> float:
+        m = run.mass_kg[int(t_s / DT_S)]
         return max(m) - min(m)
 
     with_c, without = runs[(name, True)], runs[(name, False)]
@@ -60,7 +62,7 @@ def test_consensus_closes_the_spread_faster(name: str, runs: dict) -> None:
 
 @pytest.mark.parametrize("name", ["i_rod", "l_rod"])
 @pytest.mark.parametrize("consensus", [True, False])
-def test_lyapunov_function_never_increases(name: str, consensus: bool, runs: dict) -> None:
+def test_lyapunov_function_never_increases(name: str, consensus: bool, runs: Runs) -> None:
     V = np.array(runs[(name, consensus)].lyapunov)
     assert V[0] > 1.0
     increase = np.diff(V)

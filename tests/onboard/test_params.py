@@ -90,7 +90,9 @@ def test_unknown_payload_shape(tmp_path: Path) -> None:
 
 def test_negative_payload_mass(tmp_path: Path) -> None:
     p = _setup_text(tmp_path, 'shape = "i_rod"\nmass_kg = -0.3\nlength_m = 1.0\nradius_m = 0.01')
-    with pytest.raises(ConfigError, match=r"payload\.mass_kg': must be in \[0.001, 100\], got -0.3"):
+    with pytest.raises(
+        ConfigError, match=r"payload\.mass_kg': must be in \[0.001, 100\], got -0.3"
+    ):
         load_setup(p)
 
 

@@ -36,8 +36,12 @@ def _run(duration_s: float = 6.0, seed: int = 0):
         R = rotation_zyx(*q[3:6])
         if k % 10 == 0:  # mocap 100 Hz
             noisy = R @ rotation_zyx(*rng.normal(0, math.radians(0.2), 3))
-            f.update(MocapPose(t_ns, q[:3] + rng.normal(0, 1e-3, 3), quat_wxyz_from_rotation(noisy)))
-            f.update(JointSample(t_ns, q[6:] + rng.normal(0, 1e-3, 2), qd[6:] + rng.normal(0, 0.01, 2)))
+            f.update(
+                MocapPose(t_ns, q[:3] + rng.normal(0, 1e-3, 3), quat_wxyz_from_rotation(noisy))
+            )
+            f.update(
+                JointSample(t_ns, q[6:] + rng.normal(0, 1e-3, 2), qd[6:] + rng.normal(0, 0.01, 2))
+            )
         if k % 4 == 0:  # flight controller 250 Hz
             f.update(AttitudeSample(t_ns, quat_wxyz_from_rotation(R)))
             f_B = R.T @ (qdd[:3] + np.array([0, 0, 9.81])) + rng.normal(0, 0.05, 3)

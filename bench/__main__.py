@@ -1,0 +1,139 @@
+"""`make bench`: time the 1 kHz onboard step and the 25 Hz planner step.
+
+Each benchmark is warmed up, then timed call by call with perf_counter_ns over
+several rounds; the table shows medians and 99th percentiles in microseconds,
+and .bench/results.json keeps {name: {"median_us", "p99_us", "n", "target_us"}}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.coordination import end_effector_target
+from groundstation.planner import VehiclePlanner, nu_from_target
+from groundstation.trajectory import PaperTrajectory
+from onboard.core.controller import Setpoint
+from onboard.core.state_filter import MocapPose
+from onboard.core.step import OnboardCore
+from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces
+from onboard.model.params import resolve_setup
+
+TARGETS_US = {"onboard_step": 100.0, "planner_step": 500.0}
+
+
+def _time(fn: Callable[[], object], n: int, warmup: int) -> np.ndarray:
+    for _ in range(warmup):
+        fn()
+    out = np.empty(n)
+    clock = time.perf_counter_ns
+    for k in range(n):
+        t0 = clock()
+        fn()
+        out[k] = clock() - t0
+    return out / 1000.0
+
+
+def benchmarks() -> dict[str, Callable[[], object]]:
+    setup = resolve_setup("paper-i-rod")
+    g = setup.grasps[0]
+    obj = PaperTrajectory().sample(30.0)
+    target = end_effector_target(obj, np.array(g.r_O_m))
+    probe = VehiclePlanner(setup.vehicle, np.zeros(5))
+    nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
+    q0 = np.concatenate((nu0[:3], [0.0, 0.0, 0.0], nu0[3:]))
+
+    core = OnboardCore(setup, 0, q0)
+    sp = Setpoint.hold(q0)
+    clock = {"t_ns": 0}
+
+    def onboard_step() -> object:
+        clock["t_ns"] += 1_000_000
+        return core.step(clock["t_ns"], (), sp)
+
+    core_m = OnboardCore(setup, 0, q0)
+    pose = MocapPose(0, q0[:3].copy(), np.array([1.0, 0.0, 0.0, 0.0]))
+    clock_m = {"t_ns": 0}
+
+    def onboard_step_with_mocap() -> object:
+        clock_m["t_ns"] += 1_000_000
+        return core_m.step(clock_m["t_ns"], (pose,), sp)
+
+    planner = VehiclePlanner(setup.vehicle, nu0)
+    traj = PaperTrajectory()
+    tick = {"k": 0}
+
+    def planner_step() -> object:
+        tick["k"] += 1
+        o = traj.sample(22.0 + (tick["k"] % 1000) * 0.04)
+        return planner.step(0.04, end_effector_target(o, np.array(g.r_O_m)), 0.14)
+
+    dyn = VehicleDynamics(setup.vehicle)
+    grasp = GraspModel.for_vehicle(setup, 0)
+    qd = np.linspace(-0.2, 0.2, 8)
+    X = np.ones((8, 6))
+    X[:, 0] = qd
+
+    def vehicle_terms() -> object:
+        return dyn.terms(q0, qd)
+
+    vt = dyn.terms(q0, qd)
+
+    def payload_terms() -> object:
+        return payload_forces(grasp, vt, X, 2, 2)
+
+    return {
+        "onboard_step": onboard_step,
+        "onboard_step_with_mocap": onboard_step_with_mocap,
+        "planner_step": planner_step,
+        "vehicle_terms": vehicle_terms,
+        "payload_forces": payload_terms,
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
+    ap.add_argument(
+        "--rounds", type=int, default=5, help="rounds of --n calls (default: %(default)s)"
+    )
+    ap.add_argument("--n", type=int, default=2000, help="calls per round (default: %(default)s)")
+    ap.add_argument(
+        "--out", default=".bench/results.json", help="results file (default: %(default)s)"
+    )
+    args = ap.parse_args()
+    results = {}
+    print(
+        f"python {platform.python_version()} on {platform.machine()}, "
+        f"{args.rounds} x {args.n} calls each",
+        file=sys.stderr,
+    )
+    print(f"{'benchmark':26s} {'median (us)':>12} {'p99 (us)':>10} {'target (us)':>12}")
+    for name, fn in benchmarks().items():
+        samples = np.concatenate([_time(fn, args.n, warmup=200) for _ in range(args.rounds)])
+        med, p99 = float(np.median(samples)), float(np.percentile(samples, 99))
+        target = TARGETS_US.get(name)
+        results[name] = {
+            "median_us": round(med, 2),
+            "p99_us": round(p99, 2),
+            "n": int(samples.size),
+            "target_us": target,
+        }
+        mark = "" if target is None else ("  ok" if med <= target else "  OVER")
+        tgt = "" if target is None else f"{target:.0f}"
+        print(f"{name:26s} {med:12.1f} {p99:10.1f} {tgt:>12}{mark}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""Compilation of the 1 kHz path with numba, and the small linear algebra it uses.
+
+Every equation has one implementation, a numba function; the NumPy-facing API
+(payload_forces, estimator_step, SlidingModeController) wraps the same
+functions the onboard step calls. Compiled code is cached on disk beside the
+sources, so only the first run on a machine pays the compile time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TypeVar, cast
+
+import numba
+import numpy as np
+
+from onboard.model.frames import Array
+
+F = TypeVar("F", bound=Callable[..., object])
+
+
+def jit(fn: F) -> F:
+    """numba.njit, cached; typed as the function it wraps."""
+    return cast(F, numba.njit(cache=True, nogil=True)(fn))
+
+
+@jit
+def mm(A: Array, B: Array) -> Array:
+    """A @ B for small matrices of any layout."""
+    n, k = A.shape
+    m = B.shape[1]
+    out = np.zeros((n, m))
+    for i in range(n):
+        for p in range(k):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(m):
+                    out[i, j] += a * B[p, j]
+    return out
+
+
+@jit
+def mtm(A: Array, B: Array) -> Array:
+    """A.T @ B for small matrices of any layout."""
+    k, n = A.shape
+    m = B.shape[1]
+    out = np.zeros((n, m))
+    for p in range(k):
+        for i in range(n):
+            a = A[p, i]
+            if a != 0.0:
+                for j in range(m):
+                    out[i, j] += a * B[p, j]
+    return out
+
+
+@jit
+def mv(A: Array, x: Array) -> Array:
+    """A @ x for a small matrix and vector."""
+    n, k = A.shape
+    out = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for p in range(k):
+            s += A[i, p] * x[p]
+        out[i] = s
+    return out
+
+
+@jit
+def cross(a: Array, b: Array) -> Array:
+    """a x b of 3-vectors."""
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@jit
+def cross_cols(a: Array, B: Array) -> Array:
+    """a x each column of B (3, k)."""
+    k = B.shape[1]
+    out = np.empty((3, k))
+    for j in range(k):
+        out[0, j] = a[1] * B[2, j] - a[2] * B[1, j]
+        out[1, j] = a[2] * B[0, j] - a[0] * B[2, j]
+        out[2, j] = a[0] * B[1, j] - a[1] * B[0, j]
+    return out
