@@ -26,28 +26,13 @@ def jit(fn: F) -> F:
 
 @jit
 def mm(A: Array, B: Array) -> Array:
-    """A @ B for small matrices of any layout."""
+    """A @ B for small matrices of any layout (A.T is a view: mm(A.T, B) for A^T B)."""
     n, k = A.shape
     m = B.shape[1]
     out = np.zeros((n, m))
     for i in range(n):
         for p in range(k):
             a = A[i, p]
-            if a != 0.0:
-                for j in range(m):
-                    out[i, j] += a * B[p, j]
-    return out
-
-
-@jit
-def mtm(A: Array, B: Array) -> Array:
-    """A.T @ B for small matrices of any layout."""
-    k, n = A.shape
-    m = B.shape[1]
-    out = np.zeros((n, m))
-    for p in range(k):
-        for i in range(n):
-            a = A[p, i]
             if a != 0.0:
                 for j in range(m):
                     out[i, j] += a * B[p, j]

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from onboard.jit import cross, cross_cols, jit, mm, mtm
+from onboard.jit import cross, cross_cols, jit, mm
 from onboard.model.frames import Array, skew
 from onboard.model.params import GRAVITY_M_S2, N_DOF, Setup, VehicleParams
 
@@ -273,7 +273,7 @@ def payload_kernel(
     wrench[:, : ka + kv] = mm(K1_O, acc_like)
     wrench[:, ka + kv :] = mm(cpinv_O, rhs)
     wrench[:, ka : ka + kv] += wrench[:, ka + kv : ka + 2 * kv]
-    return mtm(J, wrench)
+    return mm(J.T, wrench)
 
 
 def payload_forces(
