@@ -40,16 +40,16 @@ class _Table:
     def fail(self, key: str, what: str) -> ConfigError:
         return ConfigError(f"{self._file}: field '{self._name(key)}': {what}")
 
-    def _raw(self, key: str, default: Any = None) -> Any:
+    def _raw(self, key: str, default: Any, expect: str) -> Any:
         self._seen.add(key)
         if key not in self._data:
             if default is None:
-                raise self.fail(key, "missing (required)")
+                raise self.fail(key, f"missing; expected {expect}")
             return default
         return self._data[key]
 
     def real(self, key: str, lo: float, hi: float, default: float | None = None) -> float:
-        v = self._raw(key, default)
+        v = self._raw(key, default, f"a number in [{lo:g}, {hi:g}]")
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             raise self.fail(key, f"must be a number in [{lo:g}, {hi:g}], got {v!r}")
         if not lo <= v <= hi:
@@ -59,7 +59,7 @@ class _Table:
     def vector(
         self, key: str, n: int, lo: float, hi: float, default: list[float] | None = None
     ) -> tuple[float, ...]:
-        v = self._raw(key, default)
+        v = self._raw(key, default, f"a list of {n} numbers in [{lo:g}, {hi:g}]")
         if not isinstance(v, list) or len(v) != n:
             raise self.fail(key, f"must be a list of {n} numbers in [{lo:g}, {hi:g}], got {v!r}")
         out = []
@@ -72,25 +72,25 @@ class _Table:
         return tuple(out)
 
     def choice(self, key: str, choices: tuple[str, ...]) -> str:
-        v = self._raw(key)
+        v = self._raw(key, None, f"one of {', '.join(choices)}")
         if v not in choices:
             raise self.fail(key, f"must be one of {', '.join(choices)}; got {v!r}")
         return str(v)
 
     def text(self, key: str, default: str | None = None) -> str:
-        v = self._raw(key, default)
+        v = self._raw(key, default, "a string")
         if not isinstance(v, str):
             raise self.fail(key, f"must be a string, got {v!r}")
         return v
 
     def table(self, key: str) -> _Table:
-        v = self._raw(key)
+        v = self._raw(key, None, f"a table [{self._name(key)}]")
         if not isinstance(v, dict):
             raise self.fail(key, "must be a table")
         return _Table(v, self._file, self._name(key))
 
     def tables(self, key: str, min_count: int, max_count: int) -> list[_Table]:
-        v = self._raw(key)
+        v = self._raw(key, None, f"{min_count} to {max_count} tables [[{self._name(key)}]]")
         if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
             raise self.fail(key, f"must be an array of tables ([[{self._name(key)}]])")
         if not min_count <= len(v) <= max_count:

@@ -75,3 +75,28 @@ def test_planner_starts_at_its_target(i_rod: Setup) -> None:
     nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
     out = VehiclePlanner(i_rod.vehicle, nu0).step(0.04, target, 0.14)
     np.testing.assert_allclose(out.p_WE_m, target.p_WE_m, atol=1e-12)
+
+
+def test_unilateral_task_off_below_buffer_and_full_at_limit(i_rod: Setup) -> None:
+    """With x-bar_e just beyond x_e + b_p task 2 is off; with x-bar_e = x_e it is fully on."""
+    obj = PaperTrajectory().sample(0.0)
+    g = i_rod.grasps[0]
+    target = end_effector_target(obj, np.array(g.r_O_m))
+    probe = VehiclePlanner(i_rod.vehicle, np.zeros(5))
+    nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
+    env = probe.envelope
+    x_e, _ = probe.dynamics.end_effector_in_body(nu0[3:])
+    tau = probe.dynamics.arm_pitch_torque_nm(nu0[3:])
+    b = i_rod.vehicle.envelope.deactivation_buffer_m
+
+    def share_for(x_bar: float) -> float:  # invert x_limit_m for the payload share
+        free = (1 - env.margin) * env.moment_budget_nm - math.sqrt(3) * abs(tau)
+        return free / (9.81 * (x_bar + env.arm_length_m))
+
+    off = VehiclePlanner(i_rod.vehicle, nu0).step(0.04, target, share_for(x_e[0] + b + 0.01))
+    on = VehiclePlanner(i_rod.vehicle, nu0).step(0.04, target, share_for(x_e[0]))
+    assert off.h_x == 0.0
+    assert on.h_x == 1.0
+    assert on.x_bar_m == pytest.approx(x_e[0])
+    # fully active: the arm is pulled in, the end effector still on target
+    assert on.setpoint.qdot[6] != pytest.approx(off.setpoint.qdot[6])

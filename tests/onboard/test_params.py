@@ -51,8 +51,11 @@ def test_negative_mass_names_file_field_and_range(tmp_path: Path) -> None:
 
 def test_missing_field(tmp_path: Path) -> None:
     p = _write(tmp_path, "v.toml", _vehicle_text(**{"drag_ratio_m = 0.016\n": ""}))
-    with pytest.raises(ConfigError, match=r"hexacopter\.drag_ratio_m': missing"):
+    with pytest.raises(ConfigError) as err:
         load_vehicle(p)
+    msg = str(err.value)
+    assert str(p) in msg
+    assert "hexacopter.drag_ratio_m': missing; expected a number in [0.0001, 0.5]" in msg
 
 
 def test_unknown_field_is_a_typo(tmp_path: Path) -> None:
