@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.coordination import end_effector_target
-from groundstation.planner import VehiclePlanner, nu_from_target
+from groundstation.planner import VehiclePlanner
 from groundstation.trajectory import PaperTrajectory
 from onboard.core.controller import Setpoint
 from onboard.core.state_filter import MocapPose
@@ -46,8 +46,8 @@ def benchmarks() -> dict[str, Callable[[], object]]:
     g = setup.grasps[0]
     obj = PaperTrajectory().sample(30.0)
     target = end_effector_target(obj, np.array(g.r_O_m))
-    probe = VehiclePlanner(setup.vehicle, np.zeros(5))
-    nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
+    planner = VehiclePlanner.starting_at(setup.vehicle, target, np.radians(g.initial_arm_deg))
+    nu0 = planner.nu
     q0 = np.concatenate((nu0[:3], [0.0, 0.0, 0.0], nu0[3:]))
 
     core = OnboardCore(setup, 0, q0)
@@ -66,7 +66,6 @@ def benchmarks() -> dict[str, Callable[[], object]]:
         clock_m["t_ns"] += 1_000_000
         return core_m.step(clock_m["t_ns"], (pose,), sp)
 
-    planner = VehiclePlanner(setup.vehicle, nu0)
     traj = PaperTrajectory()
     tick = {"k": 0}
 

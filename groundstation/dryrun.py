@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundstation.coordination import end_effector_target
-from groundstation.planner import PlannerOutput, VehiclePlanner, nu_from_target
+from groundstation.planner import PlannerOutput, VehiclePlanner
 from groundstation.trajectory import PaperTrajectory
 from onboard.model.params import Setup
 
@@ -72,9 +72,8 @@ def dry_run(
     obj0 = traj.sample(0.0)
     for g in setup.grasps:
         target = end_effector_target(obj0, np.array(g.r_O_m))
-        probe = VehiclePlanner(setup.vehicle, np.zeros(5))
-        nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
-        planners.append(VehiclePlanner(setup.vehicle, nu0))
+        eta0 = np.radians(g.initial_arm_deg)
+        planners.append(VehiclePlanner.starting_at(setup.vehicle, target, eta0))
         traces.append(VehicleTrace())
     steps = round(traj.duration_s * rate)
     for k in range(steps + 1):

@@ -61,6 +61,15 @@ class VehiclePlanner:
         self.nu = np.array(nu0, dtype=np.float64)
         self.nu_dot = np.zeros(N_NU)
 
+    @classmethod
+    def starting_at(
+        cls, vehicle: VehicleParams, target: EndEffectorTarget, eta_rad: Array
+    ) -> VehiclePlanner:
+        """A planner whose configuration puts the end effector on target with arm angles eta."""
+        planner = cls(vehicle, np.zeros(N_NU))
+        planner.nu = nu_from_target(planner.dynamics, target, eta_rad)
+        return planner
+
     def step(
         self,
         dt_s: float,

@@ -9,7 +9,7 @@ import pytest
 
 from groundstation.coordination import end_effector_target
 from groundstation.dryrun import dry_run
-from groundstation.planner import VehiclePlanner, nu_from_target
+from groundstation.planner import VehiclePlanner
 from groundstation.trajectory import PaperTrajectory
 from onboard.model.params import Setup
 
@@ -71,9 +71,8 @@ def test_planner_starts_at_its_target(i_rod: Setup) -> None:
     obj = PaperTrajectory().sample(0.0)
     g = i_rod.grasps[0]
     target = end_effector_target(obj, np.array(g.r_O_m))
-    probe = VehiclePlanner(i_rod.vehicle, np.zeros(5))
-    nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
-    out = VehiclePlanner(i_rod.vehicle, nu0).step(0.04, target, 0.14)
+    planner = VehiclePlanner.starting_at(i_rod.vehicle, target, np.radians(g.initial_arm_deg))
+    out = planner.step(0.04, target, 0.14)
     np.testing.assert_allclose(out.p_WE_m, target.p_WE_m, atol=1e-12)
 
 
@@ -82,8 +81,8 @@ def test_unilateral_task_off_below_buffer_and_full_at_limit(i_rod: Setup) -> Non
     obj = PaperTrajectory().sample(0.0)
     g = i_rod.grasps[0]
     target = end_effector_target(obj, np.array(g.r_O_m))
-    probe = VehiclePlanner(i_rod.vehicle, np.zeros(5))
-    nu0 = nu_from_target(probe.dynamics, target, np.radians(g.initial_arm_deg))
+    probe = VehiclePlanner.starting_at(i_rod.vehicle, target, np.radians(g.initial_arm_deg))
+    nu0 = probe.nu.copy()
     env = probe.envelope
     x_e, _ = probe.dynamics.end_effector_in_body(nu0[3:])
     tau = probe.dynamics.arm_pitch_torque_nm(nu0[3:])
