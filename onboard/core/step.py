@@ -170,7 +170,7 @@ class OnboardCore:
             vt.M,
             vt.Q,
             vt.W,
-            np.ascontiguousarray(vt.R_WE.T),
+            g.R_OW(vt.R_WE),
             vt.JJdot,
             self.tau_applied,
             es.e,

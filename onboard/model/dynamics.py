@@ -218,6 +218,11 @@ class GraspModel:
     def R_EO_matrix(self) -> Array:
         return np.eye(3) if self.R_EO is None else self.R_EO
 
+    def R_OW(self, R_WE: Array) -> Array:
+        """The world in the object frame, given the end effector's orientation (C-contiguous)."""
+        R_WO = R_WE if self.R_EO is None else R_WE @ self.R_EO
+        return np.ascontiguousarray(R_WO.T)
+
 
 class PayloadForces(NamedTuple):
     """The payload's generalised forces per kg, (14): D = M + m H1, C = Q + m H2, G = W + m H3.
@@ -286,9 +291,8 @@ def payload_forces(
     q_o-ddot = E^-T (J qddot + J-dot qdot) + (E^-T)-dot J qdot; the last term (r_i turning
     with the object) is kept, where the paper's (12) drops it.
     """
-    R_OW = np.ascontiguousarray((vt.R_WE @ grasp.R_EO_matrix).T)
     gen = payload_kernel(
-        R_OW,
+        grasp.R_OW(vt.R_WE),
         vt.JJdot,
         X,
         ka,
