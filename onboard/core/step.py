@@ -33,7 +33,7 @@ from onboard.model.frames import Array
 from onboard.model.params import GRAVITY_M_S2, Setup
 
 NOMINAL_DT_NS = 1_000_000
-ROLL, PITCH, YAW = 3, 4, 5
+ROLL, YAW = 3, 5
 
 
 class OnboardOutput(NamedTuple):
