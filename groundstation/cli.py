@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.envelope import Envelope
+from onboard.cli import run_command
 from onboard.errors import ConfigError
 from onboard.model.dynamics import VehicleDynamics
 from onboard.model.params import VehicleParams, builtin_setups, load_vehicle, resolve_setup
@@ -109,6 +110,9 @@ def cmd_dryrun(args: argparse.Namespace) -> int:
     mass = setup.payload.mass_kg if args.mass_kg is None else args.mass_kg
     if not 0.0 <= mass <= 100.0:
         raise ConfigError(f"--mass-kg: must be in [0, 100] kg, got {mass:g}")
+    for name, value in (("--hover-s", args.hover_s), ("--transport-s", args.transport_s)):
+        if not 0.0 <= value <= 3600.0:
+            raise ConfigError(f"{name}: must be in [0, 3600] s, got {value:g}")
     traj = PaperTrajectory(hover_s=args.hover_s, transport_s=args.transport_s)
     traces, summary = dry_run(setup, mass, traj)
     result = {
@@ -223,12 +227,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    try:
-        return int(args.func(args))
-    except ConfigError as exc:
-        print(f"groundstation: error: {exc}", file=sys.stderr)
-        return 2
+    return run_command(parser(), argv)
 
 
 if __name__ == "__main__":

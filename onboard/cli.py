@@ -68,13 +68,18 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+def run_command(p: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    """Parse argv and run the chosen command; a ConfigError is one line on stderr, exit 2."""
+    args = p.parse_args(argv)
     try:
         return int(args.func(args))
     except ConfigError as exc:
-        print(f"onboard: error: {exc}", file=sys.stderr)
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_command(parser(), argv)
 
 
 if __name__ == "__main__":

@@ -72,6 +72,9 @@ def test_unknown_setup_and_bad_numbers() -> None:
     r = _run("dryrun", "--mass-kg", "-1")
     assert r.returncode == 2
     assert "--mass-kg: must be in [0, 100]" in r.stderr
+    r = _run("dryrun", "--hover-s", "-5")
+    assert r.returncode == 2
+    assert "--hover-s: must be in [0, 3600] s, got -5" in r.stderr
     r = _run("envelope", "--step", "0")
     assert r.returncode == 2
     assert "--step" in r.stderr
