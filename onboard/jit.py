@@ -53,6 +53,15 @@ def mv(A: Array, x: Array) -> Array:
 
 
 @jit
+def dot(a: Array, b: Array) -> float:
+    """a . b of small vectors of any layout."""
+    s = 0.0
+    for i in range(a.size):
+        s += a[i] * b[i]
+    return s
+
+
+@jit
 def cross(a: Array, b: Array) -> Array:
     """a x b of 3-vectors."""
     out = np.empty(3)

@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from onboard.jit import jit
+from onboard.jit import dot, jit
 from onboard.model.frames import Array
 from onboard.model.params import N_DOF, EstimatorGains
 
@@ -69,7 +69,7 @@ def estimator_kernel(
     f = ((c / dt_s - 0.5 * k) * e + U - 0.5 * m * Y) / d  # e+ = f - g m+
     g = Y / (2.0 * d)
     a = 0.5 * dt_s * g1
-    m_new = (m + a * np.dot(Y, f + e)) / (1.0 + a * np.dot(Y, g))
+    m_new = (m + a * dot(Y, f + e)) / (1.0 + a * dot(Y, g))
     return f - g * m_new, m_new, U - 0.5 * (m + m_new) * Y
 
 
