@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -12,7 +11,14 @@ import numpy as np
 
 from onboard.core.allocation import Allocator
 from onboard.errors import ConfigError
-from onboard.model.params import GRAVITY_M_S2, VehicleParams, load_setup, load_vehicle
+from onboard.model.params import (
+    GRAVITY_M_S2,
+    VehicleParams,
+    is_setup_file,
+    load_setup,
+    load_vehicle,
+    read_toml,
+)
 
 
 def _summary(v: VehicleParams) -> list[str]:
@@ -30,14 +36,7 @@ def _summary(v: VehicleParams) -> list[str]:
 
 def cmd_check(args: argparse.Namespace) -> int:
     path = Path(args.config)
-    try:
-        with path.open("rb") as f:
-            is_setup = "payload" in tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    if is_setup:
+    if is_setup_file(read_toml(path)):
         s = load_setup(path)
         lines = [f"setup          {s.name}: {s.description}", *_summary(s.vehicle)]
         lines.append(

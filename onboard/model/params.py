@@ -271,7 +271,8 @@ class Setup:
         return len(self.grasps)
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+def read_toml(path: Path) -> dict[str, Any]:
+    """A TOML file's contents; a missing or malformed file is a ConfigError."""
     try:
         with path.open("rb") as f:
             return tomllib.load(f)
@@ -284,7 +285,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
 def load_vehicle(path: str | Path) -> VehicleParams:
     """Load and validate a vehicle TOML file."""
     p = Path(path)
-    root = _Table(_read_toml(p), p, "")
+    root = _Table(read_toml(p), p, "")
     name = root.text("name")
 
     t = root.table("hexacopter")
@@ -386,7 +387,7 @@ def _load_payload(t: _Table) -> Payload:
 def load_setup(path: str | Path) -> Setup:
     """Load and validate a setup TOML file (it names its vehicle file, relative to itself)."""
     p = Path(path)
-    root = _Table(_read_toml(p), p, "")
+    root = _Table(read_toml(p), p, "")
     name = root.text("name")
     description = root.text("description", "")
     vehicle_file = root.text("vehicle")
@@ -409,12 +410,17 @@ def load_setup(path: str | Path) -> Setup:
     return Setup(name, description, vehicle, payload, tuple(grasps), p)
 
 
+def is_setup_file(data: Mapping[str, Any]) -> bool:
+    """A parsed TOML file is a setup (not a vehicle) when it has a [payload] table."""
+    return isinstance(data.get("payload"), dict)
+
+
 def builtin_setups() -> dict[str, Path]:
     """Setups shipped with the package, by name (file stem with '_' -> '-')."""
     return {
         f.stem.replace("_", "-"): f
         for f in sorted(CONFIG_DIR.glob("*.toml"))
-        if "payload" in f.read_text()
+        if is_setup_file(read_toml(f))
     }
 
 
