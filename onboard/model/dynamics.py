@@ -90,7 +90,7 @@ class VehicleDynamics:
         self.model = build_model(vehicle)
         self.data = self.model.createData()
         self.ee_frame = self.model.getFrameId("end_effector")
-        # Pinocchio 3 fills only the upper triangle of M; 4 fills both. Check once.
+        # Some Pinocchio versions fill only the upper triangle of M (4.1 fills both): check once.
         q = np.linspace(0.1, 0.8, N_DOF)
         M = pin.crba(self.model, self.data, q)
         self._mirror_M = not np.allclose(M, M.T)
