@@ -15,6 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import NDArray
 
 from onboard.jit import cross, cross_cols, jit, mm
 from onboard.model.frames import Array, skew
@@ -22,7 +23,6 @@ from onboard.model.params import GRAVITY_M_S2, N_DOF, Setup, VehicleParams
 
 # paper order <-> Pinocchio order (the permutation is its own inverse)
 PERM = np.array([0, 1, 2, 5, 4, 3, 6, 7])
-_PERM2 = np.concatenate((PERM, PERM + 8))
 PITCH = 4  # index of theta in q
 ETA = slice(6, 8)
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -83,6 +83,28 @@ class VehicleTerms(NamedTuple):
     R_WE: Array  # (3, 3) end-effector orientation
 
 
+@jit
+def to_paper_order(
+    M: Array, C: Array, g: Array, J: Array, Jdot: Array, perm: NDArray[np.int64]
+) -> tuple[Array, Array, Array, Array]:
+    """M, Q, W and [J | J-dot] from Pinocchio's coordinate order to the paper's."""
+    n = perm.size
+    Mp = np.empty((n, n))
+    Qp = np.empty((n, n))
+    Wp = np.empty(n)
+    JJ = np.empty((J.shape[0], 2 * n))
+    for i in range(n):
+        pi = perm[i]
+        Wp[i] = g[pi]
+        for j in range(n):
+            Mp[i, j] = M[pi, perm[j]]
+            Qp[i, j] = C[pi, perm[j]]
+        for r in range(J.shape[0]):
+            JJ[r, i] = J[r, pi]
+            JJ[r, n + i] = Jdot[r, pi]
+    return Mp, Qp, Wp, JJ
+
+
 class VehicleDynamics:
     """Pinocchio model and a scratch data, created once and reused."""
 
@@ -111,11 +133,11 @@ class VehicleDynamics:
         if self._mirror_M:
             M = np.triu(M) + np.triu(M, 1).T
         oMf = data.oMf[self.ee_frame]
-        JJ = np.concatenate((J, Jdot), axis=1).take(_PERM2, 1)
+        Mp, Qp, Wp, JJ = to_paper_order(M, data.C, data.g, J, Jdot, PERM)
         return VehicleTerms(
-            M.take(PERM, 0).take(PERM, 1),
-            data.C.take(PERM, 0).take(PERM, 1),
-            data.g.take(PERM),
+            Mp,
+            Qp,
+            Wp,
             JJ[:, :N_DOF],
             JJ[:, N_DOF:],
             JJ,
