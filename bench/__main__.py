@@ -85,7 +85,7 @@ def benchmarks() -> dict[str, Callable[[], object]]:
 
     vt = dyn.terms(q0, qd)
 
-    def payload_terms() -> object:
+    def payload_step() -> object:
         return payload_forces(grasp, vt, X, 2, 2)
 
     return {
@@ -93,7 +93,7 @@ def benchmarks() -> dict[str, Callable[[], object]]:
         "onboard_step_with_mocap": onboard_step_with_mocap,
         "planner_step": planner_step,
         "vehicle_terms": vehicle_terms,
-        "payload_forces": payload_terms,
+        "payload_forces": payload_step,
     }
 
 

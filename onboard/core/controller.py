@@ -33,14 +33,15 @@ class Setpoint(NamedTuple):
 
 
 class ControllerState(NamedTuple):
-    """xi_f of (22) (None before the first step: xi_f(0) = xi(0)) and Delta_hat of (26)."""
+    """xi_f of (22), whether it has started (xi_f(0) = xi(0)), and Delta_hat of (26)."""
 
-    xi_f: Array | None
+    xi_f: Array
+    started: bool
     delta_hat: Array
 
     @staticmethod
     def initial() -> ControllerState:
-        return ControllerState(None, np.zeros(N_DOF))
+        return ControllerState(np.zeros(N_DOF), False, np.zeros(N_DOF))
 
 
 class SlidingTerms(NamedTuple):
@@ -69,19 +70,26 @@ def torque_kernel(
     delta_s: Array,
     xi: Array,
     xi_f: Array,
+    started: bool,
     delta_hat: Array,
     k_s: Array,
     k_delta: Array,
     blend: float,
     dt_s: float,
 ) -> tuple[Array, Array, Array]:
-    """tau of (21), then xi_f of (22) and Delta_hat of (26) one step on."""
+    """tau of (21), then xi_f of (22) (from xi_f(0) = xi(0)) and Delta_hat of (26) one step on.
+
+    model_force = D_hat q_r-ddot + C_hat q_r-dot + G_hat, delta_s = delta_i s (both (8,)),
+    xi = C* e-dot + K* e from the estimator.
+    """
+    if not started:
+        xi_f = xi.copy()
     tau = model_force - k_s * s - delta_s + xi_f + delta_hat
     return tau, xi_f + blend * (xi - xi_f), delta_hat - dt_s * k_delta * s
 
 
 class SlidingModeController:
-    """The gains as arrays, made once."""
+    """The gains as arrays, made once, and the NumPy-level API over the kernels."""
 
     def __init__(self, gains: ControllerGains) -> None:
         self.gains = gains
@@ -106,22 +114,18 @@ class SlidingModeController:
         xi: Array,
         dt_s: float,
     ) -> tuple[ControllerState, Array]:
-        """tau of (21) and the updated state.
-
-        model_force = D_hat q_r-ddot + C_hat q_r-dot + G_hat, delta_s = delta_i s (both (8,)),
-        xi = C* e-dot + K* e from the estimator.
-        """
-        xi_f = xi.copy() if state.xi_f is None else state.xi_f
-        tau, xi_f_new, delta_new = torque_kernel(
+        """tau of (21) and the updated state; see torque_kernel."""
+        tau, xi_f, delta_hat = torque_kernel(
             st.s,
             model_force,
             delta_s,
             xi,
-            xi_f,
+            state.xi_f,
+            state.started,
             state.delta_hat,
             self.k_s,
             self.k_delta,
             self.blend(dt_s),
             dt_s,
         )
-        return ControllerState(xi_f_new, delta_new), tau
+        return ControllerState(xi_f, True, delta_hat), tau

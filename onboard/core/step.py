@@ -73,7 +73,7 @@ def control_kernel(
     gamma1: float,
     gamma2: float,
     xi_f: Array,
-    xi_f_unset: bool,
+    xi_f_started: bool,
     delta_hat: Array,
     lam: Array,
     k_s: Array,
@@ -99,16 +99,24 @@ def control_kernel(
     X[:, 4] = qr_dot
     X[:, 5] = s
     gen = payload_kernel(R_OW, JJdot, X, 2, 2, r_O, Ibar_O, cpinv_O, K1_O, gravity)
-    Y = gen[:, 0] + gen[:, 2] + gen[:, 6]
+    Y = gen[:, 0] + gen[:, 2] + gen[:, 4]  # columns: H1 acc (2) | H2 vel (2) | H3 | delta s
     U = tau_applied - mv(M, qdd) - mv(Q, qd) - W
     e_new, m_new, xi = estimator_kernel(
         e, m, Y, U, neighbour_sum_kg, n_neighbours, dt, c_star, k_star, gamma1, gamma2
     )
-    model_force = mv(M, qr_ddot) + mv(Q, qr_dot) + W + m_new * (gen[:, 1] + gen[:, 3] + gen[:, 6])
-    if xi_f_unset:
-        xi_f = xi.copy()  # xi_f(0) = xi(0), (22)
+    model_force = mv(M, qr_ddot) + mv(Q, qr_dot) + W + m_new * (gen[:, 1] + gen[:, 3] + gen[:, 4])
     tau, xi_f_new, delta_new = torque_kernel(
-        s, model_force, m_new * gen[:, 7], xi, xi_f, delta_hat, k_s, k_delta, blend, dt
+        s,
+        model_force,
+        m_new * gen[:, 5],
+        xi,
+        xi_f,
+        xi_f_started,
+        delta_hat,
+        k_s,
+        k_delta,
+        blend,
+        dt,
     )
     return tau, e_new, m_new, xi_f_new, delta_new, s
 
@@ -147,12 +155,24 @@ class OnboardCore:
         if dt_ns <= 0:
             raise ValueError(f"time must increase: t_ns={t_ns}, last {self._last_t_ns}")
         self._last_t_ns = t_ns
-        dt = dt_ns * 1e-9
         self.filter.predict(dt_ns)
         for m in measurements:
             self.filter.update(m)
         q, qd, qdd = self.filter.state()
+        return self.control(t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours)
 
+    def control(
+        self,
+        t_ns: int,
+        dt: float,
+        q: Array,
+        qd: Array,
+        qdd: Array,
+        setpoint: Setpoint,
+        neighbours: Sequence[NeighbourEstimate] = (),
+    ) -> OnboardOutput:
+        """Estimator, controller and attitude mapping at a given state, dt in s (step() calls
+        it with the filter's state; analysis may call it with a known one)."""
         est = self.vehicle.estimator
         fresh = fresh_neighbours(est, neighbours)
         sp_q = setpoint.q.copy()
@@ -181,8 +201,8 @@ class OnboardCore:
             est.k_star,
             est.learning_rate,
             est.consensus_rate,
-            cs.delta_hat if cs.xi_f is None else cs.xi_f,
-            cs.xi_f is None,
+            cs.xi_f,
+            cs.started,
             cs.delta_hat,
             ctrl.lam,
             ctrl.k_s,
@@ -196,7 +216,7 @@ class OnboardCore:
             GRAVITY_M_S2,
         )
         self.estimator_state = EstimatorState(e, m_hat)
-        self.controller_state = ControllerState(xi_f, delta_hat)
+        self.controller_state = ControllerState(xi_f, True, delta_hat)
         att = attitude_from_force(tau, float(q[YAW]), float(setpoint.q[YAW]), self.max_tilt_rad)
         self._attitude_d[0] = att.roll_rad
         self._attitude_d[1] = att.pitch_rad

@@ -213,13 +213,13 @@ class GraspModel:
     r_O_m: Array  # (3,) object CoM -> end effector, object frame
     pinv_O: Array  # (6, 6) E_i^dagger in the object frame
     unit_inertia_O: Array  # (3, 3) inertia per kg, object frame
-    R_EO: Array | None  # object frame in the end-effector frame (rigid grasp); None: identity
+    R_EO: Array  # (3, 3) object frame in the end-effector frame (rigid grasp)
     cpinv_O: Array  # (6, 6) c_i E_i^dagger
     K1_O: Array  # (6, 6) c_i E_i^dagger diag(I, Ibar) E_i^-T
 
     @staticmethod
     def create(
-        weight: float, r_O_m: Array, pinv_O: Array, unit_inertia_O: Array, R_EO: Array | None
+        weight: float, r_O_m: Array, pinv_O: Array, unit_inertia_O: Array, R_EO: Array
     ) -> GraspModel:
         E_inv_T = np.eye(6)
         E_inv_T[:3, 3:] = skew(r_O_m)
@@ -233,17 +233,12 @@ class GraspModel:
         r = np.array([g.r_O_m for g in setup.grasps])
         c = np.array([g.weight for g in setup.grasps])
         return GraspModel.create(
-            float(c[i]), r[i], grasp_pinv_blocks(r, c)[i], setup.payload.unit_inertia_O(), None
+            float(c[i]), r[i], grasp_pinv_blocks(r, c)[i], setup.payload.unit_inertia_O(), np.eye(3)
         )
-
-    @property
-    def R_EO_matrix(self) -> Array:
-        return np.eye(3) if self.R_EO is None else self.R_EO
 
     def R_OW(self, R_WE: Array) -> Array:
         """The world in the object frame, given the end effector's orientation (C-contiguous)."""
-        R_WO = R_WE if self.R_EO is None else R_WE @ self.R_EO
-        return np.ascontiguousarray(R_WO.T)
+        return np.ascontiguousarray((R_WE @ self.R_EO).T)
 
 
 class PayloadForces(NamedTuple):
@@ -273,7 +268,7 @@ def payload_kernel(
     gravity: float,
 ) -> Array:
     """The generalised forces per kg of payload_forces, as columns
-    [H1 acc (ka) | H2 vel (kv) | (scratch, kv) | H3 | delta s (ks)], (8, ka + 2 kv + 1 + ks)."""
+    [H1 acc (ka) | H2 vel (kv) | H3 | delta s (ks)], (8, ka + kv + 1 + ks)."""
     n = JJdot.shape[1] // 2
     JJ = np.empty((6, 2 * n))
     JJ[:3] = mm(R_OW, JJdot[:3])
@@ -296,10 +291,11 @@ def payload_kernel(
     rhs[:3, kv] = R_OW[:, 2] * gravity
     Ijs = mm(Ibar_O, js)
     rhs[3:, kv + 1 :] = -0.5 * (cross_cols(omega, Ijs) + mm(Ibar_O, cross_cols(omega, js)))
-    wrench = np.empty((6, ka + 2 * kv + 1 + ks))
+    wrench = np.empty((6, ka + kv + 1 + ks))
     wrench[:, : ka + kv] = mm(K1_O, acc_like)
-    wrench[:, ka + kv :] = mm(cpinv_O, rhs)
-    wrench[:, ka : ka + kv] += wrench[:, ka + kv : ka + 2 * kv]
+    other = mm(cpinv_O, rhs)
+    wrench[:, ka : ka + kv] += other[:, :kv]
+    wrench[:, ka + kv :] = other[:, kv:]
     return mm(J.T, wrench)
 
 
@@ -325,9 +321,7 @@ def payload_forces(
         grasp.K1_O,
         GRAVITY_M_S2,
     )
-    return PayloadForces(
-        gen[:, :ka], gen[:, ka : ka + kv], gen[:, ka + 2 * kv], gen[:, ka + 2 * kv + 1 :]
-    )
+    return PayloadForces(gen[:, :ka], gen[:, ka : ka + kv], gen[:, ka + kv], gen[:, ka + kv + 1 :])
 
 
 @dataclass(frozen=True)

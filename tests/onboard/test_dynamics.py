@@ -109,7 +109,7 @@ def _object_motion(dyn: VehicleDynamics, grasp: GraspModel, q, qd, qdd, h=1e-4):
     def pose(t: float):
         qt = q + qd * t + 0.5 * qdd * t * t
         vt = dyn.terms(qt, qd + qdd * t)
-        R_WO = vt.R_WE @ grasp.R_EO_matrix
+        R_WO = vt.R_WE @ grasp.R_EO
         return vt.p_WE - R_WO @ grasp.r_O_m, R_WO
 
     (p_m, R_m), (p_0, R_0), (p_p, R_p) = pose(-h), pose(0.0), pose(h)
@@ -166,7 +166,7 @@ def test_parameterisation_14_is_12_with_true_mass(i_rod: Setup) -> None:
     grasp = GraspModel.for_vehicle(i_rod, 1)
     vt = dyn.terms(q, qd)
     pt = payload_terms(grasp, vt, qd)
-    R = vt.R_WE @ grasp.R_EO_matrix
+    R = vt.R_WE @ grasp.R_EO
     r = R @ grasp.r_O_m
     J_o = m * R @ grasp.unit_inertia_O @ R.T
     w = vt.J[3:] @ qd
