@@ -35,6 +35,11 @@ def mixer_matrix(hexa: Hexacopter) -> Array:
     )
 
 
+def max_collective_thrust_n(hexa: Hexacopter) -> float:
+    """Collective thrust (N) with every rotor at its top speed: MAVLink's thrust 1.0."""
+    return 6.0 * hexa.thrust_coefficient_n_s2 * (hexa.rotor_speed_max_rpm / RPM_PER_RAD_S) ** 2
+
+
 @dataclass(frozen=True)
 class RotorCommand:
     """Rotor speeds (RPM), after saturation, and whether any rotor saturated."""

@@ -52,11 +52,13 @@ class AttitudeSample(NamedTuple):
 
 
 class JointSample(NamedTuple):
-    """Arm joint angles (rad) and rates (rad/s) from the arm bridge."""
+    """Arm joint angles (rad) and rates (rad/s) from the arm bridge, and the servos'
+    torques (N m, from their currents) when the bridge reports them."""
 
     t_ns: int
     eta_rad: Array
     eta_dot_rad_s: Array
+    torque_nm: Array | None = None
 
 
 Measurement = MocapPose | ImuSample | AttitudeSample | JointSample

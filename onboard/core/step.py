@@ -26,10 +26,10 @@ from onboard.core.estimator import (
     estimator_kernel,
     fresh_neighbours,
 )
-from onboard.core.state_filter import Measurement, StateFilter
+from onboard.core.state_filter import JointSample, Measurement, StateFilter
 from onboard.jit import jit, mv
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_kernel
-from onboard.model.frames import Array
+from onboard.model.frames import Array, rotation_zyx
 from onboard.model.params import GRAVITY_M_S2, Setup
 
 NOMINAL_DT_NS = 1_000_000
@@ -80,6 +80,7 @@ def control_kernel(
     k_delta: Array,
     blend: float,
     dt: float,
+    row_mask: Array,
     r_O: Array,
     Ibar_O: Array,
     cpinv_O: Array,
@@ -88,6 +89,8 @@ def control_kernel(
 ) -> tuple[Array, Array, float, Array, Array, Array]:
     """Estimator (17)-(18) then controller (20)-(26) at the filtered state.
 
+    Rows where row_mask is 0 have no realised force to compare with (the flight
+    controller's attitude loop makes them): they are left out of (15)-(18) and xi.
     Returns tau, e, m_hat, xi_f, Delta_hat and s.
     """
     qr_dot, qr_ddot, s = sliding_kernel(q, qd, q_d, qd_d, qdd_d, lam)
@@ -99,8 +102,8 @@ def control_kernel(
     X[:, 4] = qr_dot
     X[:, 5] = s
     gen = payload_kernel(R_OW, JJdot, X, 2, 2, r_O, Ibar_O, cpinv_O, K1_O, gravity)
-    Y = gen[:, 0] + gen[:, 2] + gen[:, 4]  # columns: H1 acc (2) | H2 vel (2) | H3 | delta s
-    U = tau_applied - mv(M, qdd) - mv(Q, qd) - W
+    Y = (gen[:, 0] + gen[:, 2] + gen[:, 4]) * row_mask  # columns: H1 acc | H2 vel | H3 | delta s
+    U = (tau_applied - mv(M, qdd) - mv(Q, qd) - W) * row_mask
     e_new, m_new, xi = estimator_kernel(
         e, m, Y, U, neighbour_sum_kg, n_neighbours, dt, c_star, k_star, gamma1, gamma2
     )
@@ -122,9 +125,16 @@ def control_kernel(
 
 
 class OnboardCore:
-    """Estimator and controller of vehicle `index` of a setup, with its own state."""
+    """Estimator and controller of vehicle `index` of a setup, with its own state.
 
-    def __init__(self, setup: Setup, index: int, q0: Array) -> None:
+    realised_forces=False is the paper's assumption: the commanded tau is applied.
+    With True (a flight controller between us and the rotors, servos on the arm)
+    the applied force is what was realised: the last thrust along the estimated
+    body z, and the servos' measured torques; the attitude rows, made by the flight
+    controller's own loop, are left out of the estimator.
+    """
+
+    def __init__(self, setup: Setup, index: int, q0: Array, realised_forces: bool = False) -> None:
         v = setup.vehicle
         self.vehicle = v
         self.dynamics = VehicleDynamics(v)
@@ -136,6 +146,12 @@ class OnboardCore:
         self.controller_state = ControllerState.initial()
         self.tau_applied = np.zeros(8)
         self.tau_applied[2] = v.total_mass_kg * GRAVITY_M_S2
+        self.realised_forces = realised_forces
+        self.row_mask = np.ones(8)
+        if realised_forces:
+            self.row_mask[ROLL:YAW + 1] = 0.0
+        self.servo_torque_nm: Array | None = None
+        self._thrust_n = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None
         self._attitude_d = np.zeros(2)  # roll, pitch wanted by (7) last step: part of q_d (44)
 
@@ -158,8 +174,19 @@ class OnboardCore:
         self.filter.predict(dt_ns)
         for m in measurements:
             self.filter.update(m)
+            if isinstance(m, JointSample) and m.torque_nm is not None:
+                self.servo_torque_nm = m.torque_nm
         q, qd, qdd = self.filter.state()
+        if self.realised_forces:
+            self._realised(q)
         return self.control(t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours)
+
+    def _realised(self, q: Array) -> None:
+        """tau_applied from what the hardware did: thrust along body z, servo torques."""
+        R = rotation_zyx(float(q[ROLL]), float(q[ROLL + 1]), float(q[YAW]))
+        self.tau_applied[:3] = R[:, 2] * self._thrust_n
+        if self.servo_torque_nm is not None:
+            self.tau_applied[6:8] = self.servo_torque_nm
 
     def control(
         self,
@@ -209,6 +236,7 @@ class OnboardCore:
             ctrl.k_delta,
             ctrl.blend(dt),
             dt,
+            self.row_mask,
             g.r_O_m,
             g.unit_inertia_O,
             g.cpinv_O,
@@ -220,7 +248,8 @@ class OnboardCore:
         att = attitude_from_force(tau, float(q[YAW]), float(setpoint.q[YAW]), self.max_tilt_rad)
         self._attitude_d[0] = att.roll_rad
         self._attitude_d[1] = att.pitch_rad
-        self.tau_applied = tau
+        self.tau_applied = tau.copy()
+        self._thrust_n = att.thrust_n
         return OnboardOutput(
             t_ns=t_ns,
             attitude=att,

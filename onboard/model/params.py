@@ -129,6 +129,7 @@ class Arm:
     joint_min_deg: tuple[float, float]
     joint_max_deg: tuple[float, float]
     servo_torque_max_nm: float
+    servo_torque_constant_nm_per_a: float  # present current (A) -> joint torque (N m)
 
     @property
     def mass_kg(self) -> float:
@@ -313,6 +314,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         joint_min_deg=t.vector("joint_min_deg", 2, -360.0, 360.0),  # type: ignore[arg-type]
         joint_max_deg=t.vector("joint_max_deg", 2, -360.0, 360.0),  # type: ignore[arg-type]
         servo_torque_max_nm=t.real("servo_torque_max_nm", 0.01, 100.0),
+        servo_torque_constant_nm_per_a=t.real("servo_torque_constant_nm_per_a", 0.01, 100.0),
     )
     for i in range(N_ARM_JOINTS):
         if arm.link_com_m[i] > arm.link_length_m[i]:

@@ -1,0 +1,179 @@
+"""Links of the lockstep bench: an impaired packet channel (latency, jitter,
+loss, a bytes-per-second budget) and its two ends, on the bench's simulated
+clock. Packets keep their order; each send() is one packet."""
+
+from __future__ import annotations
+
+import heapq
+from typing import Generic, TypeVar
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Impairment:
+    """A channel's impairments: latency and jitter (s), loss (0..1), budget (bytes/s, 0 = none)."""
+
+    latency_s: float = 0.0
+    jitter_s: float = 0.0
+    loss: float = 0.0
+    bytes_per_s: float = 0.0
+    queue_s: float = 0.5  # a packet that would wait longer for the budget is dropped
+
+    def check(self, name: str) -> None:
+        for field_name, value, lo, hi in (
+            ("latency_s", self.latency_s, 0.0, 10.0),
+            ("jitter_s", self.jitter_s, 0.0, 10.0),
+            ("loss", self.loss, 0.0, 1.0),
+            ("bytes_per_s", self.bytes_per_s, 0.0, 1e9),
+        ):
+            if not lo <= value <= hi:
+                raise ValueError(f"{name}.{field_name} = {value}: must be in [{lo}, {hi}]")
+
+
+@dataclass
+class ChannelStats:
+    """What a channel did (one direction)."""
+
+    sent: int = 0
+    delivered: int = 0
+    lost: int = 0
+    overflow: int = 0
+    bytes_sent: int = 0
+    bytes_delivered: int = 0
+    latency_sum_ns: int = 0
+
+    @property
+    def mean_latency_s(self) -> float:
+        return self.latency_sum_ns * 1e-9 / self.delivered if self.delivered else 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "sent": self.sent,
+            "delivered": self.delivered,
+            "lost": self.lost,
+            "overflow": self.overflow,
+            "bytes_sent": self.bytes_sent,
+            "bytes_delivered": self.bytes_delivered,
+            "mean_latency_s": self.mean_latency_s,
+        }
+
+
+class Channel:
+    """One direction of a link; packets arrive in order at or after their time."""
+
+    def __init__(
+        self,
+        now_ns: Callable[[], int],
+        impairment: Impairment,
+        rng: np.random.Generator,
+        name: str = "",
+    ) -> None:
+        impairment.check(name or "channel")
+        self.now_ns = now_ns
+        self.imp = impairment
+        self.rng = rng
+        self.name = name
+        self.stats = ChannelStats()
+        self._queue: deque[tuple[int, int, bytes]] = deque()  # (deliver_ns, sent_ns, data)
+        self._last_deliver_ns = 0
+        self._tx_free_ns = 0
+        self._latency_ns = round(impairment.latency_s * 1e9)
+        self._jitter_ns = impairment.jitter_s * 1e9
+        self._perfect = impairment.loss == 0.0 and self._jitter_ns == 0.0 and impairment.bytes_per_s == 0.0
+
+    def send(self, data: bytes) -> None:
+        if not data:
+            return
+        now = self.now_ns()
+        s = self.stats
+        s.sent += 1
+        s.bytes_sent += len(data)
+        if self._perfect:
+            self._queue.append((now + self._latency_ns, now, data))
+            return
+        imp = self.imp
+        if imp.loss > 0.0 and self.rng.random() < imp.loss:
+            s.lost += 1
+            return
+        start = now
+        if imp.bytes_per_s > 0.0:
+            start = max(now, self._tx_free_ns)
+            if start - now > imp.queue_s * 1e9:
+                s.overflow += 1
+                return
+            self._tx_free_ns = start + round(len(data) / imp.bytes_per_s * 1e9)
+            start = self._tx_free_ns
+        jitter = round(self.rng.uniform(0.0, self._jitter_ns)) if self._jitter_ns > 0 else 0
+        deliver = max(start + self._latency_ns + jitter, self._last_deliver_ns)
+        self._last_deliver_ns = deliver
+        self._queue.append((deliver, now, data))
+
+    def receive(self) -> bytes:
+        now = self.now_ns()
+        q = self._queue
+        if not q or q[0][0] > now:
+            return b""
+        parts = []
+        s = self.stats
+        while q and q[0][0] <= now:
+            _, sent, data = q.popleft()
+            parts.append(data)
+            s.delivered += 1
+            s.bytes_delivered += len(data)
+            s.latency_sum_ns += now - sent
+        return b"".join(parts)
+
+
+class DelayLine(Generic[T]):
+    """Objects (not bytes) delivered after a latency: the mocap system's output."""
+
+    def __init__(self, now_ns: Callable[[], int]) -> None:
+        self.now_ns = now_ns
+        self._heap: list[tuple[int, int, T]] = []
+        self._n = 0
+
+    def put(self, deliver_ns: int, item: T) -> None:
+        heapq.heappush(self._heap, (deliver_ns, self._n, item))
+        self._n += 1
+
+    def take(self) -> list[T]:
+        now = self.now_ns()
+        out = []
+        while self._heap and self._heap[0][0] <= now:
+            out.append(heapq.heappop(self._heap)[2])
+        return out
+
+
+@dataclass
+class LinkPair:
+    """Two directions of one link, as each end sees it."""
+
+    a_to_b: Channel
+    b_to_a: Channel
+
+    @property
+    def end_a(self) -> ChannelEnd:
+        return ChannelEnd(self.a_to_b, self.b_to_a)
+
+    @property
+    def end_b(self) -> ChannelEnd:
+        return ChannelEnd(self.b_to_a, self.a_to_b)
+
+
+class ChannelEnd:
+    """A ByteLink: send on one channel, receive from the other."""
+
+    def __init__(self, tx: Channel, rx: Channel) -> None:
+        self.tx, self.rx = tx, rx
+
+    def send(self, data: bytes) -> None:
+        self.tx.send(data)
+
+    def receive(self) -> bytes:
+        return self.rx.receive()

@@ -1,0 +1,1 @@
+"""Emulators of the vehicles' hardware at the far end of each link."""

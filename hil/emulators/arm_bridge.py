@@ -1,0 +1,95 @@
+"""The arm's CAN bridge, emulated: ARM_GOAL frames drive the plant's servos; it
+reports ARM_STATE and ARM_CURRENT (state_hz), ARM_STATUS and ARM_HEARTBEAT
+(10 Hz), all per arm_bridge.dbc on a python-can bus."""
+
+from __future__ import annotations
+
+import can
+import numpy as np
+
+from hil.plants.base import VehicleTruth
+from onboard.model.frames import Array
+from onboard.model.params import VehicleParams
+from onboard.protocol import arm_can
+
+
+class ArmBridgeEmulator:
+    """One vehicle's bridge: the bus's far end from the onboard daemon."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        vehicle: VehicleParams,
+        rng: np.random.Generator,
+        state_hz: float = 200.0,
+        position_noise_rad: float = 0.0015,  # 4096-count encoder and backlash
+        velocity_noise_rad_s: float = 0.01,
+    ) -> None:
+        self.bus = bus
+        self.rng = rng
+        self.torque_constant = vehicle.arm.servo_torque_constant_nm_per_a
+        self.state_period_ns = round(1e9 / state_hz)
+        self.position_noise_rad = position_noise_rad
+        self.velocity_noise_rad_s = velocity_noise_rad_s
+        self.torque_enabled = True
+        self.goal_rad: Array | None = None
+        self.goal_rate_rad_s = np.zeros(2)
+        self.frames_in = 0
+        self._next_state_ns = 0
+        self._next_status_ns = 0
+        self._counter = 0
+        self._goal_id = arm_can.frame_id(arm_can.GOAL)
+        self._enable_id = arm_can.frame_id(arm_can.TORQUE_ENABLE)
+
+    def _send(self, name: str, signals: dict[str, float]) -> None:
+        fid, data = arm_can.encode(name, signals)
+        self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+    def receive(self) -> None:
+        """Take every frame waiting on the bus."""
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            decoded = arm_can.decode(msg.arbitration_id, bytes(msg.data))
+            if decoded is None:
+                continue
+            name, s = decoded
+            self.frames_in += 1
+            if name == arm_can.GOAL:
+                self.goal_rad = np.array([s["goal_position_1"], s["goal_position_2"]])
+                self.goal_rate_rad_s = np.array([s["goal_velocity_1"], s["goal_velocity_2"]])
+            elif name == arm_can.TORQUE_ENABLE:
+                self.torque_enabled = s["torque_enable"] > 0.5
+
+    def tick(self, t_ns: int, truth: VehicleTruth) -> None:
+        """Send what is due at t_ns."""
+        if t_ns >= self._next_state_ns:
+            self._next_state_ns += self.state_period_ns
+            eta = truth.eta_rad + self.rng.normal(0.0, self.position_noise_rad, 2)
+            rate = truth.eta_dot_rad_s + self.rng.normal(0.0, self.velocity_noise_rad_s, 2)
+            current = truth.servo_torque_nm / self.torque_constant
+            self._send(
+                arm_can.STATE,
+                {
+                    "present_position_1": float(eta[0]),
+                    "present_position_2": float(eta[1]),
+                    "present_velocity_1": float(rate[0]),
+                    "present_velocity_2": float(rate[1]),
+                },
+            )
+            self._send(
+                arm_can.CURRENT,
+                {"present_current_1": float(current[0]), "present_current_2": float(current[1])},
+            )
+        if t_ns >= self._next_status_ns:
+            self._next_status_ns += 100_000_000
+            self._counter = (self._counter + 1) % 256
+            self._send(
+                arm_can.STATUS,
+                {
+                    "torque_enabled": float(self.torque_enabled),
+                    "moving": float(bool(np.any(np.abs(truth.eta_dot_rad_s) > 0.05))),
+                    "hardware_error_1": 0.0,
+                    "hardware_error_2": 0.0,
+                    "temperature_max": 38.0,
+                },
+            )
+            self._send(arm_can.HEARTBEAT, {"counter": float(self._counter), "mode": 1.0})

@@ -1,0 +1,231 @@
+"""A PX4-like flight controller, emulated over MAVLink 2 frames.
+
+It answers COMMAND_LONG (arm/disarm, set mode) with COMMAND_ACK, takes
+SET_ATTITUDE_TARGET (quaternion, normalised thrust) in offboard mode, runs its
+own attitude loop (attitude P -> rate PI, as PX4's mc_att_control and
+mc_rate_control) and the hexacopter mixer (30), and sends HEARTBEAT (1 Hz),
+SYS_STATUS (1 Hz), ATTITUDE_QUATERNION and HIGHRES_IMU (telemetry_hz). With no
+setpoint for setpoint_timeout_s in offboard it fails safe to hold (PX4's
+AUTO.LOITER), level at the last thrust. Standard messages are NED/FRD.
+Thrust 1.0 is six rotors at full speed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil.plants.base import VehicleTruth
+from hil.sensors import small_rotation
+from onboard.core.allocation import Allocator, max_collective_thrust_n
+from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
+from onboard.model.params import VehicleParams
+from onboard.protocol import mavlink as mavproto
+
+PX4_MAIN_OFFBOARD = 6
+PX4_MAIN_AUTO = 4
+PX4_SUB_LOITER = 3
+PX4_SUB_LAND = 6
+MODE_OFFBOARD = PX4_MAIN_OFFBOARD << 16
+MODE_HOLD = (PX4_MAIN_AUTO << 16) | (PX4_SUB_LOITER << 24)
+MODE_LAND = (PX4_MAIN_AUTO << 16) | (PX4_SUB_LAND << 24)
+MODE_MANUAL = 1 << 16
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    """PX4-style gains: attitude P (1/s), rate P (1/s) and I (1/s^2) scaled by inertia."""
+
+    attitude_p: tuple[float, float, float] = (6.5, 6.5, 2.8)
+    rate_p: tuple[float, float, float] = (18.0, 18.0, 10.0)
+    rate_i: tuple[float, float, float] = (12.0, 12.0, 4.0)
+    rate_max_rad_s: tuple[float, float, float] = (3.8, 3.8, 3.5)
+    integrator_limit: float = 30.0  # rad/s^2 equivalent
+
+
+@dataclass(frozen=True)
+class FcNoise:
+    """Telemetry noise (standard deviations)."""
+
+    attitude_rad: float = 1e-3
+    accel_m_s2: float = 0.03
+    gyro_rad_s: float = 2e-3
+
+
+class FlightControllerEmulator:
+    """One vehicle's autopilot: MAVLink in and out, rotor speed commands to the plant."""
+
+    def __init__(
+        self,
+        system_id: int,
+        vehicle: VehicleParams,
+        rng: np.random.Generator,
+        telemetry_hz: float = 250.0,
+        setpoint_timeout_s: float = 0.5,
+        gains: AttitudeGains | None = None,
+        noise: FcNoise | None = None,
+    ) -> None:
+        self.system_id = system_id
+        self.vehicle = vehicle
+        self.rng = rng
+        self.gains = gains or AttitudeGains()
+        self.noise = noise or FcNoise()
+        self.mav = mavproto.new_link(system_id, 1)
+        self.dialect = mavproto.dialect()
+        self.allocator = Allocator(vehicle.hexacopter)
+        self.inertia = np.array(vehicle.hexacopter.inertia_kgm2)
+        self.max_thrust_n = max_collective_thrust_n(vehicle.hexacopter)
+        self.telemetry_period_ns = round(1e9 / telemetry_hz)
+        self.setpoint_timeout_ns = round(setpoint_timeout_s * 1e9)
+        self.armed = False
+        self.custom_mode = MODE_MANUAL
+        self.failsafe_reason = ""
+        self._q_sp = np.array([1.0, 0.0, 0.0, 0.0])  # q_WB setpoint (W z up, FLU)
+        self._thrust = 0.0
+        self._setpoint_t_ns: int | None = None
+        self._integral = np.zeros(3)
+        self._next_telemetry_ns = 0
+        self._next_slow_ns = 0
+        self._out: list[bytes] = []
+        self.rotor_speed_cmd_rpm = np.zeros(6)
+        self.saturated_steps = 0
+
+    @property
+    def offboard(self) -> bool:
+        return self.custom_mode == MODE_OFFBOARD
+
+    def receive(self, t_ns: int, data: bytes) -> None:
+        """Handle frames from the companion computer."""
+        for msg in mavproto.parse(self.mav, data):
+            kind = msg.get_type()
+            if kind == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.system_id):
+                q_ned = np.array(msg.q, dtype=np.float64)
+                self._q_sp = mavproto.quat_from_ned(q_ned / np.linalg.norm(q_ned))
+                self._thrust = min(max(float(msg.thrust), 0.0), 1.0)
+                self._setpoint_t_ns = t_ns
+            elif kind == "COMMAND_LONG" and msg.target_system in (0, self.system_id):
+                self._command(t_ns, msg)
+
+    def _ack(self, command: int, result: int) -> None:
+        self._send(self.dialect.MAVLink_command_ack_message(command, result))
+
+    def _command(self, t_ns: int, msg: object) -> None:
+        d = self.dialect
+        cmd = int(msg.command)  # type: ignore[attr-defined]
+        p1 = float(msg.param1)  # type: ignore[attr-defined]
+        if cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = p1 > 0.5
+            if not self.armed:
+                self.custom_mode = MODE_MANUAL
+            self._ack(cmd, d.MAV_RESULT_ACCEPTED)
+        elif cmd == d.MAV_CMD_DO_SET_MODE:
+            main = int(float(msg.param2))  # type: ignore[attr-defined]
+            sub = int(float(msg.param3))  # type: ignore[attr-defined]
+            fresh = (
+                self._setpoint_t_ns is not None
+                and t_ns - self._setpoint_t_ns <= self.setpoint_timeout_ns
+            )
+            if main == PX4_MAIN_OFFBOARD and not fresh:
+                self._ack(cmd, d.MAV_RESULT_TEMPORARILY_REJECTED)  # PX4: stream setpoints first
+            elif main in (PX4_MAIN_OFFBOARD, PX4_MAIN_AUTO):
+                self.custom_mode = (main << 16) | (sub << 24 if main == PX4_MAIN_AUTO else 0)
+                self._ack(cmd, d.MAV_RESULT_ACCEPTED)
+            else:
+                self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
+        else:
+            self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
+
+    def _send(self, msg: object) -> None:
+        self._out.append(mavproto.pack(self.mav, msg))
+
+    def _attitude_torque(self, truth: VehicleTruth, q_sp: Array, dt: float) -> Array:
+        """Body torque (N m) of PX4's attitude P and rate PI loops."""
+        g = self.gains
+        R, R_sp = truth.R_WB, rotation_from_quat_wxyz(q_sp)
+        E = R_sp.T @ R - R.T @ R_sp
+        e_R = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
+        rate_sp = np.clip(-np.array(g.attitude_p) * e_R, -np.array(g.rate_max_rad_s), g.rate_max_rad_s)
+        omega = truth.omega_B_rad_s
+        err = rate_sp - omega
+        self._integral = np.clip(
+            self._integral + np.array(g.rate_i) * err * dt, -g.integrator_limit, g.integrator_limit
+        )
+        acc = np.array(g.rate_p) * err + self._integral
+        return self.inertia * acc + np.cross(omega, self.inertia * omega)
+
+    def tick(self, t_ns: int, dt_ns: int, truth: VehicleTruth) -> tuple[bytes, Array]:
+        """Run the loops for one plant step: the frames to send and rotor speeds (RPM)."""
+        dt = dt_ns * 1e-9
+        if (
+            self.offboard
+            and self._setpoint_t_ns is not None
+            and t_ns - self._setpoint_t_ns > self.setpoint_timeout_ns
+        ):
+            self.custom_mode = MODE_HOLD
+            self.failsafe_reason = f"vehicle {self.system_id}: offboard setpoint timeout"
+        if not self.armed:
+            self.rotor_speed_cmd_rpm = np.zeros(6)
+            self._integral[:] = 0.0
+        else:
+            if self.offboard:
+                q_sp, thrust = self._q_sp, self._thrust
+            else:  # hold: level at the current heading and the last thrust
+                yaw = math.atan2(truth.R_WB[1, 0], truth.R_WB[0, 0])
+                q_sp = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+                thrust = self._thrust
+            torque = self._attitude_torque(truth, q_sp, dt)
+            cmd = self.allocator.allocate(thrust * self.max_thrust_n, torque)
+            self.saturated_steps += int(cmd.saturated)
+            self.rotor_speed_cmd_rpm = cmd.speed_rpm
+        if t_ns >= self._next_slow_ns:
+            self._next_slow_ns += 1_000_000_000
+            self._send_slow()
+        if t_ns >= self._next_telemetry_ns:
+            self._next_telemetry_ns += self.telemetry_period_ns
+            self._send_telemetry(t_ns, truth)
+        out = b"".join(self._out)
+        self._out.clear()
+        return out, self.rotor_speed_cmd_rpm
+
+    def _send_slow(self) -> None:
+        d = self.dialect
+        base = d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            d.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+        )
+        state = d.MAV_STATE_ACTIVE if self.armed else d.MAV_STATE_STANDBY
+        self._send(
+            d.MAVLink_heartbeat_message(
+                d.MAV_TYPE_HEXAROTOR, d.MAV_AUTOPILOT_PX4, base, self.custom_mode, state, 3
+            )
+        )
+        sensors = 0b1111111  # gyro, accel, mag, baro, ... present, enabled, healthy
+        self._send(
+            d.MAVLink_sys_status_message(sensors, sensors, sensors, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
+        )
+
+    def _send_telemetry(self, t_ns: int, truth: VehicleTruth) -> None:
+        d, n, rng = self.dialect, self.noise, self.rng
+        t_ms = t_ns // 1_000_000
+        tilt = rng.normal(0.0, n.attitude_rad, 3)
+        R = truth.R_WB @ small_rotation(tilt)
+        q_ned = mavproto.quat_to_ned(quat_wxyz_from_rotation(R))
+        gyro = truth.omega_B_rad_s + rng.normal(0.0, n.gyro_rad_s, 3)
+        acc = truth.specific_force_B_m_s2 + rng.normal(0.0, n.accel_m_s2, 3)
+        g_frd = mavproto.vec_to_ned(gyro)
+        a_frd = mavproto.vec_to_ned(acc)
+        self._send(
+            d.MAVLink_attitude_quaternion_message(
+                t_ms, *(float(x) for x in q_ned), *(float(x) for x in g_frd), [1.0, 0.0, 0.0, 0.0]
+            )
+        )
+        self._send(
+            d.MAVLink_highres_imu_message(
+                t_ns // 1000,
+                *(float(x) for x in a_frd),
+                *(float(x) for x in g_frd),
+                0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 25.0, 0b111111, 0,
+            )
+        )
+

@@ -1,0 +1,55 @@
+"""The plant interface the HIL bench drives: rotor-speed and servo-goal inputs in,
+ground truth and raw sensor signals out (for emulators, logs and metrics only)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Protocol
+
+from onboard.model.frames import Array
+
+
+class VehicleTruth(NamedTuple):
+    """One vehicle's true state. W: x forward, y left, z up; B: body FLU."""
+
+    p_WB_m: Array  # (3,)
+    R_WB: Array  # (3, 3)
+    v_WB_m_s: Array  # (3,) in W
+    omega_B_rad_s: Array  # (3,) in B
+    specific_force_B_m_s2: Array  # (3,) what an accelerometer at the CoM reads
+    eta_rad: Array  # (2,) arm joints
+    eta_dot_rad_s: Array  # (2,)
+    servo_torque_nm: Array  # (2,)
+    rotor_speed_rpm: Array  # (6,)
+    p_WE_m: Array  # (3,) end effector
+
+
+class PayloadTruth(NamedTuple):
+    """The payload's true pose and velocity (object frame O at its CoM)."""
+
+    p_WO_m: Array
+    R_WO: Array
+    v_WO_m_s: Array
+    omega_W_rad_s: Array
+
+
+class Plant(Protocol):
+    """What every plant (MuJoCo, FMU) offers the bench."""
+
+    n_vehicles: int
+    timestep_ns: int
+
+    def command_rotors(self, vehicle: int, speed_rpm: Array) -> None:
+        """Rotor speed commands (RPM, 6); the motors follow with their lag and limits."""
+
+    def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
+        """Arm servo goals: position (rad) and profile velocity (rad/s)."""
+
+    def release(self) -> None:
+        """Open the launch jig holding the payload (start of flight)."""
+
+    def step(self) -> None:
+        """Advance the physics by timestep_ns."""
+
+    def vehicle(self, vehicle: int) -> VehicleTruth: ...
+
+    def payload(self) -> PayloadTruth: ...

@@ -1,0 +1,278 @@
+"""MuJoCo plant generated from the same model parameters as the onboard core.
+
+Each vehicle: a free body (hexacopter plus the arm's base servo), six rotor
+sites with thrust k_f Omega^2 along body z and drag torque -/+ c_m k_f Omega^2
+(first-order motor lag, speed limits), two arm links on hinges driven by
+position servos (Dynamixel-like: P and D gains, torque limit, profile
+velocity), an IMU site. The payload is a free body welded to every end
+effector (stiff solref), held with the vehicles by a launch jig (welds to the world)
+until release. The XML is built at the initial configuration and the welds take
+their relative poses from it. Contacts are off: nothing touches in flight.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from hil.plants.base import PayloadTruth, VehicleTruth
+from onboard.core.allocation import RPM_PER_RAD_S
+from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
+from onboard.model.params import GRAVITY_M_S2, Payload, Setup
+
+N_ROTORS = 6
+WELD_SOLREF = "0.005 1"
+
+
+@dataclass(frozen=True)
+class ServoModel:
+    """The arm servos' position loop (Dynamixel-like, in joint units)."""
+
+    kp_nm_per_rad: float = 40.0
+    kd_nm_s_per_rad: float = 0.8
+    max_rate_rad_s: float = 6.0  # no-load speed of an MX-64 class servo
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Where the plant starts: each vehicle's q (paper order) and the payload's pose."""
+
+    q_vehicles: tuple[Array, ...]
+    p_WO_m: Array
+    R_WO: Array
+
+
+def _vec(v: Array | tuple[float, ...]) -> str:
+    return " ".join(f"{float(x):.9g}" for x in v)
+
+
+def _payload_xml(payload: Payload, state: InitialState) -> str:
+    inertia = payload.unit_inertia_O() * payload.mass_kg
+    quat = quat_wxyz_from_rotation(state.R_WO)
+    r = max(payload.radius_m, 0.01)
+    if payload.shape in ("i_rod", "cylinder"):
+        half = payload.length_m / 2.0
+        geom = f'<geom type="cylinder" fromto="0 {-half} 0 0 {half} 0" size="{r}"/>'
+    elif payload.shape == "box":
+        geom = f'<geom type="box" size="{_vec(np.array(payload.size_m) / 2.0)}"/>'
+    else:
+        from onboard.model.params import l_rod_corners_O
+
+        c, a, b = l_rod_corners_O(payload.length_m)
+        geom = (
+            f'<geom type="capsule" fromto="{_vec(c)} {_vec(a)}" size="{r}"/>'
+            f'<geom type="capsule" fromto="{_vec(c)} {_vec(b)}" size="{r}"/>'
+        )
+    return f"""
+    <body name="payload" pos="{_vec(state.p_WO_m)}" quat="{_vec(quat)}">
+      <freejoint name="payload"/>
+      <inertial pos="0 0 0" mass="{payload.mass_kg}" fullinertia="{inertia[0, 0]} {inertia[1, 1]}
+        {inertia[2, 2]} {inertia[0, 1]} {inertia[0, 2]} {inertia[1, 2]}"/>
+      {geom}
+    </body>"""
+
+
+def _vehicle_xml(setup: Setup, i: int, q: Array) -> str:
+    v = setup.vehicle
+    hexa, arm = v.hexacopter, v.arm
+    quat = quat_wxyz_from_rotation(rotation_zyx(float(q[3]), float(q[4]), float(q[5])))
+    rotors = []
+    for k in range(N_ROTORS):
+        a = math.radians(30.0 + 60.0 * k)
+        pos = (hexa.arm_length_m * math.cos(a), hexa.arm_length_m * math.sin(a), 0.0)
+        rotors.append(f'<site name="v{i}_rotor{k}" pos="{_vec(pos)}" size="0.06 0.005" type="cylinder"/>')
+    link_i = [m * length**2 / 12.0 for m, length in zip(arm.link_mass_kg, arm.link_length_m, strict=True)]
+    lo, hi = np.radians(arm.joint_min_deg), np.radians(arm.joint_max_deg)
+    return f"""
+    <body name="v{i}" pos="{_vec(q[:3])}" quat="{_vec(quat)}">
+      <freejoint name="v{i}"/>
+      <inertial pos="0 0 0" mass="{hexa.mass_kg}" diaginertia="{_vec(hexa.inertia_kgm2)}"/>
+      <geom type="cylinder" size="{hexa.arm_length_m} 0.02"/>
+      <site name="v{i}_imu" pos="0 0 0"/>
+      {"".join(rotors)}
+      <body name="v{i}_mount" pos="{_vec(arm.mount_offset_m)}">
+        <inertial pos="0 0 0" mass="{max(arm.base_mass_kg, 1e-6)}" diaginertia="1e-7 1e-7 1e-7"/>
+        <body name="v{i}_link1" euler="0 {q[6]:.12g} 0">
+          <joint name="v{i}_arm1" type="hinge" axis="0 1 0" ref="{q[6]:.12g}"
+            range="{lo[0]:.9g} {hi[0]:.9g}" limited="true" damping="0.01"/>
+          <inertial pos="{arm.link_com_m[0]} 0 0" mass="{arm.link_mass_kg[0]}"
+            diaginertia="1e-6 {link_i[0]} {link_i[0]}"/>
+          <geom type="capsule" fromto="0 0 0 {arm.link_length_m[0]} 0 0" size="0.01"/>
+          <body name="v{i}_link2" pos="{arm.link_length_m[0]} 0 0" euler="0 {q[7]:.12g} 0">
+            <joint name="v{i}_arm2" type="hinge" axis="0 1 0" ref="{q[7]:.12g}"
+              range="{lo[1]:.9g} {hi[1]:.9g}" limited="true" damping="0.01"/>
+            <inertial pos="{arm.link_com_m[1]} 0 0" mass="{arm.link_mass_kg[1]}"
+              diaginertia="1e-6 {link_i[1]} {link_i[1]}"/>
+            <geom type="capsule" fromto="0 0 0 {arm.link_length_m[1]} 0 0" size="0.01"/>
+            <site name="v{i}_ee" pos="{arm.link_length_m[1]} 0 0"/>
+          </body>
+        </body>
+      </body>
+    </body>"""
+
+
+def plant_xml(setup: Setup, state: InitialState, servo: ServoModel, timestep_s: float) -> str:
+    """The MJCF of the whole closed chain at its initial configuration."""
+    v = setup.vehicle
+    cm = v.hexacopter.drag_ratio_m
+    bodies = [_vehicle_xml(setup, i, q) for i, q in enumerate(state.q_vehicles)]
+    actuators, welds, sensors = [], [], []
+    tmax = v.arm.servo_torque_max_nm
+    for i in range(setup.n_vehicles):
+        for k in range(N_ROTORS):
+            yaw = -cm if k % 2 == 0 else cm  # rotor 1 ccw: reaction torque clockwise
+            actuators.append(
+                f'<general name="v{i}_rotor{k}" site="v{i}_rotor{k}" gear="0 0 1 0 0 {yaw}"'
+                f' ctrllimited="false"/>'
+            )
+        for j in (1, 2):
+            actuators.append(
+                f'<position name="v{i}_servo{j}" joint="v{i}_arm{j}" kp="{servo.kp_nm_per_rad}"'
+                f' kv="{servo.kd_nm_s_per_rad}" forcelimited="true" forcerange="{-tmax} {tmax}"'
+                f' ctrllimited="false"/>'
+            )
+        welds.append(f'<weld name="grasp{i}" body1="v{i}_link2" body2="payload" solref="{WELD_SOLREF}"/>')
+        welds.append(f'<weld name="jig{i}" body1="v{i}" solref="0.005 1"/>')
+        sensors.append(f'<accelerometer name="v{i}_acc" site="v{i}_imu"/><gyro name="v{i}_gyro" site="v{i}_imu"/>')
+    return f"""<mujoco model="aerocarry-{setup.name}">
+  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
+  <option timestep="{timestep_s}" gravity="0 0 {-GRAVITY_M_S2}" integrator="implicitfast">
+    <flag contact="disable"/>
+  </option>
+  <worldbody>{"".join(bodies)}{_payload_xml(setup.payload, state)}
+  </worldbody>
+  <equality>
+    {"".join(welds)}
+    <weld name="jig" body1="payload" solref="0.005 1"/>
+  </equality>
+  <actuator>{"".join(actuators)}</actuator>
+  <sensor>{"".join(sensors)}</sensor>
+</mujoco>"""
+
+
+class MujocoPlant:
+    """N aerial manipulators welded to one payload; inputs are rotor-speed and servo goals."""
+
+    def __init__(
+        self,
+        setup: Setup,
+        initial: InitialState,
+        timestep_ns: int = 1_000_000,
+        servo: ServoModel | None = None,
+    ) -> None:
+        self.setup = setup
+        self.n_vehicles = setup.n_vehicles
+        self.timestep_ns = timestep_ns
+        self.servo = servo or ServoModel()
+        dt = timestep_ns * 1e-9
+        self.xml = plant_xml(setup, initial, self.servo, dt)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        m, n = self.model, self.n_vehicles
+        hexa = setup.vehicle.hexacopter
+
+        def ids(kind: mujoco.mjtObj, fmt: str, count: int) -> list[int]:
+            return [mujoco.mj_name2id(m, kind, fmt.format(i)) for i in range(count)]
+
+        self._rotor_act = np.array(
+            [ids(mujoco.mjtObj.mjOBJ_ACTUATOR, f"v{i}_rotor{{}}", N_ROTORS) for i in range(n)]
+        )
+        self._servo_act = np.array(
+            [[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"v{i}_servo{j}") for j in (1, 2)] for i in range(n)]
+        )
+        jnt = mujoco.mjtObj.mjOBJ_JOINT
+        self._free_qpos = [int(m.jnt_qposadr[mujoco.mj_name2id(m, jnt, f"v{i}")]) for i in range(n)]
+        self._free_qvel = [int(m.jnt_dofadr[mujoco.mj_name2id(m, jnt, f"v{i}")]) for i in range(n)]
+        arm_j = [[mujoco.mj_name2id(m, jnt, f"v{i}_arm{j}") for j in (1, 2)] for i in range(n)]
+        self._arm_qpos = np.array([[m.jnt_qposadr[j] for j in row] for row in arm_j])
+        self._arm_qvel = np.array([[m.jnt_dofadr[j] for j in row] for row in arm_j])
+        self._payload_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, jnt, "payload")])
+        self._payload_qvel = int(m.jnt_dofadr[mujoco.mj_name2id(m, jnt, "payload")])
+        sens = mujoco.mjtObj.mjOBJ_SENSOR
+        self._acc_adr = [int(m.sensor_adr[mujoco.mj_name2id(m, sens, f"v{i}_acc")]) for i in range(n)]
+        self._gyro_adr = [int(m.sensor_adr[mujoco.mj_name2id(m, sens, f"v{i}_gyro")]) for i in range(n)]
+        self._ee_site = ids(mujoco.mjtObj.mjOBJ_SITE, "v{}_ee", n)
+        eq = mujoco.mjtObj.mjOBJ_EQUALITY
+        self._jig = [mujoco.mj_name2id(m, eq, "jig")] + ids(eq, "jig{}", n)
+
+        self._kf = hexa.thrust_coefficient_n_s2
+        self._omega_min = hexa.rotor_speed_min_rpm / RPM_PER_RAD_S
+        self._omega_max = hexa.rotor_speed_max_rpm / RPM_PER_RAD_S
+        self._motor_blend = 1.0 - math.exp(-dt / hexa.motor_time_constant_s)
+        hover = math.sqrt(
+            (setup.vehicle.total_mass_kg * GRAVITY_M_S2 / N_ROTORS) / self._kf
+        )
+        self.omega_rad_s = np.full((n, N_ROTORS), hover)
+        self.omega_cmd_rad_s = self.omega_rad_s.copy()
+        self._goal = np.array([q[6:8] for q in initial.q_vehicles], dtype=np.float64)
+        self._goal_target = self._goal.copy()
+        self._goal_rate = np.full((n, 2), self.servo.max_rate_rad_s)
+        self._dt = dt
+        self.data.ctrl[self._servo_act.ravel()] = self._goal.ravel()
+        mujoco.mj_forward(self.model, self.data)
+
+    def command_rotors(self, vehicle: int, speed_rpm: Array) -> None:
+        self.omega_cmd_rad_s[vehicle] = np.clip(
+            np.asarray(speed_rpm) / RPM_PER_RAD_S, self._omega_min, self._omega_max
+        )
+
+    def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
+        self._goal_target[vehicle] = goal_rad
+        rate = np.abs(np.asarray(goal_rate_rad_s))
+        self._goal_rate[vehicle] = np.clip(np.where(rate > 0.0, rate, 1e9), 0.0, self.servo.max_rate_rad_s)
+
+    def release(self) -> None:
+        self.data.eq_active[self._jig] = 0
+
+    @property
+    def released(self) -> bool:
+        return not bool(self.data.eq_active[self._jig[0]])
+
+    def step(self) -> None:
+        self.omega_rad_s += self._motor_blend * (self.omega_cmd_rad_s - self.omega_rad_s)
+        self.data.ctrl[self._rotor_act] = self._kf * self.omega_rad_s * self.omega_rad_s
+        # profile velocity: the servo's internal goal moves toward the commanded one
+        step = np.clip(self._goal_target - self._goal, -self._goal_rate * self._dt, self._goal_rate * self._dt)
+        self._goal += step
+        self.data.ctrl[self._servo_act] = self._goal
+        mujoco.mj_step(self.model, self.data)
+
+    @property
+    def time_ns(self) -> int:
+        return round(self.data.time * 1e9)
+
+    def vehicle(self, vehicle: int) -> VehicleTruth:
+        d = self.data
+        a, b = self._free_qpos[vehicle], self._free_qvel[vehicle]
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, d.qpos[a + 3 : a + 7])
+        acc = self._acc_adr[vehicle]
+        gyro = self._gyro_adr[vehicle]
+        return VehicleTruth(
+            p_WB_m=d.qpos[a : a + 3].copy(),
+            R_WB=R.reshape(3, 3),
+            v_WB_m_s=d.qvel[b : b + 3].copy(),
+            omega_B_rad_s=d.sensordata[gyro : gyro + 3].copy(),
+            specific_force_B_m_s2=d.sensordata[acc : acc + 3].copy(),
+            eta_rad=d.qpos[self._arm_qpos[vehicle]].copy(),
+            eta_dot_rad_s=d.qvel[self._arm_qvel[vehicle]].copy(),
+            servo_torque_nm=d.actuator_force[self._servo_act[vehicle]].copy(),
+            rotor_speed_rpm=self.omega_rad_s[vehicle] * RPM_PER_RAD_S,
+            p_WE_m=d.site_xpos[self._ee_site[vehicle]].copy(),
+        )
+
+    def payload(self) -> PayloadTruth:
+        d = self.data
+        a, b = self._payload_qpos, self._payload_qvel
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, d.qpos[a + 3 : a + 7])
+        Rm = R.reshape(3, 3)
+        return PayloadTruth(
+            p_WO_m=d.qpos[a : a + 3].copy(),
+            R_WO=Rm,
+            v_WO_m_s=d.qvel[b : b + 3].copy(),
+            omega_W_rad_s=Rm @ d.qvel[b + 3 : b + 6],
+        )

@@ -1,0 +1,124 @@
+"""Scenarios of the bench: a setup, the object trajectory's timing, the
+impairments of every link, and how mocap reaches the vehicles."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from groundstation.coordination import end_effector_target
+from groundstation.planner import nu_from_target
+from groundstation.trajectory import PaperTrajectory
+from hil.channels import Impairment
+from hil.plants.mujoco_plant import InitialState
+from hil.sensors import MocapModel
+from onboard.model.dynamics import VehicleDynamics
+from onboard.model.frames import rotation_zyx
+from onboard.model.params import Setup, resolve_setup
+
+MOCAP_PATHS = ("radio", "direct")
+
+
+@dataclass(frozen=True)
+class Impairments:
+    """The default impairments are the issue's: mocap 1 mm, 0.2 deg, 10 ms; radio 25 Hz
+    (the groundstation's rate), 20 ms, 5 % loss, Xbee-class 115200 baud."""
+
+    mocap: MocapModel = field(default_factory=MocapModel)
+    radio: Impairment = field(
+        default_factory=lambda: Impairment(latency_s=0.020, jitter_s=0.005, loss=0.05, bytes_per_s=11520.0)
+    )
+    flight_controller: Impairment = field(default_factory=Impairment)  # serial at 921600 baud: ideal
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One bench run's definition."""
+
+    name: str
+    description: str
+    setup_name: str
+    hover_s: float = 22.0
+    transport_s: float = 40.0
+    impairments: Impairments = field(default_factory=Impairments)
+    mocap_path: str = "radio"  # "radio": 25 Hz through the groundstation; "direct": 100 Hz
+    jig_release_s: float = 0.3  # after every flight controller is in offboard
+
+    @property
+    def duration_s(self) -> float:
+        return self.hover_s + self.transport_s
+
+    def setup(self) -> Setup:
+        return resolve_setup(self.setup_name)
+
+    def trajectory(self) -> PaperTrajectory:
+        return PaperTrajectory(hover_s=self.hover_s, transport_s=self.transport_s)
+
+    def with_duration(self, duration_s: float) -> Scenario:
+        """The same scenario cut to duration_s: the hover first, then what is left."""
+        hover = min(self.hover_s, duration_s)
+        return replace(self, hover_s=hover, transport_s=max(duration_s - hover, 0.0))
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            "paper-i-rod",
+            "the paper's 'I' rod experiment: 22 s hover, 40 s of eq. (45) (Fig. 8c-d, 9)",
+            "paper-i-rod",
+        ),
+        Scenario(
+            "paper-l-rod",
+            "the 'L' rod along eq. (45): 22 s hover, 40 s of eq. (45) (Fig. 8a-b)",
+            "paper-l-rod",
+        ),
+        Scenario(
+            "paper-i-rod-short",
+            "CI's 'I' rod run: 12 s hover, 8 s of eq. (45)",
+            "paper-i-rod",
+            hover_s=12.0,
+            transport_s=8.0,
+        ),
+        Scenario(
+            "paper-l-rod-short",
+            "CI's 'L' rod run: 12 s hover, 8 s of eq. (45)",
+            "paper-l-rod",
+            hover_s=12.0,
+            transport_s=8.0,
+        ),
+        Scenario(
+            "paper-i-rod-direct-mocap",
+            "the 'I' rod with mocap sent straight to the vehicles at 100 Hz",
+            "paper-i-rod",
+            mocap_path="direct",
+        ),
+    )
+}
+
+
+def get_scenario(name: str) -> Scenario:
+    """A scenario by name; an unknown name is an error listing the known ones."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise KeyError(
+            f"unknown scenario {name!r}: choose one of {', '.join(sorted(SCENARIOS))}"
+        ) from None
+
+
+def initial_state(setup: Setup, trajectory: PaperTrajectory) -> InitialState:
+    """The grasped hover at the trajectory's start: each vehicle where its planner starts."""
+    obj = trajectory.sample(0.0)
+    dyn = VehicleDynamics(setup.vehicle)
+    qs = []
+    for g in setup.grasps:
+        target = end_effector_target(obj, np.array(g.r_O_m))
+        eta = np.radians(g.initial_arm_deg)
+        nu = nu_from_target(dyn, target, eta)
+        q = np.zeros(8)
+        q[:3], q[5], q[6:] = nu[:3], target.yaw_rad, eta
+        qs.append(q)
+    phi = obj.Phi_rad
+    return InitialState(tuple(qs), obj.p_WO_m.copy(), rotation_zyx(float(phi[0]), float(phi[1]), float(phi[2])))

@@ -1,0 +1,2 @@
+"""The frames on every link: the project's MAVLink 2 dialect (radio and flight
+controller) and the arm bridge's CAN database."""

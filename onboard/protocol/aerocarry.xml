@@ -1,0 +1,70 @@
+<?xml version="1.0"?>
+<!-- aerocarry's MAVLink 2 dialect: common.xml plus the messages of cooperative
+     aerial manipulation. Python bindings are generated from this file with
+     mavgen on first use (onboard.protocol.mavlink); never edit generated output.
+     Message ids 43000-43019 are ours (unused by every dialect pymavlink ships).
+     Frames: the world frame W is x forward, y left, z up; q = [x, y, z, roll,
+     pitch, yaw, eta1, eta2] as in the paper (m, rad). -->
+<mavlink>
+  <include>common.xml</include>
+  <version>3</version>
+  <dialect>43</dialect>
+  <enums>
+    <enum name="AEROCARRY_PHASE">
+      <description>Where a vehicle or the mission is.</description>
+      <entry value="0" name="AEROCARRY_PHASE_PREFLIGHT"><description>Links coming up, not armed.</description></entry>
+      <entry value="1" name="AEROCARRY_PHASE_HOVER"><description>Grasped hover, estimating the payload.</description></entry>
+      <entry value="2" name="AEROCARRY_PHASE_TRANSPORT"><description>Flying the object trajectory.</description></entry>
+      <entry value="3" name="AEROCARRY_PHASE_HOLD"><description>Holding position (failsafe or abort).</description></entry>
+      <entry value="4" name="AEROCARRY_PHASE_DONE"><description>Mission finished.</description></entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="43000" name="AEROCARRY_TRAJECTORY">
+      <description>Groundstation to vehicle: its desired trajectory q_d, q_d-dot, q_d-ddot (eqs. 36-44), valid at time_usec.</description>
+      <field type="uint64_t" name="time_usec" units="us">Groundstation time of the sample.</field>
+      <field type="uint8_t" name="target_system">Vehicle system id.</field>
+      <field type="uint8_t" name="phase" enum="AEROCARRY_PHASE">Mission phase.</field>
+      <field type="float[8]" name="q">Desired q (m, rad).</field>
+      <field type="float[8]" name="qdot">Desired q-dot (m/s, rad/s).</field>
+      <field type="float[8]" name="qddot">Desired q-ddot (m/s^2, rad/s^2).</field>
+    </message>
+    <message id="43001" name="AEROCARRY_STATE">
+      <description>Vehicle to groundstation: its filtered state and payload mass estimate.</description>
+      <field type="uint64_t" name="time_usec" units="us">Vehicle time.</field>
+      <field type="uint8_t" name="phase" enum="AEROCARRY_PHASE">Vehicle phase.</field>
+      <field type="float[8]" name="q">Filtered q (m, rad).</field>
+      <field type="float[8]" name="qdot">Filtered q-dot (m/s, rad/s).</field>
+      <field type="float" name="mass_estimate_kg" units="kg">m-hat of eq. (17).</field>
+    </message>
+    <message id="43002" name="AEROCARRY_MASS_ESTIMATE">
+      <description>A vehicle's mass estimate relayed to its neighbours for consensus (eq. 18).</description>
+      <field type="uint64_t" name="time_usec" units="us">Time of the estimate at its vehicle.</field>
+      <field type="uint8_t" name="vehicle_id">System id of the vehicle that made it.</field>
+      <field type="float" name="mass_kg" units="kg">Its m-hat.</field>
+    </message>
+    <message id="43003" name="AEROCARRY_ENVELOPE">
+      <description>Groundstation to vehicle: the flight envelope the consensus mass allows (eqs. 32-35, 41-43).</description>
+      <field type="uint64_t" name="time_usec" units="us">Groundstation time.</field>
+      <field type="uint8_t" name="target_system">Vehicle system id.</field>
+      <field type="float" name="consensus_mass_kg" units="kg">Mean of the fleet's estimates.</field>
+      <field type="float" name="x_limit_m" units="m">x-bar_e.</field>
+      <field type="float" name="z_limit_m" units="m">z-bar_e.</field>
+      <field type="float" name="x_e_m" units="m">Planned end-effector x in the body frame.</field>
+      <field type="float" name="z_e_m" units="m">Planned end-effector z in the body frame.</field>
+      <field type="float" name="h_x">Activation of the x task (0..1).</field>
+      <field type="float" name="h_z">Activation of the z task (0..1).</field>
+    </message>
+    <message id="43004" name="AEROCARRY_LOOP_HEALTH">
+      <description>Vehicle to groundstation: the 1 kHz loop's health.</description>
+      <field type="uint64_t" name="time_usec" units="us">Vehicle time.</field>
+      <field type="uint32_t" name="loops">Control steps so far.</field>
+      <field type="uint32_t" name="overruns">Steps that missed their deadline.</field>
+      <field type="float" name="period_p50_us" units="us">Median loop period.</field>
+      <field type="float" name="period_p99_us" units="us">99th percentile loop period.</field>
+      <field type="float" name="period_max_us" units="us">Longest loop period.</field>
+      <field type="uint16_t" name="mocap_age_ms" units="ms">Age of the newest mocap pose.</field>
+      <field type="uint16_t" name="setpoint_age_ms" units="ms">Age of the newest trajectory setpoint.</field>
+    </message>
+  </messages>
+</mavlink>

@@ -1,0 +1,115 @@
+"""The project's MAVLink 2 dialect, generated with mavgen from aerocarry.xml on
+first use and cached (never edited by hand), and the frame conversions at the
+MAVLink edge.
+
+MAVLink's standard messages use NED world and FRD body axes; ours (and the
+aerocarry messages) use W = x forward, y left, z up and a FLU body. Both are a
+rotation by pi about x: the conversion lives here only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import importlib.util
+import os
+import shutil
+import sys
+import tempfile
+from functools import cache
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
+
+os.environ.setdefault("MAVLINK20", "1")
+
+XML = Path(__file__).with_name("aerocarry.xml")
+_FLIP = np.diag([1.0, -1.0, -1.0])  # W (x fwd, y left, z up) <-> NED-like, FLU <-> FRD
+
+
+def cache_dir() -> Path:
+    """Where generated code is kept: $AEROCARRY_CACHE or ~/.cache/aerocarry."""
+    root = os.environ.get("AEROCARRY_CACHE") or Path.home() / ".cache" / "aerocarry"
+    return Path(root)
+
+
+def _generate(out_py: Path) -> None:
+    from pymavlink.generator import mavgen
+    from pymavlink.generator.mavparse import PROTOCOL_2_0
+
+    import pymavlink
+
+    shipped = Path(pymavlink.__file__).parent / "dialects" / "v20"
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in ("common.xml", "standard.xml", "minimal.xml"):
+            shutil.copy(shipped / name, Path(tmp) / name)
+        xml = Path(tmp) / XML.name
+        shutil.copy(XML, xml)
+        opts = mavgen.Opts(
+            str(Path(tmp) / "aerocarry.py"),
+            wire_protocol=PROTOCOL_2_0,
+            language="Python3",
+            validate=True,
+            strict_units=False,
+        )
+        with contextlib.redirect_stdout(io.StringIO()):  # mavgen narrates to stdout
+            ok = mavgen.mavgen(opts, [str(xml)])
+        if not ok:
+            raise RuntimeError(f"mavgen failed on {XML}")
+        out_py.parent.mkdir(parents=True, exist_ok=True)
+        partial = out_py.with_suffix(".tmp")
+        shutil.copy(Path(tmp) / "aerocarry.py", partial)
+        partial.replace(out_py)  # atomic: concurrent first uses see a whole file
+
+
+@cache
+def dialect() -> ModuleType:
+    """The generated pymavlink module for aerocarry.xml (MAVLink 2)."""
+    digest = hashlib.sha256(XML.read_bytes()).hexdigest()[:16]
+    out_py = cache_dir() / "mavlink" / digest / "aerocarry.py"
+    if not out_py.exists():
+        _generate(out_py)
+    spec = importlib.util.spec_from_file_location(f"aerocarry_mavlink_{digest}", out_py)
+    if spec is None or spec.loader is None:
+        raise RuntimeError(f"cannot load {out_py}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def new_link(system_id: int, component_id: int) -> Any:
+    """A MAVLink 2 encoder/decoder (the dialect's MAVLink class) with no file behind it."""
+    mav = dialect().MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+    mav.robust_parsing = True
+    return mav
+
+
+def pack(mav: Any, msg: Any) -> bytes:
+    """The frame's bytes, with mav's sequence number and system ids."""
+    return bytes(msg.pack(mav))
+
+
+def parse(mav: Any, data: bytes) -> list[Any]:
+    """Every whole message in data (bad frames are dropped and counted by mav)."""
+    return mav.parse_buffer(data) or []
+
+
+def vec_to_ned(v_W: Array) -> Array:
+    """A vector from W (x fwd, y left, z up) or a FLU body to NED / FRD axes (or back)."""
+    return _FLIP @ v_W
+
+
+def quat_to_ned(q_WB: Array) -> Array:
+    """q_WB (w, x, y, z; W z up, body FLU) -> MAVLink's q (NED world, FRD body)."""
+    return quat_wxyz_from_rotation(_FLIP @ rotation_from_quat_wxyz(q_WB) @ _FLIP)
+
+
+def quat_from_ned(q_ned: Array) -> Array:
+    """MAVLink's q (NED world, FRD body, w first) -> q_WB (W z up, body FLU)."""
+    return quat_wxyz_from_rotation(_FLIP @ rotation_from_quat_wxyz(q_ned) @ _FLIP)
