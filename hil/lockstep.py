@@ -179,8 +179,7 @@ class Lockstep:
                     node.step(t)
                 for i in range(n):
                     bridge = self.bridges[i]
-                    bridge.receive()
-                    if bridge.goal_rad is not None and bridge.torque_enabled:
+                    if bridge.receive() and bridge.goal_rad is not None and bridge.torque_enabled:
                         plant.command_servos(i, bridge.goal_rad, bridge.goal_rate_rad_s)
                 if release_ns is None:
                     if all(fc.armed and fc.offboard for fc in fcs):

@@ -31,7 +31,7 @@ from onboard.core.state_filter import (
 )
 from onboard.core.step import OnboardCore, OnboardOutput
 from onboard.links.transport import ByteLink
-from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
+from onboard.model.frames import Array, quat_wxyz_from_euler
 from onboard.model.params import N_DOF, Setup
 from onboard.protocol import arm_can
 from onboard.protocol import mavlink as mavproto
@@ -60,6 +60,7 @@ class NodeConfig:
     system_id: int
     vehicle_index: int
     consensus: bool = True
+    attitude_setpoint_hz: float = 250.0  # SET_ATTITUDE_TARGET to the flight controller
     arm_goal_hz: float = 200.0
     radio_report_hz: float = 25.0
     health_hz: float = 1.0
@@ -114,6 +115,8 @@ class VehicleNode:
         self._setpoint: tuple[Array, Array, Array] | None = None
         self._hold: Setpoint | None = None
         self._next_command_ns = 0
+        self._next_attitude_ns = 0
+        self._attitude_period_ns = round(1e9 / config.attitude_setpoint_hz)
         self._next_goal_ns = 0
         self._next_report_ns = 0
         self._next_health_ns = 0
@@ -266,23 +269,26 @@ class VehicleNode:
 
     def _command_fc(self, t_ns: int, out: OnboardOutput) -> None:
         d, sid = self.dialect, self.config.system_id
-        att = out.attitude
-        q_WB = quat_wxyz_from_rotation(rotation_zyx(att.roll_rad, att.pitch_rad, att.yaw_rad))
-        q_ned = mavproto.quat_to_ned(q_WB)
-        thrust = min(max(att.thrust_n / self.max_thrust_n, 0.0), 1.0)
-        frames = [
-            d.MAVLink_set_attitude_target_message(
-                (t_ns // 1_000_000) & 0xFFFFFFFF,
-                sid,
-                1,
-                0b00000111,  # ignore body rates
-                [float(x) for x in q_ned],
-                0.0,
-                0.0,
-                0.0,
-                thrust,
+        frames = []
+        if t_ns >= self._next_attitude_ns:
+            self._next_attitude_ns = t_ns + self._attitude_period_ns
+            att = out.attitude
+            q_WB = quat_wxyz_from_euler(att.roll_rad, att.pitch_rad, att.yaw_rad)
+            q_ned = mavproto.quat_to_ned(q_WB)
+            thrust = min(max(att.thrust_n / self.max_thrust_n, 0.0), 1.0)
+            frames.append(
+                d.MAVLink_set_attitude_target_message(
+                    (t_ns // 1_000_000) & 0xFFFFFFFF,
+                    sid,
+                    1,
+                    0b00000111,  # ignore body rates
+                    q_ned.tolist(),
+                    0.0,
+                    0.0,
+                    0.0,
+                    thrust,
+                )
             )
-        ]
         if self.phase == Phase.PREFLIGHT and t_ns >= self._next_command_ns:
             self._next_command_ns = t_ns + COMMAND_RETRY_NS
             if not self.fc_armed:
@@ -309,7 +315,8 @@ class VehicleNode:
                 )
         if self.phase == Phase.PREFLIGHT and self.fc_armed and self.fc_mode == MODE_OFFBOARD:
             self.phase = Phase.HOVER
-        self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
+        if frames:
+            self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
 
     def _command_arm(self, t_ns: int, setpoint: Setpoint) -> None:
         if t_ns < self._next_goal_ns:

@@ -45,8 +45,9 @@ class ArmBridgeEmulator:
         fid, data = arm_can.encode(name, signals)
         self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
 
-    def receive(self) -> None:
-        """Take every frame waiting on the bus."""
+    def receive(self) -> bool:
+        """Take every frame waiting on the bus; whether a new goal arrived."""
+        new_goal = False
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             decoded = arm_can.decode(msg.arbitration_id, bytes(msg.data))
             if decoded is None:
@@ -56,8 +57,10 @@ class ArmBridgeEmulator:
             if name == arm_can.GOAL:
                 self.goal_rad = np.array([s["goal_position_1"], s["goal_position_2"]])
                 self.goal_rate_rad_s = np.array([s["goal_velocity_1"], s["goal_velocity_2"]])
+                new_goal = True
             elif name == arm_can.TORQUE_ENABLE:
                 self.torque_enabled = s["torque_enable"] > 0.5
+        return new_goal
 
     def tick(self, t_ns: int, truth: VehicleTruth) -> None:
         """Send what is due at t_ns."""

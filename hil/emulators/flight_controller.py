@@ -18,9 +18,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.plants.base import VehicleTruth
-from hil.sensors import small_rotation
 from onboard.core.allocation import Allocator, max_collective_thrust_n
-from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
+from onboard.jit import jit
+from onboard.model.frames import (
+    Array,
+    quat_multiply,
+    quat_wxyz_from_rotation,
+    rotation_from_quat_wxyz,
+    rotation_zyx,
+)
 from onboard.model.params import VehicleParams
 from onboard.protocol import mavlink as mavproto
 
@@ -54,6 +60,40 @@ class FcNoise:
     gyro_rad_s: float = 2e-3
 
 
+@jit
+def attitude_kernel(
+    R: Array,
+    R_sp: Array,
+    omega: Array,
+    integral: Array,
+    att_p: Array,
+    rate_p: Array,
+    rate_i: Array,
+    rate_max: Array,
+    integral_max: float,
+    inertia: Array,
+    dt: float,
+) -> Array:
+    """Body torque (N m) of PX4-style attitude P and rate PI loops; integral in place.
+
+    e_R = vee(R_sp^T R - R^T R_sp) / 2, rate setpoint -K_att e_R (limited), then
+    torque = I (K_p e_w + integral) + w x I w.
+    """
+    E = R_sp.T @ R - R.T @ R_sp
+    e_R = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
+    torque = np.empty(3)
+    Iw = inertia * omega
+    for a in range(3):
+        rate_sp = min(max(-att_p[a] * e_R[a], -rate_max[a]), rate_max[a])
+        err = rate_sp - omega[a]
+        integral[a] = min(max(integral[a] + rate_i[a] * err * dt, -integral_max), integral_max)
+        torque[a] = inertia[a] * (rate_p[a] * err + integral[a])
+    torque[0] += omega[1] * Iw[2] - omega[2] * Iw[1]
+    torque[1] += omega[2] * Iw[0] - omega[0] * Iw[2]
+    torque[2] += omega[0] * Iw[1] - omega[1] * Iw[0]
+    return torque
+
+
 class FlightControllerEmulator:
     """One vehicle's autopilot: MAVLink in and out, rotor speed commands to the plant."""
 
@@ -82,7 +122,12 @@ class FlightControllerEmulator:
         self.armed = False
         self.custom_mode = MODE_MANUAL
         self.failsafe_reason = ""
-        self._q_sp = np.array([1.0, 0.0, 0.0, 0.0])  # q_WB setpoint (W z up, FLU)
+        self._R_sp = np.eye(3)  # attitude setpoint R_WB (W z up, FLU)
+        g = self.gains
+        self._att_p = np.array(g.attitude_p)
+        self._rate_p = np.array(g.rate_p)
+        self._rate_i = np.array(g.rate_i)
+        self._rate_max = np.array(g.rate_max_rad_s)
         self._thrust = 0.0
         self._setpoint_t_ns: int | None = None
         self._integral = np.zeros(3)
@@ -102,7 +147,8 @@ class FlightControllerEmulator:
             kind = msg.get_type()
             if kind == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.system_id):
                 q_ned = np.array(msg.q, dtype=np.float64)
-                self._q_sp = mavproto.quat_from_ned(q_ned / np.linalg.norm(q_ned))
+                q = mavproto.quat_from_ned(q_ned / np.linalg.norm(q_ned))
+                self._R_sp = rotation_from_quat_wxyz(q)
                 self._thrust = min(max(float(msg.thrust), 0.0), 1.0)
                 self._setpoint_t_ns = t_ns
             elif kind == "COMMAND_LONG" and msg.target_system in (0, self.system_id):
@@ -140,20 +186,6 @@ class FlightControllerEmulator:
     def _send(self, msg: object) -> None:
         self._out.append(mavproto.pack(self.mav, msg))
 
-    def _attitude_torque(self, truth: VehicleTruth, q_sp: Array, dt: float) -> Array:
-        """Body torque (N m) of PX4's attitude P and rate PI loops."""
-        g = self.gains
-        R, R_sp = truth.R_WB, rotation_from_quat_wxyz(q_sp)
-        E = R_sp.T @ R - R.T @ R_sp
-        e_R = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
-        rate_sp = np.clip(-np.array(g.attitude_p) * e_R, -np.array(g.rate_max_rad_s), g.rate_max_rad_s)
-        omega = truth.omega_B_rad_s
-        err = rate_sp - omega
-        self._integral = np.clip(
-            self._integral + np.array(g.rate_i) * err * dt, -g.integrator_limit, g.integrator_limit
-        )
-        acc = np.array(g.rate_p) * err + self._integral
-        return self.inertia * acc + np.cross(omega, self.inertia * omega)
 
     def tick(self, t_ns: int, dt_ns: int, truth: VehicleTruth) -> tuple[bytes, Array]:
         """Run the loops for one plant step: the frames to send and rotor speeds (RPM)."""
@@ -170,12 +202,16 @@ class FlightControllerEmulator:
             self._integral[:] = 0.0
         else:
             if self.offboard:
-                q_sp, thrust = self._q_sp, self._thrust
+                R_sp, thrust = self._R_sp, self._thrust
             else:  # hold: level at the current heading and the last thrust
                 yaw = math.atan2(truth.R_WB[1, 0], truth.R_WB[0, 0])
-                q_sp = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+                R_sp = rotation_zyx(0.0, 0.0, yaw)
                 thrust = self._thrust
-            torque = self._attitude_torque(truth, q_sp, dt)
+            torque = attitude_kernel(
+                truth.R_WB, R_sp, truth.omega_B_rad_s, self._integral, self._att_p,
+                self._rate_p, self._rate_i, self._rate_max, self.gains.integrator_limit,
+                self.inertia, dt,
+            )
             cmd = self.allocator.allocate(thrust * self.max_thrust_n, torque)
             self.saturated_steps += int(cmd.saturated)
             self.rotor_speed_cmd_rpm = cmd.speed_rpm
@@ -208,24 +244,30 @@ class FlightControllerEmulator:
     def _send_telemetry(self, t_ns: int, truth: VehicleTruth) -> None:
         d, n, rng = self.dialect, self.noise, self.rng
         t_ms = t_ns // 1_000_000
-        tilt = rng.normal(0.0, n.attitude_rad, 3)
-        R = truth.R_WB @ small_rotation(tilt)
-        q_ned = mavproto.quat_to_ned(quat_wxyz_from_rotation(R))
-        gyro = truth.omega_B_rad_s + rng.normal(0.0, n.gyro_rad_s, 3)
-        acc = truth.specific_force_B_m_s2 + rng.normal(0.0, n.accel_m_s2, 3)
+        noise = rng.normal(0.0, 1.0, 9)
+        q = quat_multiply(quat_wxyz_from_rotation(truth.R_WB), _small_quat(noise[:3] * n.attitude_rad))
+        q_ned = mavproto.quat_to_ned(q)
+        gyro = truth.omega_B_rad_s + noise[3:6] * n.gyro_rad_s
+        acc = truth.specific_force_B_m_s2 + noise[6:9] * n.accel_m_s2
         g_frd = mavproto.vec_to_ned(gyro)
         a_frd = mavproto.vec_to_ned(acc)
         self._send(
             d.MAVLink_attitude_quaternion_message(
-                t_ms, *(float(x) for x in q_ned), *(float(x) for x in g_frd), [1.0, 0.0, 0.0, 0.0]
+                t_ms, *q_ned.tolist(), *g_frd.tolist(), [1.0, 0.0, 0.0, 0.0]
             )
         )
         self._send(
             d.MAVLink_highres_imu_message(
                 t_ns // 1000,
-                *(float(x) for x in a_frd),
-                *(float(x) for x in g_frd),
+                *a_frd.tolist(),
+                *g_frd.tolist(),
                 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 25.0, 0b111111, 0,
             )
         )
 
+
+
+def _small_quat(v: Array) -> Array:
+    """The unit quaternion of a small rotation vector v (rad), to first order."""
+    q = np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]])
+    return q / math.sqrt(float(q @ q))

@@ -24,7 +24,6 @@ from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
 from onboard.model.params import GRAVITY_M_S2, Payload, Setup
 
 N_ROTORS = 6
-WELD_SOLREF = "0.005 1"
 
 
 @dataclass(frozen=True)
@@ -34,6 +33,23 @@ class ServoModel:
     kp_nm_per_rad: float = 40.0
     kd_nm_s_per_rad: float = 0.8
     max_rate_rad_s: float = 6.0  # no-load speed of an MX-64 class servo
+
+
+@dataclass(frozen=True)
+class GraspModel:
+    """How the gripper holds the object: two point constraints, at the end effector and
+    finger_m further along the last link. They fix the object's position and its turns
+    about the end effector's y (the arm's pitch axis) and z axes; the turn about the
+    link's own axis (x) is free, as a rod may roll in a two-finger gripper.
+
+    A grasp rigid in every direction over-constrains the closed chain: each vehicle's
+    roll would be the object's, and the flight controllers' integrators fight each
+    other through it. MuJoCo's welds are also soft in rotation when the welded link is
+    light; point constraints on the heavy object are stiff.
+    """
+
+    finger_m: float = 0.1
+    solref: str = "0.002 1"
 
 
 @dataclass(frozen=True)
@@ -114,7 +130,9 @@ def _vehicle_xml(setup: Setup, i: int, q: Array) -> str:
     </body>"""
 
 
-def plant_xml(setup: Setup, state: InitialState, servo: ServoModel, timestep_s: float) -> str:
+def plant_xml(
+    setup: Setup, state: InitialState, servo: ServoModel, grasp: GraspModel, timestep_s: float
+) -> str:
     """The MJCF of the whole closed chain at its initial configuration."""
     v = setup.vehicle
     cm = v.hexacopter.drag_ratio_m
@@ -134,7 +152,12 @@ def plant_xml(setup: Setup, state: InitialState, servo: ServoModel, timestep_s: 
                 f' kv="{servo.kd_nm_s_per_rad}" forcelimited="true" forcerange="{-tmax} {tmax}"'
                 f' ctrllimited="false"/>'
             )
-        welds.append(f'<weld name="grasp{i}" body1="v{i}_link2" body2="payload" solref="{WELD_SOLREF}"/>')
+        tip = v.arm.link_length_m[1]
+        for k, x in enumerate((tip, tip + grasp.finger_m)):
+            welds.append(
+                f'<connect name="grasp{i}_{k}" body1="v{i}_link2" body2="payload"'
+                f' anchor="{x} 0 0" solref="{grasp.solref}"/>'
+            )
         welds.append(f'<weld name="jig{i}" body1="v{i}" solref="0.005 1"/>')
         sensors.append(f'<accelerometer name="v{i}_acc" site="v{i}_imu"/><gyro name="v{i}_gyro" site="v{i}_imu"/>')
     return f"""<mujoco model="aerocarry-{setup.name}">
@@ -162,13 +185,15 @@ class MujocoPlant:
         initial: InitialState,
         timestep_ns: int = 1_000_000,
         servo: ServoModel | None = None,
+        grasp: GraspModel | None = None,
     ) -> None:
         self.setup = setup
         self.n_vehicles = setup.n_vehicles
         self.timestep_ns = timestep_ns
         self.servo = servo or ServoModel()
         dt = timestep_ns * 1e-9
-        self.xml = plant_xml(setup, initial, self.servo, dt)
+        self.grasp = grasp or GraspModel()
+        self.xml = plant_xml(setup, initial, self.servo, self.grasp, dt)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m, n = self.model, self.n_vehicles
@@ -195,6 +220,7 @@ class MujocoPlant:
         self._acc_adr = [int(m.sensor_adr[mujoco.mj_name2id(m, sens, f"v{i}_acc")]) for i in range(n)]
         self._gyro_adr = [int(m.sensor_adr[mujoco.mj_name2id(m, sens, f"v{i}_gyro")]) for i in range(n)]
         self._ee_site = ids(mujoco.mjtObj.mjOBJ_SITE, "v{}_ee", n)
+        self._body = ids(mujoco.mjtObj.mjOBJ_BODY, "v{}", n)
         eq = mujoco.mjtObj.mjOBJ_EQUALITY
         self._jig = [mujoco.mj_name2id(m, eq, "jig")] + ids(eq, "jig{}", n)
 
@@ -220,9 +246,12 @@ class MujocoPlant:
         )
 
     def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
+        """Goal position; the profile velocity is |goal rate| (0: the servo's top speed)."""
         self._goal_target[vehicle] = goal_rad
-        rate = np.abs(np.asarray(goal_rate_rad_s))
-        self._goal_rate[vehicle] = np.clip(np.where(rate > 0.0, rate, 1e9), 0.0, self.servo.max_rate_rad_s)
+        top = self.servo.max_rate_rad_s
+        for j in range(2):
+            r = abs(float(goal_rate_rad_s[j]))
+            self._goal_rate[vehicle, j] = top if r == 0.0 else min(r, top)
 
     def release(self) -> None:
         self.data.eq_active[self._jig] = 0
@@ -247,13 +276,11 @@ class MujocoPlant:
     def vehicle(self, vehicle: int) -> VehicleTruth:
         d = self.data
         a, b = self._free_qpos[vehicle], self._free_qvel[vehicle]
-        R = np.empty(9)
-        mujoco.mju_quat2Mat(R, d.qpos[a + 3 : a + 7])
         acc = self._acc_adr[vehicle]
         gyro = self._gyro_adr[vehicle]
         return VehicleTruth(
             p_WB_m=d.qpos[a : a + 3].copy(),
-            R_WB=R.reshape(3, 3),
+            R_WB=d.xmat[self._body[vehicle]].reshape(3, 3).copy(),
             v_WB_m_s=d.qvel[b : b + 3].copy(),
             omega_B_rad_s=d.sensordata[gyro : gyro + 3].copy(),
             specific_force_B_m_s2=d.sensordata[acc : acc + 3].copy(),

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from onboard.jit import jit
 from onboard.model.frames import Array, euler_rate_matrix
 from onboard.model.params import Hexacopter
 
@@ -49,6 +50,26 @@ class RotorCommand:
     saturated: bool
 
 
+@jit
+def allocate_kernel(
+    pinv: Array, thrust_n: float, torque: Array, f_min: float, f_max: float, k_f: float
+) -> tuple[Array, Array, bool]:
+    """(31): rotor thrusts Xi^dagger [T, torque], clipped to [f_min, f_max] N, and their
+    speeds (RPM); whether any rotor saturated."""
+    n = pinv.shape[0]
+    speed = np.empty(n)
+    fc = np.empty(n)
+    saturated = False
+    for i in range(n):
+        f = pinv[i, 0] * thrust_n + pinv[i, 1] * torque[0] + pinv[i, 2] * torque[1]
+        f += pinv[i, 3] * torque[2]
+        c = min(max(f, f_min), f_max)
+        saturated = saturated or c != f
+        fc[i] = c
+        speed[i] = np.sqrt(c / k_f) * RPM_PER_RAD_S
+    return speed, fc, saturated
+
+
 class Allocator:
     """Thrust and body torques -> rotor speeds within the rotor-speed limits."""
 
@@ -66,10 +87,11 @@ class Allocator:
 
     def allocate(self, thrust_n: float, torque_B_nm: Array) -> RotorCommand:
         """Rotor speeds for a collective thrust (N) and body torques (N m), saturated."""
-        f = self.rotor_thrusts(thrust_n, torque_B_nm)
-        fc = np.clip(f, self._f_min, self._f_max)
-        speed = np.sqrt(fc / self.hexa.thrust_coefficient_n_s2) * RPM_PER_RAD_S
-        return RotorCommand(speed, fc, bool(np.any(fc != f)))
+        speed, fc, saturated = allocate_kernel(
+            self._pinv, thrust_n, torque_B_nm, self._f_min, self._f_max,
+            self.hexa.thrust_coefficient_n_s2,
+        )
+        return RotorCommand(speed, fc, saturated)
 
     def wrench(self, speed_rpm: Array) -> Array:
         """Body wrench (fx, fy, fz, roll, pitch, yaw) of rotor speeds (RPM), (30)."""

@@ -74,17 +74,18 @@ def torque_kernel(
     delta_hat: Array,
     k_s: Array,
     k_delta: Array,
+    xi_gain: Array,
     blend: float,
     dt_s: float,
 ) -> tuple[Array, Array, Array]:
     """tau of (21), then xi_f of (22) (from xi_f(0) = xi(0)) and Delta_hat of (26) one step on.
 
     model_force = D_hat q_r-ddot + C_hat q_r-dot + G_hat, delta_s = delta_i s (both (8,)),
-    xi = C* e-dot + K* e from the estimator.
+    xi = C* e-dot + K* e from the estimator; xi_gain scales xi_f per coordinate (1 in (21)).
     """
     if not started:
         xi_f = xi.copy()
-    tau = model_force - k_s * s - delta_s + xi_f + delta_hat
+    tau = model_force - k_s * s - delta_s + xi_gain * xi_f + delta_hat
     return tau, xi_f + blend * (xi - xi_f), delta_hat - dt_s * k_delta * s
 
 
@@ -96,6 +97,7 @@ class SlidingModeController:
         self.k_s = np.array(gains.k_s)
         self.lam = np.array(gains.lambda_)
         self.k_delta = np.array(gains.k_delta)
+        self.xi_gain = np.array(gains.xi_gain)
 
     def blend(self, dt_s: float) -> float:
         """The step of the first-order filter (22) over dt_s."""
@@ -125,6 +127,7 @@ class SlidingModeController:
             state.delta_hat,
             self.k_s,
             self.k_delta,
+            self.xi_gain,
             self.blend(dt_s),
             dt_s,
         )

@@ -1,12 +1,17 @@
 """State filter: mocap poses, flight-controller IMU and attitude, and arm joint
 readings -> q, q-dot, q-ddot (paper order).
 
-One constant-acceleration Kalman filter (filterpy) over [q, q-dot, q-ddot]:
-mocap and the flight controller's attitude observe p_WB and Phi, the IMU the
-acceleration and (through the Euler-rate map) Phi-dot, the arm bridge eta and
-eta-dot. predict() runs every control tick with the tick's dt. Measurements go
-to filterpy as column vectors: with a 1-D z, filterpy 2.0 broadcasts the state
-to a matrix.
+A constant-acceleration Kalman filter over [q, q-dot, q-ddot]: mocap and the
+flight controller's attitude observe p_WB and Phi, the IMU the acceleration
+and (through the Euler-rate map) Phi-dot, the arm bridge eta and eta-dot.
+predict() runs every control tick with the tick's dt.
+
+F and Q are uncoupled between coordinates and every measurement noise is
+diagonal, so the 24-state filter is exactly eight 3-state filters (pos, rate,
+acceleration) and a vector measurement is a sequence of scalar updates. That
+is what the compiled kernels do: about 1 us per update where filterpy's
+24-state KalmanFilter took 30 to 75 us in the bench's loop. tests/onboard/
+test_state_filter.py holds them to filterpy's KalmanFilter on the same data.
 """
 
 from __future__ import annotations
@@ -16,8 +21,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
+from onboard.jit import jit
 from onboard.model.frames import (
     Array,
     euler_rate_matrix,
@@ -80,97 +85,115 @@ class FilterNoise:
     jerk_joint: float = 200.0
 
 
-def _ca_matrices(dt: float, jerk: Array) -> tuple[Array, Array]:
-    """F and Q of a constant-acceleration model, state [x, x-dot, x-ddot], jerk densities (k,)."""
-    eye = np.eye(jerk.size)
-    F = np.kron(np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]]), eye)
-    q = np.array(
+def ca_matrices(dt: float, jerk: float) -> tuple[Array, Array]:
+    """F and Q (3, 3) of one coordinate's constant-acceleration model, jerk density."""
+    F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    Q = jerk * np.array(
         [
             [dt**5 / 20, dt**4 / 8, dt**3 / 6],
             [dt**4 / 8, dt**3 / 3, dt**2 / 2],
             [dt**3 / 6, dt**2 / 2, dt],
         ]
     )
-    return F, np.kron(q, np.diag(jerk))
+    return F, Q
 
 
-def _selector(rows: slice) -> Array:
-    """H picking rows of the state [q (8), q-dot (8), q-ddot (8)]."""
-    eye = np.eye(3 * N_DOF)
-    return eye[rows].copy()
+@jit
+def predict_kernel(X: Array, P: Array, F: Array, Q: Array) -> None:
+    """x = F x, P = F P F^T + Q for every coordinate, in place. X (n, 3), P, Q (n, 3, 3)."""
+    for j in range(X.shape[0]):
+        x0, x1, x2 = X[j, 0], X[j, 1], X[j, 2]
+        X[j, 0] = F[0, 0] * x0 + F[0, 1] * x1 + F[0, 2] * x2
+        X[j, 1] = F[1, 1] * x1 + F[1, 2] * x2
+        X[j, 2] = F[2, 2] * x2
+        FP = F @ P[j]
+        P[j] = FP @ F.T + Q[j]
+
+
+@jit
+def update_kernel(X: Array, P: Array, coord: int, order: int, z: float, r: float) -> None:
+    """Scalar update of coordinate `coord`'s derivative `order` (0 pos, 1 rate, 2 acc)."""
+    Pj = P[coord]
+    s = Pj[order, order] + r
+    k0 = Pj[0, order] / s
+    k1 = Pj[1, order] / s
+    k2 = Pj[2, order] / s
+    y = z - X[coord, order]
+    X[coord, 0] += k0 * y
+    X[coord, 1] += k1 * y
+    X[coord, 2] += k2 * y
+    row = Pj[order].copy()
+    for a in range(3):
+        ka = k0 if a == 0 else (k1 if a == 1 else k2)
+        for b in range(3):
+            Pj[a, b] -= ka * row[b]
+    for a in range(3):  # keep P symmetric
+        for b in range(a + 1, 3):
+            m = 0.5 * (Pj[a, b] + Pj[b, a])
+            Pj[a, b] = m
+            Pj[b, a] = m
+
+
+@jit
+def update_block(X: Array, P: Array, first: int, order: int, z: Array, r: float) -> None:
+    """Scalar updates of coordinates first .. first + len(z) - 1, derivative `order`."""
+    for i in range(z.size):
+        update_kernel(X, P, first + i, order, z[i], r)
 
 
 class StateFilter:
-    """q, q-dot, q-ddot from what the hardware sends; no clock reads (dt is given).
-
-    One filterpy Kalman filter, state [q (8), q-dot (8), q-ddot (8)] in paper order,
-    a constant-acceleration model per coordinate (they are uncoupled in F and Q).
-    """
+    """q, q-dot, q-ddot from what the hardware sends; no clock reads (dt is given)."""
 
     def __init__(self, q0: Array, noise: FilterNoise | None = None) -> None:
         self.noise = noise or FilterNoise()
         n = self.noise
-        self._kf = KalmanFilter(dim_x=3 * N_DOF, dim_z=3)
-        self._kf.x[:N_DOF, 0] = q0
-        self._jerk = np.array([n.jerk_pos] * 3 + [n.jerk_att] * 3 + [n.jerk_joint] * 2)
+        self.X = np.zeros((N_DOF, 3))
+        self.X[:, 0] = q0
+        self.P = np.tile(np.eye(3), (N_DOF, 1, 1))  # filterpy's default P = I
+        self.jerk = np.array([n.jerk_pos] * 3 + [n.jerk_att] * 3 + [n.jerk_joint] * 2)
         self._cache: dict[int, tuple[Array, Array]] = {}
-        self._H = {
-            "p": _selector(slice(0, 3)),
-            "Phi": _selector(slice(3, 6)),
-            "eta": _selector(slice(6, 8)),
-            "Phi_dot": _selector(slice(11, 14)),
-            "eta_dot": _selector(slice(14, 16)),
-            "a": _selector(slice(16, 19)),
-        }
-        self._R = {
-            "mocap_pos": np.eye(3) * n.mocap_pos_m**2,
-            "mocap_att": np.eye(3) * n.mocap_att_rad**2,
-            "attitude": np.eye(3) * n.attitude_rad**2,
-            "accel": np.eye(3) * n.accel_m_s2**2,
-            "gyro": np.eye(3) * n.gyro_rad_s**2,
-            "joint": np.eye(2) * n.joint_rad**2,
-            "joint_rate": np.eye(2) * n.joint_rate_rad_s**2,
-        }
 
     def predict(self, dt_ns: int) -> None:
         """Advance the filter by dt_ns."""
         mats = self._cache.get(dt_ns)
         if mats is None:
-            mats = _ca_matrices(dt_ns * 1e-9, self._jerk)
+            dt = dt_ns * 1e-9
+            F = ca_matrices(dt, 1.0)[0]
+            Q = np.stack([ca_matrices(dt, float(j))[1] for j in self.jerk])
+            mats = (F, Q)
             self._cache[dt_ns] = mats
-        self._kf.predict(F=mats[0], Q=mats[1])
+        predict_kernel(self.X, self.P, mats[0], mats[1])
 
     def _euler_near(self, R: Array) -> Array:
         """Euler angles of R with yaw unwrapped next to the current estimate."""
         Phi = euler_zyx(R)
-        yaw_est = float(self._kf.x[5, 0])
+        yaw_est = float(self.X[5, 0])
         Phi[2] = yaw_est + ((Phi[2] - yaw_est + math.pi) % (2.0 * math.pi) - math.pi)
         return Phi
 
-    def _update(self, z: Array, H: str, R: str) -> None:
-        self._kf.update(z[:, None], R=self._R[R], H=self._H[H])
-
     def update(self, m: Measurement) -> None:
         """Fuse one measurement."""
+        n, X, P = self.noise, self.X, self.P
         if isinstance(m, MocapPose):
-            self._update(m.p_WB_m, "p", "mocap_pos")
-            self._update(self._euler_near(rotation_from_quat_wxyz(m.q_WB)), "Phi", "mocap_att")
+            update_block(X, P, 0, 0, m.p_WB_m, n.mocap_pos_m**2)
+            Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
+            update_block(X, P, 3, 0, Phi, n.mocap_att_rad**2)
         elif isinstance(m, AttitudeSample):
-            self._update(self._euler_near(rotation_from_quat_wxyz(m.q_WB)), "Phi", "attitude")
+            Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
+            update_block(X, P, 3, 0, Phi, n.attitude_rad**2)
         elif isinstance(m, ImuSample):
-            Phi = self._kf.x[3:6, 0]
+            Phi = X[3:6, 0]
             R_WB = rotation_zyx(float(Phi[0]), float(Phi[1]), float(Phi[2]))
-            a_W = R_WB @ m.accel_B_m_s2 + np.array([0.0, 0.0, -GRAVITY_M_S2])
-            self._update(a_W, "a", "accel")
-            Phi_dot = np.asarray(
-                np.linalg.solve(euler_rate_matrix(Phi), m.gyro_B_rad_s), np.float64
-            )
-            self._update(Phi_dot, "Phi_dot", "gyro")
+            a_W = R_WB @ m.accel_B_m_s2
+            a_W[2] -= GRAVITY_M_S2
+            update_block(X, P, 0, 2, a_W, n.accel_m_s2**2)
+            Phi_dot = np.linalg.solve(euler_rate_matrix(Phi), m.gyro_B_rad_s)
+            update_block(X, P, 3, 1, Phi_dot, n.gyro_rad_s**2)
         else:
-            self._update(m.eta_rad, "eta", "joint")
-            self._update(m.eta_dot_rad_s, "eta_dot", "joint_rate")
+            update_block(X, P, 6, 0, m.eta_rad, n.joint_rad**2)
+            update_block(X, P, 6, 1, m.eta_dot_rad_s, n.joint_rate_rad_s**2)
 
     def state(self) -> tuple[Array, Array, Array]:
         """q, q-dot, q-ddot (8,) each, paper order (copies)."""
-        x = self._kf.x[:, 0]
-        return x[:N_DOF].copy(), x[N_DOF : 2 * N_DOF].copy(), x[2 * N_DOF :].copy()
+        X = self.X
+        return X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy()

@@ -78,6 +78,7 @@ def control_kernel(
     lam: Array,
     k_s: Array,
     k_delta: Array,
+    xi_gain: Array,
     blend: float,
     dt: float,
     row_mask: Array,
@@ -118,6 +119,7 @@ def control_kernel(
         delta_hat,
         k_s,
         k_delta,
+        xi_gain,
         blend,
         dt,
     )
@@ -234,6 +236,7 @@ class OnboardCore:
             ctrl.lam,
             ctrl.k_s,
             ctrl.k_delta,
+            ctrl.xi_gain,
             ctrl.blend(dt),
             dt,
             self.row_mask,

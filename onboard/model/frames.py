@@ -76,6 +76,35 @@ def quat_wxyz_from_rotation(R: Array) -> Array:
     return out if out[0] >= 0.0 else -out
 
 
+def quat_wxyz_from_euler(phi: float, theta: float, psi: float) -> Array:
+    """q (w, x, y, z) of R = Rz(psi) Ry(theta) Rx(phi)."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def quat_multiply(a: Array, b: Array) -> Array:
+    """Hamilton product a b of quaternions (w, x, y, z)."""
+    aw, ax, ay, az = (float(c) for c in a)
+    bw, bx, by, bz = (float(c) for c in b)
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
 def rotation_from_quat_wxyz(q: Array) -> Array:
     """Rotation matrix of a quaternion (w, x, y, z); normalises it first."""
     w, x, y, z = (float(c) for c in np.asarray(q, dtype=np.float64) / np.linalg.norm(q))

@@ -149,6 +149,7 @@ class ControllerGains:
     k_delta: tuple[float, ...]
     xi_filter_time_constant_s: float  # alpha of (22)
     max_tilt_deg: float
+    xi_gain: tuple[float, ...] = (1.0,) * N_DOF  # scales xi_f in (21); the paper's is 1
 
 
 @dataclass(frozen=True)
@@ -330,6 +331,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         k_delta=t.vector("k_delta", N_DOF, 0.0, 1e3),
         xi_filter_time_constant_s=t.real("xi_filter_time_constant_s", 1e-3, 10.0),
         max_tilt_deg=t.real("max_tilt_deg", 1.0, 60.0),
+        xi_gain=t.vector("xi_gain", N_DOF, 0.0, 1.0, default=[1.0] * N_DOF),
     )
     t.done()
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
+from onboard.model.frames import Array
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -106,10 +106,12 @@ def vec_to_ned(v_W: Array) -> Array:
 
 
 def quat_to_ned(q_WB: Array) -> Array:
-    """q_WB (w, x, y, z; W z up, body FLU) -> MAVLink's q (NED world, FRD body)."""
-    return quat_wxyz_from_rotation(_FLIP @ rotation_from_quat_wxyz(q_WB) @ _FLIP)
+    """q_WB (w, x, y, z; W z up, body FLU) -> MAVLink's q (NED world, FRD body).
+
+    F R F with F = diag(1, -1, -1), a half turn about x: the vector part turns with it.
+    """
+    w, x, y, z = (float(c) for c in q_WB)
+    return np.array([w, x, -y, -z])
 
 
-def quat_from_ned(q_ned: Array) -> Array:
-    """MAVLink's q (NED world, FRD body, w first) -> q_WB (W z up, body FLU)."""
-    return quat_wxyz_from_rotation(_FLIP @ rotation_from_quat_wxyz(q_ned) @ _FLIP)
+quat_from_ned = quat_to_ned  # the half turn is its own inverse

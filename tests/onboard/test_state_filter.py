@@ -12,6 +12,7 @@ from onboard.core.state_filter import (
     JointSample,
     MocapPose,
     StateFilter,
+    ca_matrices,
 )
 from onboard.model.frames import euler_rate_matrix, quat_wxyz_from_rotation, rotation_zyx
 
@@ -67,3 +68,59 @@ def test_filter_tracks_a_moving_vehicle() -> None:
 def test_yaw_stays_continuous_across_pi() -> None:
     errs = _run(duration_s=4.0)
     assert np.abs(errs[:, 0, 5]).max() < 0.05
+
+
+def _filterpy_reference(q0: np.ndarray, f: StateFilter):
+    """The same filter as one 24-state filterpy KalmanFilter, state [q, q-dot, q-ddot]."""
+    from filterpy.kalman import KalmanFilter
+
+    kf = KalmanFilter(dim_x=24, dim_z=3)
+    kf.x[:8, 0] = q0
+    dt = 1e-3
+    F1, _ = ca_matrices(dt, 1.0)
+    F = np.kron(F1, np.eye(8))
+    Q = np.zeros((24, 24))
+    for j, jerk in enumerate(f.jerk):
+        Qj = ca_matrices(dt, float(jerk))[1]
+        for a in range(3):
+            for b in range(3):
+                Q[8 * a + j, 8 * b + j] = Qj[a, b]
+    return kf, F, Q
+
+
+def test_compiled_filter_equals_filterpy_on_the_same_data() -> None:
+    rng = np.random.default_rng(3)
+    q0 = rng.normal(0, 0.3, 8)
+    f = StateFilter(q0)
+    kf, F, Q = _filterpy_reference(q0, f)
+    n = f.noise
+    for k in range(300):
+        f.predict(1_000_000)
+        kf.predict(F=F, Q=Q)
+        # positions of coordinates 0..2 and the joints' rates, then accelerations 0..2
+        z_p = rng.normal(0, 0.1, 3)
+        f.update(MocapPose(k, z_p, np.array([1.0, 0.0, 0.0, 0.0])))
+        H = np.zeros((3, 24))
+        H[range(3), range(3)] = 1.0
+        kf.update(z_p[:, None], R=np.eye(3) * n.mocap_pos_m**2, H=H)
+        H = np.zeros((3, 24))
+        H[range(3), range(3, 6)] = 1.0
+        kf.update(np.zeros((3, 1)), R=np.eye(3) * n.mocap_att_rad**2, H=H)
+        if k % 3 == 0:
+            eta, eta_dot = rng.normal(0, 0.2, 2), rng.normal(0, 0.5, 2)
+            f.update(JointSample(k, eta, eta_dot))
+            H = np.zeros((2, 24))
+            H[range(2), range(6, 8)] = 1.0
+            kf.update(eta[:, None], R=np.eye(2) * n.joint_rad**2, H=H)
+            H = np.zeros((2, 24))
+            H[range(2), range(14, 16)] = 1.0
+            kf.update(eta_dot[:, None], R=np.eye(2) * n.joint_rate_rad_s**2, H=H)
+    q, qd, qdd = f.state()
+    x = kf.x[:, 0]
+    np.testing.assert_allclose(np.concatenate((q, qd, qdd)), x, rtol=1e-7, atol=1e-9)
+    P = np.zeros((24, 24))
+    for j in range(8):
+        for a in range(3):
+            for b in range(3):
+                P[8 * a + j, 8 * b + j] = f.P[j, a, b]
+    np.testing.assert_allclose(P, kf.P, rtol=1e-6, atol=1e-12)
