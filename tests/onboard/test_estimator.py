@@ -62,9 +62,15 @@ def test_consensus_closes_the_spread_faster(name: str, runs: Runs) -> None:
 
 @pytest.mark.parametrize("name", ["i_rod", "l_rod"])
 @pytest.mark.parametrize("consensus", [True, False])
-def test_lyapunov_function_never_increases(name: str, consensus: bool, runs: Runs) -> None:
-    V = np.array(runs[(name, consensus)].lyapunov)
-    assert V[0] > 1.0
+def test_lyapunov_function_never_increases(
+    name: str, consensus: bool, runs: Runs, request: pytest.FixtureRequest
+) -> None:
+    setup: Setup = request.getfixturevalue(name)
+    run = runs[(name, consensus)]
+    V = np.array(run.lyapunov)
+    # the start is far from the truth: V(0) holds at least the mass errors' term
+    m_err = np.array(run.mass_kg[0]) - setup.payload.mass_kg
+    assert V[0] >= float(m_err @ m_err) / (2.0 * setup.vehicle.estimator.learning_rate) > 0.1
     increase = np.diff(V)
     assert increase.max() <= 1e-12 * V[0], increase.max()
     assert V[-1] < 1e-3 * V[0]
