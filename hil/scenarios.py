@@ -76,16 +76,16 @@ SCENARIOS: dict[str, Scenario] = {
         ),
         Scenario(
             "paper-i-rod-short",
-            "CI's 'I' rod run: 12 s hover, 8 s of eq. (45)",
+            "CI's 'I' rod run: 16 s hover, 8 s of eq. (45)",
             "paper-i-rod",
-            hover_s=12.0,
+            hover_s=16.0,
             transport_s=8.0,
         ),
         Scenario(
             "paper-l-rod-short",
-            "CI's 'L' rod run: 12 s hover, 8 s of eq. (45)",
+            "CI's 'L' rod run: 16 s hover, 8 s of eq. (45)",
             "paper-l-rod",
-            hover_s=12.0,
+            hover_s=16.0,
             transport_s=8.0,
         ),
         Scenario(

@@ -44,9 +44,9 @@ MODE_MANUAL = 1 << 16
 class AttitudeGains:
     """PX4-style gains: attitude P (1/s), rate P (1/s) and I (1/s^2) scaled by inertia."""
 
-    attitude_p: tuple[float, float, float] = (6.5, 6.5, 2.8)
-    rate_p: tuple[float, float, float] = (18.0, 18.0, 10.0)
-    rate_i: tuple[float, float, float] = (12.0, 12.0, 4.0)
+    attitude_p: tuple[float, float, float] = (8.0, 8.0, 2.8)
+    rate_p: tuple[float, float, float] = (25.0, 25.0, 10.0)
+    rate_i: tuple[float, float, float] = (80.0, 80.0, 4.0)
     rate_max_rad_s: tuple[float, float, float] = (3.8, 3.8, 3.5)
     integrator_limit: float = 30.0  # rad/s^2 equivalent
 

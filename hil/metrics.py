@@ -1,0 +1,82 @@
+"""A run's figures, from its recorded series (ground truth against what was wanted)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from hil.recorder import Series
+from onboard.model.frames import Array
+
+
+def _angle_deg(R_des: Array, R: Array) -> float:
+    """The rotation angle between two orientations (deg)."""
+    c = (float(np.trace(R_des.T @ R)) - 1.0) / 2.0
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def compute(
+    series: Series,
+    payload_mass_kg: float,
+    hover_s: float,
+    record_period_s: float,
+) -> dict[str, Any]:
+    """The metrics of issue 3, over the mission (from the grasped hover on)."""
+    t_m = np.array(series.mission_t_s)
+    flying = np.isfinite(t_m)
+    out: dict[str, Any] = {"payload_mass_kg": payload_mass_kg}
+    if not flying.any():
+        return out
+    idx = np.flatnonzero(flying)
+    end_hover = idx[np.argmin(np.abs(t_m[idx] - hover_s))]
+    m_end = [float(v.mass_estimate_kg[end_hover]) for v in series.vehicles]
+    out["mass_estimate_kg"] = m_end
+    out["mass_error_pct"] = max(abs(m - payload_mass_kg) for m in m_end) / payload_mass_kg * 100.0
+    out["consensus_spread_pct"] = (max(m_end) - min(m_end)) / payload_mass_kg * 100.0
+
+    p = np.array(series.p_WO_m)[idx]
+    p_des = np.array(series.p_WO_des_m)[idx]
+    err = np.linalg.norm(p - p_des, axis=1)
+    att = np.array([_angle_deg(series.R_WO_des[k], series.R_WO[k]) for k in idx])
+    transport = t_m[idx] > hover_s
+    out["track_rms_pos_m"] = float(np.sqrt(np.mean(err**2)))
+    out["track_max_pos_m"] = float(err.max())
+    out["track_rms_att_deg"] = float(np.sqrt(np.mean(att**2)))
+    if transport.any():
+        out["track_rms_pos_transport_m"] = float(np.sqrt(np.mean(err[transport] ** 2)))
+        out["track_rms_att_transport_deg"] = float(np.sqrt(np.mean(att[transport] ** 2)))
+
+    violation = 0.0
+    active = np.zeros(idx.size, dtype=bool)
+    for v in series.vehicles:
+        x_e, z_e = np.array(v.x_e_m)[idx], np.array(v.z_e_m)[idx]
+        x_bar, z_bar = np.array(v.x_bar_m)[idx], np.array(v.z_bar_m)[idx]
+        with np.errstate(invalid="ignore"):
+            over = np.nan_to_num(np.maximum(x_e - x_bar, z_e - z_bar), nan=0.0, neginf=0.0)
+        violation = max(violation, float(over.max(initial=0.0)))
+        active |= (np.array(v.h_x)[idx] > 0.0) | (np.array(v.h_z)[idx] > 0.0)
+    out["envelope_violation_m"] = max(violation, 0.0)
+    out["envelope_active_s"] = float(active.sum() * record_period_s)
+    return out
+
+
+def rounded(metrics: dict[str, Any], digits: int = 6) -> dict[str, Any]:
+    """Floats rounded for a stable, readable metrics.json (NaN/inf become null)."""
+
+    def r(x: Any) -> Any:
+        if isinstance(x, float):
+            f = _finite(x)
+            return None if f is None else round(f, digits)
+        if isinstance(x, list):
+            return [r(y) for y in x]
+        if isinstance(x, dict):
+            return {k: r(y) for k, y in x.items()}
+        return x
+
+    return r(metrics)

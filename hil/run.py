@@ -1,0 +1,101 @@
+"""One bench run end to end: build the lockstep bench, run it, compute the
+metrics, write DIR/metrics.json and the rosbag2 log DIR/log."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hil import metrics
+from hil.lockstep import Lockstep, RunOptions
+from hil.recorder import RECORD_PERIOD_NS
+from hil.rosbag_log import write_bag
+from hil.scenarios import Scenario
+
+WALL_CLOCK_KEYS = ("wall_s", "realtime_factor", "log_write_s")
+
+
+@dataclass(frozen=True)
+class RunOutput:
+    metrics: dict[str, Any]
+    metrics_path: Path | None
+    bag_path: Path | None
+
+
+def link_stats(bench: Lockstep) -> dict[str, dict[str, float]]:
+    """Every channel's counters, by name."""
+    out: dict[str, dict[str, float]] = {}
+    for pair in bench.radio_links:
+        for ch in (pair.a_to_b, pair.b_to_a):
+            out[ch.name] = ch.stats.as_dict()
+    for end in bench.fc_ends:
+        for ch in (end.tx, end.rx):
+            out[ch.name] = ch.stats.as_dict()
+    return out
+
+
+def run_scenario(
+    scenario: Scenario,
+    options: RunOptions,
+    out_dir: Path | None,
+    progress: Callable[[float, float], None] | None = None,
+    write_log: bool = True,
+) -> RunOutput:
+    """Run, then write metrics.json (and the log) into out_dir when given."""
+    bench = Lockstep(scenario, options)
+    t0 = time.perf_counter()  # the bench's own wall time, for the realtime factor only
+    result = bench.run(progress)
+    wall_s = time.perf_counter() - t0
+    sc = bench.scenario
+    m = metrics.compute(
+        result.recorder.series,
+        bench.setup.payload.mass_kg,
+        sc.hover_s,
+        RECORD_PERIOD_NS * 1e-9,
+    )
+    rec = result.recorder
+    links = link_stats(bench)
+    radio_sent = sum(v["sent"] for k, v in links.items() if k.startswith("radio"))
+    radio_lost = sum(v["lost"] + v["overflow"] for k, v in links.items() if k.startswith("radio"))
+    m.update(
+        {
+            "scenario": sc.name,
+            "plant": options.plant,
+            "seed": options.seed,
+            "consensus": options.consensus,
+            "hover_s": sc.hover_s,
+            "transport_s": sc.transport_s,
+            "rotor_rpm_min": rec.rotor_rpm_min,
+            "rotor_rpm_max": rec.rotor_rpm_max,
+            "sim_s": result.sim_s,
+            "mission_s": result.sim_s - (result.mission_start_s or result.sim_s),
+            "outcome": result.outcome,
+            "radio_loss_pct": 100.0 * radio_lost / radio_sent if radio_sent else 0.0,
+            "mocap_frames_dropped": bench.mocap.dropped,
+            "wall_s": wall_s,
+            "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
+        }
+    )
+    metrics_path = bag_path = None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if write_log:
+            bag_path = out_dir / "log"
+            t1 = time.perf_counter()
+            write_bag(bag_path, rec.series, options.consensus, links)
+            m["log_write_s"] = time.perf_counter() - t1
+        metrics_path = out_dir / "metrics.json"
+        m = metrics.rounded(m)
+        metrics_path.write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")
+    else:
+        m = metrics.rounded(m)
+    return RunOutput(m, metrics_path, bag_path)
+
+
+def without_wall_clock(m: dict[str, Any]) -> dict[str, Any]:
+    """The metrics a rerun with the same seed reproduces exactly."""
+    return {k: v for k, v in m.items() if k not in WALL_CLOCK_KEYS}

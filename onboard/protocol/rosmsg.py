@@ -1,0 +1,72 @@
+"""The logs' message types: standard ROS 2 types where one fits, the project's
+own .msg definitions (package aerocarry_msgs) for the rest, all registered in
+one rosbags typestore. The definitions are stored in every bag written."""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Any
+
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+POSE = "geometry_msgs/msg/PoseStamped"
+TWIST = "geometry_msgs/msg/TwistStamped"
+JOINTS = "sensor_msgs/msg/JointState"
+MASS = "aerocarry_msgs/msg/MassEstimate"
+ENVELOPE = "aerocarry_msgs/msg/Envelope"
+ROTORS = "aerocarry_msgs/msg/RotorSpeeds"
+LINK = "aerocarry_msgs/msg/LinkStats"
+MISSION = "aerocarry_msgs/msg/MissionState"
+
+DEFINITIONS = {
+    MASS: """
+std_msgs/Header header
+uint8 vehicle_id
+float64 mass_kg          # the vehicle's m-hat, eq. (17)
+bool consensus           # whether the vehicle ran the consensus term of eq. (18)
+""",
+    ENVELOPE: """
+std_msgs/Header header
+uint8 vehicle_id
+float64 x_e_m            # end effector x in the body frame, measured (ground truth in HIL)
+float64 z_e_m
+float64 x_e_plan_m       # as planned by the groundstation
+float64 z_e_plan_m
+float64 x_limit_m        # x-bar_e from the consensus mass, eqs. (34)-(35)
+float64 z_limit_m        # z-bar_e, propeller protection
+float64 h_x              # activation of task 2, eq. (42), 0..1
+float64 h_z              # activation of task 3
+float64 consensus_mass_kg
+""",
+    ROTORS: """
+std_msgs/Header header
+uint8 vehicle_id
+float64[] speed_rpm
+""",
+    LINK: """
+std_msgs/Header header
+string name
+uint64 sent
+uint64 delivered
+uint64 lost
+uint64 overflow
+uint64 bytes_sent
+float64 mean_latency_s
+""",
+    MISSION: """
+std_msgs/Header header
+uint8 phase              # AEROCARRY_PHASE
+float64 mission_time_s   # since the grasped hover began (NaN before)
+""",
+}
+
+
+@cache
+def typestore() -> Any:
+    """ROS 2 Humble's types plus aerocarry_msgs."""
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types: dict[str, Any] = {}
+    for name, text in DEFINITIONS.items():
+        types.update(get_types_from_msg(text, name))
+    store.register(types)
+    return store
