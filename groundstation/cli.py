@@ -155,6 +155,23 @@ def cmd_dryrun(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plot(args: argparse.Namespace) -> int:
+    from groundstation.bagplot import plot_bag
+
+    bag = Path(args.bag)
+    if (bag / "log" / "metadata.yaml").exists():  # a `hil run` output directory
+        bag = bag / "log"
+    compare = None
+    if args.compare:
+        compare = Path(args.compare)
+        if (compare / "log" / "metadata.yaml").exists():
+            compare = compare / "log"
+    out = Path(args.out) if args.out else bag.parent / "plots"
+    for path in plot_bag(bag, out, compare):
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_setups(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
     for name in builtin_setups():
         s = resolve_setup(name)
@@ -223,6 +240,26 @@ def parser() -> argparse.ArgumentParser:
         "setups", help="list the built-in setups", description="List the built-in setups."
     )
     s.set_defaults(func=cmd_setups)
+
+    pl = sub.add_parser(
+        "plot",
+        help="plot a run's log as the paper's Figs. 8 and 9",
+        description="Read a rosbag2 log written by `hil run` (DIR/log, or DIR itself) and write "
+        "fig8_object.png (object pose against desired), fig8_mass.png (mass estimates; "
+        "--compare adds another run's, e.g. one with --no-consensus, dashed) and "
+        "fig9_joints.png (joint angles, x_e and z_e against their unilateral constraints).",
+    )
+    pl.add_argument("bag", metavar="BAG", help="the log directory (or the run's output directory)")
+    pl.add_argument(
+        "--out", metavar="DIR", default=None, help="where to write the PNGs; default BAG/../plots"
+    )
+    pl.add_argument(
+        "--compare",
+        metavar="BAG",
+        default=None,
+        help="a second run's log whose mass estimates are drawn dashed",
+    )
+    pl.set_defaults(func=cmd_plot)
     return p
 
 

@@ -11,6 +11,7 @@ others (consensus, eq. 18); the envelope uses the fleet's mean estimate.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -68,7 +69,7 @@ class GroundStation:
     def __init__(
         self,
         setup: Setup,
-        radios: list[ByteLink],
+        radios: Sequence[ByteLink],
         system_ids: list[int],
         trajectory: PaperTrajectory,
         forward_mocap: bool = True,
@@ -84,7 +85,9 @@ class GroundStation:
         obj0 = trajectory.sample(0.0)
         self.planners = [
             VehiclePlanner.starting_at(
-                setup.vehicle, end_effector_target(obj0, np.array(g.r_O_m)), np.radians(g.initial_arm_deg)
+                setup.vehicle,
+                end_effector_target(obj0, np.array(g.r_O_m)),
+                np.radians(g.initial_arm_deg),
             )
             for g in setup.grasps
         ]
@@ -155,8 +158,15 @@ class GroundStation:
                     t_us, v.system_id, st.phase, sp.q.tolist(), sp.qdot.tolist(), sp.qddot.tolist()
                 ),
                 d.MAVLink_aerocarry_envelope_message(
-                    t_us, v.system_id, st.consensus_mass_kg, plan.x_bar_m, plan.z_bar_m,
-                    plan.x_e_m, plan.z_e_m, plan.h_x, plan.h_z,
+                    t_us,
+                    v.system_id,
+                    st.consensus_mass_kg,
+                    plan.x_bar_m,
+                    plan.z_bar_m,
+                    plan.x_e_m,
+                    plan.z_e_m,
+                    plan.h_x,
+                    plan.h_z,
                 ),
             ]
             if self.forward_mocap and v.pose is not None:
@@ -172,7 +182,11 @@ def _mocap_message(d: Any, pose: MocapFrame) -> Any:
     q = mavproto.quat_to_ned(quat_wxyz_from_rotation(pose.R_W))
     p = mavproto.vec_to_ned(pose.p_W_m)
     return d.MAVLink_att_pos_mocap_message(
-        pose.t_capture_ns // 1000, [float(x) for x in q], float(p[0]), float(p[1]), float(p[2]),
+        pose.t_capture_ns // 1000,
+        [float(x) for x in q],
+        float(p[0]),
+        float(p[1]),
+        float(p[2]),
         [float("nan")] + [0.0] * 20,
     )
 

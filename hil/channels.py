@@ -5,10 +5,10 @@ clock. Packets keep their order; each send() is one packet."""
 from __future__ import annotations
 
 import heapq
-from typing import Generic, TypeVar
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 
@@ -85,7 +85,9 @@ class Channel:
         self._tx_free_ns = 0
         self._latency_ns = round(impairment.latency_s * 1e9)
         self._jitter_ns = impairment.jitter_s * 1e9
-        self._perfect = impairment.loss == 0.0 and self._jitter_ns == 0.0 and impairment.bytes_per_s == 0.0
+        self._perfect = (
+            impairment.loss == 0.0 and self._jitter_ns == 0.0 and impairment.bytes_per_s == 0.0
+        )
 
     def send(self, data: bytes) -> None:
         if not data:

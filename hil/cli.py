@@ -1,17 +1,42 @@
 """hil: the hardware-in-the-loop bench's command line.
 
-The lockstep bench (plants, emulators, scenarios) is not built yet; `hil check`
-reports whether this machine has what the bench's plants need.
+`hil run` flies a scenario in lockstep against a simulated plant: the onboard
+and groundstation code run unchanged behind real MAVLink 2 and CAN frames.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
+import time
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from onboard.cli import run_command
+from onboard.errors import ConfigError
 
 PLANT_MODULES = ("mujoco", "fmpy", "pinocchio", "pymavlink", "can", "cantools", "rosbags")
+PLANTS = ("mujoco",)
+
+# (metric, unit, target as text, check) for the summary table: the issue's thresholds
+TARGETS: tuple[tuple[str, str, str, Any], ...] = (
+    ("mass_error_pct", "%", "<= 5", lambda v: v <= 5.0),
+    ("consensus_spread_pct", "%", "<= 1", lambda v: v <= 1.0),
+    ("track_rms_pos_m", "m", "<= 0.05", lambda v: v <= 0.05),
+    ("track_max_pos_m", "m", "", None),
+    ("track_rms_att_deg", "deg", "<= 3", lambda v: v <= 3.0),
+    ("envelope_violation_m", "m", "<= 0.005", lambda v: v <= 0.005),
+    ("envelope_active_s", "s", "> 0", lambda v: v > 0.0),
+    ("rotor_rpm_min", "rpm", ">= 1200", lambda v: v >= 1200.0 - 1e-6),
+    ("rotor_rpm_max", "rpm", "<= 9200", lambda v: v <= 9200.0 + 1e-6),
+    ("radio_loss_pct", "%", "", None),
+    ("sim_s", "s", "", None),
+    ("wall_s", "s", "", None),
+    ("realtime_factor", "x", ">= 5", lambda v: v >= 5.0),
+)
 
 
 def cmd_check(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
@@ -33,10 +58,98 @@ def cmd_check(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handl
     return 0
 
 
+def cmd_scenarios(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
+    from hil.scenarios import SCENARIOS
+
+    width = max(len(n) for n in SCENARIOS)
+    for name, sc in SCENARIOS.items():
+        print(f"{name:{width}s}  {sc.duration_s:5.1f} s  {sc.description}")
+    return 0
+
+
+class Progress:
+    """A progress bar on stderr: redrawn in place on a terminal, every 10 % otherwise."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+        self._last_decile = -1
+
+    def __call__(self, sim_s: float, total_s: float) -> None:
+        frac = min(max(sim_s / total_s, 0.0), 1.0) if total_s > 0 else 1.0
+        wall = time.perf_counter() - self.t0
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        line = f"{self.label} [{bar}] {sim_s:5.1f}/{total_s:.1f} s  wall {wall:5.1f} s"
+        if self.tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+        elif int(frac * 10) > self._last_decile:
+            self._last_decile = int(frac * 10)
+            print(line, file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        if self.tty:
+            print(file=sys.stderr)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list):
+        return ", ".join(_fmt(x) for x in v)
+    return "-" if v is None else str(v)
+
+
+def summary_table(m: dict[str, Any]) -> str:
+    """The run's figures against the issue's targets."""
+    rows = [("mass_estimate_kg", "kg", "", None), *TARGETS]
+    lines = [f"{'metric':24s} {'value':>18s}  {'unit':5s} {'target':9s} ok"]
+    for key, unit, target, check in rows:
+        v = m.get(key)
+        ok = ""
+        if check is not None and isinstance(v, int | float):
+            ok = "yes" if check(v) else "NO"
+        lines.append(f"{key:24s} {_fmt(v):>18s}  {unit:5s} {target:9s} {ok}")
+    lines.append(f"{'outcome':24s} {m.get('outcome', '-'):>18s}")
+    return "\n".join(lines)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from hil.lockstep import RunOptions
+    from hil.run import run_scenario
+    from hil.scenarios import get_scenario
+
+    try:
+        scenario = get_scenario(args.scenario)
+    except KeyError as exc:
+        raise ConfigError(f"--scenario: {exc.args[0]}") from None
+    if args.seed < 0 or args.seed > 2**32 - 1:
+        raise ConfigError(f"--seed: must be in [0, 4294967295], got {args.seed}")
+    if args.duration is not None and not (
+        0.0 < args.duration <= 3600.0 and math.isfinite(args.duration)
+    ):
+        raise ConfigError(f"--duration: must be in (0, 3600] s, got {args.duration:g}")
+    out = Path(args.out) if args.out else Path("out") / "hil" / scenario.name
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} exists and is not a directory")
+    options = RunOptions(
+        seed=args.seed, consensus=not args.no_consensus, plant=args.plant, duration_s=args.duration
+    )
+    label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
+    progress = None if args.quiet else Progress(label)
+    result = run_scenario(scenario, options, out, progress, write_log=not args.no_log)
+    if progress is not None:
+        progress.done()
+    print(summary_table(result.metrics))
+    print(f"wrote {result.metrics_path}" + (f" and {result.bag_path}" if result.bag_path else ""))
+    return 0 if result.metrics.get("outcome") == "completed" else 1
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hil",
-        description="aerocarry HIL bench: swaps the vehicles' hardware for a simulated plant.",
+        description="aerocarry HIL bench: flies the onboard and groundstation code against a "
+        "simulated plant, with mocap, radio and CAN/MAVLink links emulated.",
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     c = sub.add_parser(
@@ -45,12 +158,50 @@ def parser() -> argparse.ArgumentParser:
         description="Import every library the bench's plants and links use and print its version.",
     )
     c.set_defaults(func=cmd_check)
+    s = sub.add_parser(
+        "scenarios", help="list the scenarios", description="Every scenario with a line on each."
+    )
+    s.set_defaults(func=cmd_scenarios)
+    r = sub.add_parser(
+        "run",
+        help="run a scenario in lockstep",
+        description="Run a scenario on a simulated clock (deterministic for a seed): prints a "
+        "summary against the targets, writes DIR/metrics.json and the rosbag2 log DIR/log "
+        "(MCAP). Exit 0 when the mission completed, 1 when a failsafe or loss of control "
+        "ended it, 2 on bad input.",
+    )
+    r.add_argument(
+        "--scenario",
+        default="paper-i-rod",
+        help="scenario name (see `hil scenarios`); default paper-i-rod",
+    )
+    r.add_argument(
+        "--plant", default="mujoco", choices=PLANTS, help="the simulated plant; default mujoco"
+    )
+    r.add_argument("--seed", type=int, default=0, help="seed of every random source; default 0")
+    r.add_argument(
+        "--no-consensus",
+        action="store_true",
+        help="vehicles ignore their neighbours' mass estimates",
+    )
+    r.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="cut the scenario to S seconds (hover first)",
+    )
+    r.add_argument(
+        "--out", default=None, metavar="DIR", help="output directory; default out/hil/SCENARIO"
+    )
+    r.add_argument("--no-log", action="store_true", help="skip the rosbag2 log (metrics only)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    return int(args.func(args))
+    return run_command(parser(), argv)
 
 
 if __name__ == "__main__":

@@ -22,10 +22,12 @@ from groundstation.station import GroundStation, MocapFrame, mocap_message
 from hil.channels import Channel, ChannelEnd, DelayLine, Impairment, LinkPair
 from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
+from hil.plants.base import VehicleTruth
 from hil.plants.mujoco_plant import MujocoPlant
 from hil.recorder import Recorder
 from hil.scenarios import Scenario, initial_state
 from hil.sensors import MocapSimulator
+from onboard.links.transport import ByteLink
 from onboard.node import NodeConfig, VehicleNode
 from onboard.protocol import mavlink as mavproto
 
@@ -85,7 +87,7 @@ class Lockstep:
         self.buses: list[can.BusABC] = []
         self.radio_links: list[LinkPair] = []
         self.direct_mocap: list[Channel] = []
-        gs_radios = []
+        gs_radios: list[ByteLink] = []
         run_id = next(_bus_ids)
         for i in range(setup.n_vehicles):
             sid = i + 1
@@ -166,10 +168,12 @@ class Lockstep:
                     plant.command_rotors(i, rpm)
                     self.bridges[i].tick(t, truths[i])
                 if self.mocap.due(t):
-                    self.mocap.sample(t, {f"v{i}": (truths[i].p_WB_m, truths[i].R_WB) for i in range(n)})
-                for frames in self.mocap_out.take():
-                    self.gs.on_mocap(frames)
-                    for f in frames if self.direct_mocap else ():
+                    self.mocap.sample(
+                        t, {f"v{i}": (truths[i].p_WB_m, truths[i].R_WB) for i in range(n)}
+                    )
+                for batch in self.mocap_out.take():
+                    self.gs.on_mocap(batch)
+                    for f in batch if self.direct_mocap else ():
                         j = int(f.body[1:])
                         self.direct_mocap[j].send(mavproto.pack(self._mocap_mav, mocap_message(f)))
                 if t >= next_gs:
@@ -216,7 +220,7 @@ class Lockstep:
             release_s=None if release_ns is None else release_ns * 1e-9,
         )
 
-    def _failsafe(self, truths: list, release_ns: int | None) -> str:
+    def _failsafe(self, truths: list[VehicleTruth], release_ns: int | None) -> str:
         for fc in self.fcs:
             if fc.failsafe_reason:
                 return f"failsafe: {fc.failsafe_reason}"

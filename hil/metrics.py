@@ -10,6 +10,8 @@ import numpy as np
 from hil.recorder import Series
 from onboard.model.frames import Array
 
+SPREAD_WINDOW_S = 5.0  # consensus_spread_pct: the largest spread over the hover's last 5 s
+
 
 def _angle_deg(R_des: Array, R: Array) -> float:
     """The rotation angle between two orientations (deg)."""
@@ -27,7 +29,14 @@ def compute(
     hover_s: float,
     record_period_s: float,
 ) -> dict[str, Any]:
-    """The metrics of issue 3, over the mission (from the grasped hover on)."""
+    """The metrics of issue 3, over the mission (from the grasped hover on).
+
+    mass_*: at the end of the hover. consensus_spread_pct: the largest (max - min) / m
+    over the hover's last SPREAD_WINDOW_S (one sample is noisy); _end_pct at its end,
+    _hover_rms_pct over the hover after its first second. track_*: the object's
+    position error norm and attitude error angle over the whole mission; *_transport_*
+    over the transport only.
+    """
     t_m = np.array(series.mission_t_s)
     flying = np.isfinite(t_m)
     out: dict[str, Any] = {"payload_mass_kg": payload_mass_kg}
@@ -38,7 +47,15 @@ def compute(
     m_end = [float(v.mass_estimate_kg[end_hover]) for v in series.vehicles]
     out["mass_estimate_kg"] = m_end
     out["mass_error_pct"] = max(abs(m - payload_mass_kg) for m in m_end) / payload_mass_kg * 100.0
-    out["consensus_spread_pct"] = (max(m_end) - min(m_end)) / payload_mass_kg * 100.0
+    masses = np.array([v.mass_estimate_kg for v in series.vehicles]).T[idx]  # (n, vehicles)
+    spread = (masses.max(axis=1) - masses.min(axis=1)) / payload_mass_kg * 100.0
+    last = (t_m[idx] > hover_s - SPREAD_WINDOW_S) & (t_m[idx] <= hover_s)
+    hover = (t_m[idx] > 1.0) & (t_m[idx] <= hover_s)
+    out["consensus_spread_pct"] = float(spread[last].max()) if last.any() else float("nan")
+    out["consensus_spread_end_pct"] = float(spread[end_hover - idx[0]])
+    out["consensus_spread_hover_rms_pct"] = (
+        float(np.sqrt(np.mean(spread[hover] ** 2))) if hover.any() else float("nan")
+    )
 
     p = np.array(series.p_WO_m)[idx]
     p_des = np.array(series.p_WO_des_m)[idx]

@@ -93,7 +93,9 @@ class Recorder:
         s.Phi_O_des_rad.append(des.Phi_rad)
         from onboard.model.frames import rotation_zyx
 
-        s.R_WO_des.append(rotation_zyx(float(des.Phi_rad[0]), float(des.Phi_rad[1]), float(des.Phi_rad[2])))
+        s.R_WO_des.append(
+            rotation_zyx(float(des.Phi_rad[0]), float(des.Phi_rad[1]), float(des.Phi_rad[2]))
+        )
         s.consensus_mass_kg.append(gs.state.consensus_mass_kg)
         for i, (tr, vs) in enumerate(zip(truths, s.vehicles, strict=True)):
             node = self.bench.nodes[i]

@@ -64,6 +64,7 @@ def write_bag(
     series: Series,
     consensus: bool,
     link_stats: dict[str, dict[str, float]],
+    payload_mass_kg: float,
 ) -> None:
     """Write the series as a rosbag2 directory at path (replaced if it exists)."""
     if path.exists():
@@ -81,7 +82,12 @@ def write_bag(
 
         for k, t_s in enumerate(series.t_s):
             t_ns = round(t_s * 1e9)
-            put("/truth/payload/pose", rosmsg.POSE, t_ns, _pose(ts, t_ns, series.p_WO_m[k], series.R_WO[k]))
+            put(
+                "/truth/payload/pose",
+                rosmsg.POSE,
+                t_ns,
+                _pose(ts, t_ns, series.p_WO_m[k], series.R_WO[k]),
+            )
             put("/truth/payload/twist", rosmsg.TWIST, t_ns, _twist(ts, t_ns, series.v_WO_m_s[k]))
             put(
                 "/groundstation/payload/desired_pose",
@@ -108,7 +114,12 @@ def write_bag(
                 if np.all(np.isfinite(q)):
                     R_est = rotation_zyx(float(q[3]), float(q[4]), float(q[5]))
                     put(f"{pre}/estimate/pose", rosmsg.POSE, t_ns, _pose(ts, t_ns, q[:3], R_est))
-                put(f"/truth{pre}/joint_states", rosmsg.JOINTS, t_ns, _joints(ts, t_ns, v.eta_rad[k]))
+                put(
+                    f"/truth{pre}/joint_states",
+                    rosmsg.JOINTS,
+                    t_ns,
+                    _joints(ts, t_ns, v.eta_rad[k]),
+                )
                 if np.all(np.isfinite(v.eta_goal_rad[k])):
                     put(
                         f"/groundstation{pre}/joint_setpoint",
@@ -158,6 +169,7 @@ def write_bag(
                     ),
                 )
         t_end = round(series.t_s[-1] * 1e9) if series.t_s else 0
+        put("/truth/payload/mass", rosmsg.FLOAT, 0, T[rosmsg.FLOAT](data=payload_mass_kg))
         for name, st in sorted(link_stats.items()):
             put(
                 "/bench/link_stats",

@@ -86,7 +86,7 @@ def run_scenario(
         if write_log:
             bag_path = out_dir / "log"
             t1 = time.perf_counter()
-            write_bag(bag_path, rec.series, options.consensus, links)
+            write_bag(bag_path, rec.series, options.consensus, links, bench.setup.payload.mass_kg)
             m["log_write_s"] = time.perf_counter() - t1
         metrics_path = out_dir / "metrics.json"
         m = metrics.rounded(m)

@@ -27,9 +27,13 @@ class Impairments:
 
     mocap: MocapModel = field(default_factory=MocapModel)
     radio: Impairment = field(
-        default_factory=lambda: Impairment(latency_s=0.020, jitter_s=0.005, loss=0.05, bytes_per_s=11520.0)
+        default_factory=lambda: Impairment(
+            latency_s=0.020, jitter_s=0.005, loss=0.05, bytes_per_s=11520.0
+        )
     )
-    flight_controller: Impairment = field(default_factory=Impairment)  # serial at 921600 baud: ideal
+    flight_controller: Impairment = field(
+        default_factory=Impairment
+    )  # serial at 921600 baud: ideal
 
 
 @dataclass(frozen=True)
@@ -121,4 +125,6 @@ def initial_state(setup: Setup, trajectory: PaperTrajectory) -> InitialState:
         q[:3], q[5], q[6:] = nu[:3], target.yaw_rad, eta
         qs.append(q)
     phi = obj.Phi_rad
-    return InitialState(tuple(qs), obj.p_WO_m.copy(), rotation_zyx(float(phi[0]), float(phi[1]), float(phi[2])))
+    return InitialState(
+        tuple(qs), obj.p_WO_m.copy(), rotation_zyx(float(phi[0]), float(phi[1]), float(phi[2]))
+    )

@@ -48,7 +48,9 @@ def small_rotation(v: Array) -> Array:
 class MocapSimulator:
     """Samples the true poses at its rate and delivers noisy frames after its latency."""
 
-    def __init__(self, model: MocapModel, rng: np.random.Generator, out: DelayLine[list[MocapFrame]]) -> None:
+    def __init__(
+        self, model: MocapModel, rng: np.random.Generator, out: DelayLine[list[MocapFrame]]
+    ) -> None:
         model.check()
         self.model = model
         self.rng = rng

@@ -206,7 +206,11 @@ class VehicleNode:
     # -- the step ---------------------------------------------------------------
 
     def _current_setpoint(self, t_ns: int, q_now: Array) -> Setpoint:
-        age = None if self.counters.last_setpoint_ns is None else t_ns - self.counters.last_setpoint_ns
+        age = (
+            None
+            if self.counters.last_setpoint_ns is None
+            else t_ns - self.counters.last_setpoint_ns
+        )
         if self._setpoint is None or age is None:
             if self._hold is None:
                 self._hold = Setpoint.hold(q_now)
@@ -225,7 +229,8 @@ class VehicleNode:
         if not self.config.consensus:
             return []
         return [
-            NeighbourEstimate(m, t_ns - t_rx) for m, t_rx in self.counters.neighbour_estimates.values()
+            NeighbourEstimate(m, t_ns - t_rx)
+            for m, t_rx in self.counters.neighbour_estimates.values()
         ]
 
     def _start_core(self) -> bool:
@@ -355,8 +360,12 @@ class VehicleNode:
             self._next_health_ns = t_ns + self._health_period_ns
             frames.append(
                 d.MAVLink_heartbeat_message(
-                    d.MAV_TYPE_ONBOARD_CONTROLLER, d.MAV_AUTOPILOT_INVALID, 0, self.phase,
-                    d.MAV_STATE_ACTIVE, 3,
+                    d.MAV_TYPE_ONBOARD_CONTROLLER,
+                    d.MAV_AUTOPILOT_INVALID,
+                    0,
+                    self.phase,
+                    d.MAV_STATE_ACTIVE,
+                    3,
                 )
             )
             frames.append(

@@ -186,7 +186,6 @@ class FlightControllerEmulator:
     def _send(self, msg: object) -> None:
         self._out.append(mavproto.pack(self.mav, msg))
 
-
     def tick(self, t_ns: int, dt_ns: int, truth: VehicleTruth) -> tuple[bytes, Array]:
         """Run the loops for one plant step: the frames to send and rotor speeds (RPM)."""
         dt = dt_ns * 1e-9
@@ -208,9 +207,17 @@ class FlightControllerEmulator:
                 R_sp = rotation_zyx(0.0, 0.0, yaw)
                 thrust = self._thrust
             torque = attitude_kernel(
-                truth.R_WB, R_sp, truth.omega_B_rad_s, self._integral, self._att_p,
-                self._rate_p, self._rate_i, self._rate_max, self.gains.integrator_limit,
-                self.inertia, dt,
+                truth.R_WB,
+                R_sp,
+                truth.omega_B_rad_s,
+                self._integral,
+                self._att_p,
+                self._rate_p,
+                self._rate_i,
+                self._rate_max,
+                self.gains.integrator_limit,
+                self.inertia,
+                dt,
             )
             cmd = self.allocator.allocate(thrust * self.max_thrust_n, torque)
             self.saturated_steps += int(cmd.saturated)
@@ -238,14 +245,18 @@ class FlightControllerEmulator:
         )
         sensors = 0b1111111  # gyro, accel, mag, baro, ... present, enabled, healthy
         self._send(
-            d.MAVLink_sys_status_message(sensors, sensors, sensors, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
+            d.MAVLink_sys_status_message(
+                sensors, sensors, sensors, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0
+            )
         )
 
     def _send_telemetry(self, t_ns: int, truth: VehicleTruth) -> None:
         d, n, rng = self.dialect, self.noise, self.rng
         t_ms = t_ns // 1_000_000
         noise = rng.normal(0.0, 1.0, 9)
-        q = quat_multiply(quat_wxyz_from_rotation(truth.R_WB), _small_quat(noise[:3] * n.attitude_rad))
+        q = quat_multiply(
+            quat_wxyz_from_rotation(truth.R_WB), _small_quat(noise[:3] * n.attitude_rad)
+        )
         q_ned = mavproto.quat_to_ned(q)
         gyro = truth.omega_B_rad_s + noise[3:6] * n.gyro_rad_s
         acc = truth.specific_force_B_m_s2 + noise[6:9] * n.accel_m_s2
@@ -261,10 +272,17 @@ class FlightControllerEmulator:
                 t_ns // 1000,
                 *a_frd.tolist(),
                 *g_frd.tolist(),
-                0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 25.0, 0b111111, 0,
+                0.0,
+                0.0,
+                0.0,
+                1013.25,
+                0.0,
+                0.0,
+                25.0,
+                0b111111,
+                0,
             )
         )
-
 
 
 def _small_quat(v: Array) -> Array:

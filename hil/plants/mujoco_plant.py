@@ -99,8 +99,12 @@ def _vehicle_xml(setup: Setup, i: int, q: Array) -> str:
     for k in range(N_ROTORS):
         a = math.radians(30.0 + 60.0 * k)
         pos = (hexa.arm_length_m * math.cos(a), hexa.arm_length_m * math.sin(a), 0.0)
-        rotors.append(f'<site name="v{i}_rotor{k}" pos="{_vec(pos)}" size="0.06 0.005" type="cylinder"/>')
-    link_i = [m * length**2 / 12.0 for m, length in zip(arm.link_mass_kg, arm.link_length_m, strict=True)]
+        rotors.append(
+            f'<site name="v{i}_rotor{k}" pos="{_vec(pos)}" size="0.06 0.005" type="cylinder"/>'
+        )
+    link_i = [
+        m * length**2 / 12.0 for m, length in zip(arm.link_mass_kg, arm.link_length_m, strict=True)
+    ]
     lo, hi = np.radians(arm.joint_min_deg), np.radians(arm.joint_max_deg)
     return f"""
     <body name="v{i}" pos="{_vec(q[:3])}" quat="{_vec(quat)}">
@@ -159,7 +163,8 @@ def plant_xml(
                 f' anchor="{x} 0 0" solref="{grasp.solref}"/>'
             )
         welds.append(f'<weld name="jig{i}" body1="v{i}" solref="0.005 1"/>')
-        sensors.append(f'<accelerometer name="v{i}_acc" site="v{i}_imu"/><gyro name="v{i}_gyro" site="v{i}_imu"/>')
+        sensors.append(f'<accelerometer name="v{i}_acc" site="v{i}_imu"/>')
+        sensors.append(f'<gyro name="v{i}_gyro" site="v{i}_imu"/>')
     return f"""<mujoco model="aerocarry-{setup.name}">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
   <option timestep="{timestep_s}" gravity="0 0 {-GRAVITY_M_S2}" integrator="implicitfast">
@@ -206,7 +211,13 @@ class MujocoPlant:
             [ids(mujoco.mjtObj.mjOBJ_ACTUATOR, f"v{i}_rotor{{}}", N_ROTORS) for i in range(n)]
         )
         self._servo_act = np.array(
-            [[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"v{i}_servo{j}") for j in (1, 2)] for i in range(n)]
+            [
+                [
+                    mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"v{i}_servo{j}")
+                    for j in (1, 2)
+                ]
+                for i in range(n)
+            ]
         )
         jnt = mujoco.mjtObj.mjOBJ_JOINT
         self._free_qpos = [int(m.jnt_qposadr[mujoco.mj_name2id(m, jnt, f"v{i}")]) for i in range(n)]
@@ -217,20 +228,22 @@ class MujocoPlant:
         self._payload_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, jnt, "payload")])
         self._payload_qvel = int(m.jnt_dofadr[mujoco.mj_name2id(m, jnt, "payload")])
         sens = mujoco.mjtObj.mjOBJ_SENSOR
-        self._acc_adr = [int(m.sensor_adr[mujoco.mj_name2id(m, sens, f"v{i}_acc")]) for i in range(n)]
-        self._gyro_adr = [int(m.sensor_adr[mujoco.mj_name2id(m, sens, f"v{i}_gyro")]) for i in range(n)]
+        self._acc_adr = [
+            int(m.sensor_adr[mujoco.mj_name2id(m, sens, f"v{i}_acc")]) for i in range(n)
+        ]
+        self._gyro_adr = [
+            int(m.sensor_adr[mujoco.mj_name2id(m, sens, f"v{i}_gyro")]) for i in range(n)
+        ]
         self._ee_site = ids(mujoco.mjtObj.mjOBJ_SITE, "v{}_ee", n)
         self._body = ids(mujoco.mjtObj.mjOBJ_BODY, "v{}", n)
         eq = mujoco.mjtObj.mjOBJ_EQUALITY
-        self._jig = [mujoco.mj_name2id(m, eq, "jig")] + ids(eq, "jig{}", n)
+        self._jig = [mujoco.mj_name2id(m, eq, "jig"), *ids(eq, "jig{}", n)]
 
         self._kf = hexa.thrust_coefficient_n_s2
         self._omega_min = hexa.rotor_speed_min_rpm / RPM_PER_RAD_S
         self._omega_max = hexa.rotor_speed_max_rpm / RPM_PER_RAD_S
         self._motor_blend = 1.0 - math.exp(-dt / hexa.motor_time_constant_s)
-        hover = math.sqrt(
-            (setup.vehicle.total_mass_kg * GRAVITY_M_S2 / N_ROTORS) / self._kf
-        )
+        hover = math.sqrt((setup.vehicle.total_mass_kg * GRAVITY_M_S2 / N_ROTORS) / self._kf)
         self.omega_rad_s = np.full((n, N_ROTORS), hover)
         self.omega_cmd_rad_s = self.omega_rad_s.copy()
         self._goal = np.array([q[6:8] for q in initial.q_vehicles], dtype=np.float64)
@@ -241,8 +254,10 @@ class MujocoPlant:
         mujoco.mj_forward(self.model, self.data)
 
     def command_rotors(self, vehicle: int, speed_rpm: Array) -> None:
-        self.omega_cmd_rad_s[vehicle] = np.clip(
-            np.asarray(speed_rpm) / RPM_PER_RAD_S, self._omega_min, self._omega_max
+        """Rotor speeds (RPM): 0 stops a motor, anything else is held to its speed range."""
+        cmd = np.asarray(speed_rpm) / RPM_PER_RAD_S
+        self.omega_cmd_rad_s[vehicle] = np.where(
+            cmd > 0.0, np.clip(cmd, self._omega_min, self._omega_max), 0.0
         )
 
     def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
@@ -264,7 +279,9 @@ class MujocoPlant:
         self.omega_rad_s += self._motor_blend * (self.omega_cmd_rad_s - self.omega_rad_s)
         self.data.ctrl[self._rotor_act] = self._kf * self.omega_rad_s * self.omega_rad_s
         # profile velocity: the servo's internal goal moves toward the commanded one
-        step = np.clip(self._goal_target - self._goal, -self._goal_rate * self._dt, self._goal_rate * self._dt)
+        step = np.clip(
+            self._goal_target - self._goal, -self._goal_rate * self._dt, self._goal_rate * self._dt
+        )
         self._goal += step
         self.data.ctrl[self._servo_act] = self._goal
         mujoco.mj_step(self.model, self.data)

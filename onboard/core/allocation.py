@@ -76,7 +76,9 @@ class Allocator:
     def __init__(self, hexa: Hexacopter) -> None:
         self.hexa = hexa
         self.Xi = mixer_matrix(hexa)
-        self._pinv = np.linalg.pinv(self.Xi[2:])  # (6, 4): rows 1-2 of Xi are zero
+        self._pinv: Array = np.asarray(
+            np.linalg.pinv(self.Xi[2:]), np.float64
+        )  # (6, 4): rows 1-2 of Xi are zero
         self._f_min = hexa.thrust_coefficient_n_s2 * (hexa.rotor_speed_min_rpm / RPM_PER_RAD_S) ** 2
         self._f_max = hexa.thrust_coefficient_n_s2 * (hexa.rotor_speed_max_rpm / RPM_PER_RAD_S) ** 2
 
@@ -88,7 +90,11 @@ class Allocator:
     def allocate(self, thrust_n: float, torque_B_nm: Array) -> RotorCommand:
         """Rotor speeds for a collective thrust (N) and body torques (N m), saturated."""
         speed, fc, saturated = allocate_kernel(
-            self._pinv, thrust_n, torque_B_nm, self._f_min, self._f_max,
+            self._pinv,
+            thrust_n,
+            torque_B_nm,
+            self._f_min,
+            self._f_max,
             self.hexa.thrust_coefficient_n_s2,
         )
         return RotorCommand(speed, fc, saturated)

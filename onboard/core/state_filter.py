@@ -187,7 +187,9 @@ class StateFilter:
             a_W = R_WB @ m.accel_B_m_s2
             a_W[2] -= GRAVITY_M_S2
             update_block(X, P, 0, 2, a_W, n.accel_m_s2**2)
-            Phi_dot = np.linalg.solve(euler_rate_matrix(Phi), m.gyro_B_rad_s)
+            Phi_dot = np.asarray(
+                np.linalg.solve(euler_rate_matrix(Phi), m.gyro_B_rad_s), np.float64
+            )
             update_block(X, P, 3, 1, Phi_dot, n.gyro_rad_s**2)
         else:
             update_block(X, P, 6, 0, m.eta_rad, n.joint_rad**2)

@@ -151,7 +151,7 @@ class OnboardCore:
         self.realised_forces = realised_forces
         self.row_mask = np.ones(8)
         if realised_forces:
-            self.row_mask[ROLL:YAW + 1] = 0.0
+            self.row_mask[ROLL : YAW + 1] = 0.0
         self.servo_torque_nm: Array | None = None
         self._thrust_n = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None

@@ -36,10 +36,18 @@ def frame_id(name: str) -> int:
     return int(database().get_message_by_name(name).frame_id)
 
 
-def encode(name: str, signals: dict[str, float]) -> tuple[int, bytes]:
-    """(arbitration id, data) of message `name`; values are scaled and range-checked."""
+@cache
+def _ranges(name: str) -> tuple[Any, dict[str, tuple[float, float]]]:
     msg = database().get_message_by_name(name)
-    return int(msg.frame_id), bytes(msg.encode(signals, scaling=True, strict=False))
+    return msg, {s.name: (float(s.minimum), float(s.maximum)) for s in msg.signals}
+
+
+def encode(name: str, signals: dict[str, float]) -> tuple[int, bytes]:
+    """(arbitration id, data) of message `name`; values are held to the DBC's ranges
+    (a raw value out of range would wrap around), then scaled."""
+    msg, ranges = _ranges(name)
+    held = {k: min(max(v, ranges[k][0]), ranges[k][1]) for k, v in signals.items()}
+    return int(msg.frame_id), bytes(msg.encode(held, scaling=True, strict=False))
 
 
 def decode(arbitration_id: int, data: bytes) -> tuple[str, dict[str, float]] | None:

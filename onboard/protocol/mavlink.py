@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import io
 import importlib.util
+import io
 import os
 import shutil
 import sys
@@ -39,10 +39,9 @@ def cache_dir() -> Path:
 
 
 def _generate(out_py: Path) -> None:
+    import pymavlink
     from pymavlink.generator import mavgen
     from pymavlink.generator.mavparse import PROTOCOL_2_0
-
-    import pymavlink
 
     shipped = Path(pymavlink.__file__).parent / "dialects" / "v20"
     with tempfile.TemporaryDirectory() as tmp:
@@ -96,8 +95,15 @@ def pack(mav: Any, msg: Any) -> bytes:
 
 
 def parse(mav: Any, data: bytes) -> list[Any]:
-    """Every whole message in data (bad frames are dropped and counted by mav)."""
-    return mav.parse_buffer(data) or []
+    """Every whole, valid message in data; bad frames (CRC, unknown id) are dropped and
+    counted in mav.bad_frames."""
+    if not data:
+        return []
+    msgs = mav.parse_buffer(data) or []
+    good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+    if len(good) != len(msgs):
+        mav.bad_frames = getattr(mav, "bad_frames", 0) + len(msgs) - len(good)
+    return good
 
 
 def vec_to_ned(v_W: Array) -> Array:

@@ -12,6 +12,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 POSE = "geometry_msgs/msg/PoseStamped"
 TWIST = "geometry_msgs/msg/TwistStamped"
 JOINTS = "sensor_msgs/msg/JointState"
+FLOAT = "std_msgs/msg/Float64"
 MASS = "aerocarry_msgs/msg/MassEstimate"
 ENVELOPE = "aerocarry_msgs/msg/Envelope"
 ROTORS = "aerocarry_msgs/msg/RotorSpeeds"

@@ -1,15 +1,128 @@
-"""hil CLI: the dependency check finds every plant library."""
+"""`hil` and `groundstation plot` from the command line."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
-from hil.cli import PLANT_MODULES, main
+from groundstation.cli import main as gs_main
+from hil.cli import main as hil_main
+from hil.scenarios import SCENARIOS
+
+REQUIRED = {
+    "payload_mass_kg",
+    "mass_estimate_kg",
+    "mass_error_pct",
+    "consensus_spread_pct",
+    "track_rms_pos_m",
+    "track_max_pos_m",
+    "track_rms_att_deg",
+    "envelope_violation_m",
+    "envelope_active_s",
+    "rotor_rpm_min",
+    "rotor_rpm_max",
+    "sim_s",
+    "wall_s",
+    "realtime_factor",
+    "outcome",
+}
 
 
-def test_check_finds_the_plant_libraries(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["check"]) == 0
+def test_check_lists_the_bench_dependencies(capsys: pytest.CaptureFixture[str]) -> None:
+    assert hil_main(["check"]) == 0
+    assert "mujoco" in capsys.readouterr().out
+
+
+def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> None:
+    assert hil_main(["scenarios"]) == 0
     out = capsys.readouterr().out
-    for name in PLANT_MODULES:
-        assert name in out
-    assert "missing" not in out
+    for name, sc in SCENARIOS.items():
+        assert name in out and sc.description in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--scenario", "nope"], "unknown scenario 'nope': choose one of"),
+        (["run", "--seed", "-1"], "--seed: must be in [0, 4294967295]"),
+        (["run", "--duration", "0"], "--duration: must be in (0, 3600] s"),
+    ],
+)
+def test_run_refuses_bad_input(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert hil_main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_run_then_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    assert (
+        hil_main(
+            [
+                "run",
+                "--scenario",
+                "paper-l-rod-short",
+                "--duration",
+                "2",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "mass_error_pct" in text and "outcome" in text and "completed" in text
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) >= REQUIRED
+    assert metrics["outcome"] == "completed" and metrics["sim_s"] >= 2.0
+    assert (out / "log" / "metadata.yaml").exists()
+    assert list((out / "log").glob("*.mcap"))
+    assert gs_main(["plot", str(out), "--out", str(tmp_path / "plots")]) == 0
+    for name in ("fig8_object.png", "fig8_mass.png", "fig9_joints.png"):
+        png = tmp_path / "plots" / name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_log_holds_truth_estimates_setpoints_envelope_and_links(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import Reader
+
+    out = tmp_path / "run"
+    assert (
+        hil_main(
+            [
+                "run",
+                "--scenario",
+                "paper-i-rod-short",
+                "--duration",
+                "1",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    with Reader(out / "log") as reader:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert topics["/truth/payload/pose"] == "geometry_msgs/msg/PoseStamped"
+    assert topics["/truth/payload/twist"] == "geometry_msgs/msg/TwistStamped"
+    assert topics["/truth/v0/joint_states"] == "sensor_msgs/msg/JointState"
+    assert topics["/v0/mass_estimate"] == "aerocarry_msgs/msg/MassEstimate"
+    assert topics["/groundstation/v1/envelope"] == "aerocarry_msgs/msg/Envelope"
+    assert topics["/bench/link_stats"] == "aerocarry_msgs/msg/LinkStats"
+    assert "/groundstation/payload/desired_pose" in topics and "/v1/estimate/pose" in topics
+    assert counts["/truth/payload/pose"] >= 100  # 100 Hz
+    assert counts["/bench/link_stats"] >= 4
+
+
+def test_plot_refuses_a_directory_without_a_log(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert gs_main(["plot", str(tmp_path)]) == 2
+    assert "not a rosbag2 log" in capsys.readouterr().err

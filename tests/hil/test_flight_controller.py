@@ -1,0 +1,201 @@
+"""The PX4-like flight-controller emulator, over MAVLink 2 frames only."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from hil.emulators.flight_controller import (
+    MODE_HOLD,
+    MODE_OFFBOARD,
+    PX4_MAIN_OFFBOARD,
+    FlightControllerEmulator,
+    attitude_kernel,
+)
+from hil.plants.mujoco_plant import MujocoPlant
+from onboard.model.frames import quat_wxyz_from_euler
+from onboard.model.params import Setup
+from onboard.protocol import mavlink as mavproto
+
+MS = 1_000_000
+
+
+class Companion:
+    """The onboard computer's side: packs commands, parses what the FC sends."""
+
+    def __init__(self) -> None:
+        self.d = mavproto.dialect()
+        self.mav = mavproto.new_link(1, 191)
+        self.rx = mavproto.new_link(1, 191)
+
+    def arm(self) -> bytes:
+        d = self.d
+        return mavproto.pack(
+            self.mav,
+            d.MAVLink_command_long_message(
+                1, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            ),
+        )
+
+    def offboard(self) -> bytes:
+        d = self.d
+        return mavproto.pack(
+            self.mav,
+            d.MAVLink_command_long_message(
+                1,
+                1,
+                d.MAV_CMD_DO_SET_MODE,
+                0,
+                d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                PX4_MAIN_OFFBOARD,
+                0,
+                0,
+                0,
+                0,
+                0,
+            ),
+        )
+
+    def setpoint(self, roll: float, pitch: float, thrust: float) -> bytes:
+        q = mavproto.quat_to_ned(quat_wxyz_from_euler(roll, pitch, 0.0))
+        return mavproto.pack(
+            self.mav,
+            self.d.MAVLink_set_attitude_target_message(0, 1, 1, 7, q.tolist(), 0, 0, 0, thrust),
+        )
+
+    def parse(self, data: bytes) -> list[Any]:
+        return mavproto.parse(self.rx, data)
+
+
+def _fc(i_rod: Setup) -> FlightControllerEmulator:
+    return FlightControllerEmulator(1, i_rod.vehicle, np.random.default_rng(0))
+
+
+def test_arming_and_offboard_are_acknowledged(i_rod: Setup, plant: MujocoPlant) -> None:
+    fc, gcs = _fc(i_rod), Companion()
+    d = gcs.d
+    out, _ = fc.tick(0, MS, plant.vehicle(0))
+    hb = [m for m in gcs.parse(out) if m.get_type() == "HEARTBEAT"]
+    assert hb and not hb[0].base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb[0].type == d.MAV_TYPE_HEXAROTOR and hb[0].autopilot == d.MAV_AUTOPILOT_PX4
+
+    fc.receive(MS, gcs.arm())
+    acks = [
+        m for m in gcs.parse(fc.tick(MS, MS, plant.vehicle(0))[0]) if m.get_type() == "COMMAND_ACK"
+    ]
+    assert [(a.command, a.result) for a in acks] == [
+        (d.MAV_CMD_COMPONENT_ARM_DISARM, d.MAV_RESULT_ACCEPTED)
+    ]
+    assert fc.armed
+
+    fc.receive(2 * MS, gcs.offboard())  # no setpoint streamed yet: PX4 refuses
+    acks = [
+        m
+        for m in gcs.parse(fc.tick(2 * MS, MS, plant.vehicle(0))[0])
+        if m.get_type() == "COMMAND_ACK"
+    ]
+    assert acks[0].result == d.MAV_RESULT_TEMPORARILY_REJECTED and not fc.offboard
+
+    fc.receive(3 * MS, gcs.setpoint(0.0, 0.0, 0.4) + gcs.offboard())
+    acks = [
+        m
+        for m in gcs.parse(fc.tick(3 * MS, MS, plant.vehicle(0))[0])
+        if m.get_type() == "COMMAND_ACK"
+    ]
+    assert acks[0].result == d.MAV_RESULT_ACCEPTED and fc.custom_mode == MODE_OFFBOARD
+    hb = []
+    for k in range(4, 1001):  # stream setpoints at 250 Hz up to the next 1 Hz heartbeat
+        if k % 4 == 0:
+            fc.receive(k * MS, gcs.setpoint(0.0, 0.0, 0.4))
+        out, _ = fc.tick(k * MS, MS, plant.vehicle(0))
+        hb += [m for m in gcs.parse(out) if m.get_type() == "HEARTBEAT"]
+    assert hb[0].custom_mode == MODE_OFFBOARD and hb[0].base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_offboard_setpoint_timeout_fails_safe_to_hold(i_rod: Setup, plant: MujocoPlant) -> None:
+    fc, gcs = _fc(i_rod), Companion()
+    fc.receive(0, gcs.arm() + gcs.setpoint(0.0, 0.0, 0.4) + gcs.offboard())
+    t = 0
+    while t <= 600 * MS:
+        fc.tick(t, MS, plant.vehicle(0))
+        t += MS
+    assert fc.custom_mode == MODE_HOLD
+    assert "setpoint timeout" in fc.failsafe_reason
+
+
+def test_telemetry_rates_and_frames(i_rod: Setup, plant: MujocoPlant) -> None:
+    fc, gcs = _fc(i_rod), Companion()
+    counts: dict[str, int] = {}
+    imu = []
+    for k in range(1000):
+        out, _ = fc.tick(k * MS, MS, plant.vehicle(0))
+        plant.step()
+        for m in gcs.parse(out):
+            counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+            if m.get_type() == "HIGHRES_IMU":
+                imu.append((m.xacc, m.yacc, m.zacc))
+    assert counts["ATTITUDE_QUATERNION"] == 250 and counts["HIGHRES_IMU"] == 250
+    assert counts["HEARTBEAT"] == 1 and counts["SYS_STATUS"] == 1
+    acc = np.mean(imu, axis=0)  # on the jig: specific force is up, i.e. -z in FRD
+    np.testing.assert_allclose(acc, [0, 0, -9.81], atol=0.05)
+
+
+def test_attitude_loop_turns_toward_the_setpoint() -> None:
+    inertia = np.array([0.035, 0.046, 0.08])
+    z = np.zeros(3)
+    from onboard.model.frames import rotation_zyx
+
+    for axis in range(3):
+        angles = [0.0, 0.0, 0.0]
+        angles[axis] = 0.1
+        R_sp = rotation_zyx(*angles)
+        torque = attitude_kernel(
+            np.eye(3),
+            R_sp,
+            z,
+            z.copy(),
+            np.full(3, 6.0),
+            np.full(3, 20.0),
+            np.zeros(3),
+            np.full(3, 4.0),
+            1.0,
+            inertia,
+            1e-3,
+        )
+        assert torque[axis] > 0 and np.abs(np.delete(torque, axis)).max() < 1e-3 * torque[axis]
+
+
+def test_closed_attitude_loop_on_the_plant(i_rod: Setup, plant: MujocoPlant) -> None:
+    """Vehicle 0 let go of (jig and grasp off): the FC takes it to the roll it is asked for."""
+    import mujoco
+
+    from onboard.core.allocation import max_collective_thrust_n
+
+    m = plant.model
+    for k in range(m.neq):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_EQUALITY, k)
+        if name in ("jig0", "grasp0_0", "grasp0_1"):
+            plant.data.eq_active[k] = 0
+    fc, gcs = _fc(i_rod), Companion()
+    thrust = i_rod.vehicle.total_mass_kg * 9.81 / max_collective_thrust_n(i_rod.vehicle.hexacopter)
+    roll_sp = math.radians(5.0)
+    fc.receive(0, gcs.arm() + gcs.setpoint(roll_sp, 0.0, thrust) + gcs.offboard())
+    rolls, pitches, rpm_max = [], [], 0.0
+    for k in range(1000):
+        t = k * MS
+        if k % 4 == 0:
+            fc.receive(t, gcs.setpoint(roll_sp, 0.0, thrust))
+        _, rpm = fc.tick(t, MS, plant.vehicle(0))
+        plant.command_rotors(0, rpm)
+        plant.step()
+        R = plant.vehicle(0).R_WB
+        rolls.append(math.atan2(R[2, 1], R[2, 2]))
+        pitches.append(-math.asin(R[2, 0]))
+        rpm_max = max(rpm_max, float(rpm.max()))
+    assert fc.offboard and fc.armed
+    late = np.array(rolls[600:])
+    assert np.abs(late - roll_sp).max() < math.radians(0.5)
+    assert np.abs(np.array(pitches[600:])).max() < math.radians(0.5)  # the arm's torque is held
+    assert rpm_max <= i_rod.vehicle.hexacopter.rotor_speed_max_rpm

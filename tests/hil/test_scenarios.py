@@ -1,0 +1,146 @@
+"""The paper's experiment in the lockstep bench: the issue's "Must show", on the
+shortened scenarios by default (CI) and on the full ones with -m slow."""
+
+from __future__ import annotations
+
+import ast
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hil.lockstep import Lockstep, RunOptions
+from hil.run import run_scenario, without_wall_clock
+from hil.scenarios import SCENARIOS, get_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _check_must_show(m: dict[str, Any]) -> None:
+    assert m["outcome"] == "completed"
+    assert m["mass_error_pct"] <= 5.0, m["mass_estimate_kg"]
+    assert m["consensus_spread_pct"] <= 1.0
+    assert m["track_rms_pos_m"] <= 0.05
+    assert m["track_rms_att_deg"] <= 3.0
+    assert m["envelope_violation_m"] <= 0.005
+    assert m["envelope_active_s"] > 0.0
+    assert 1200.0 - 1e-6 <= m["rotor_rpm_min"] <= m["rotor_rpm_max"] <= 9200.0 + 1e-6
+    assert m["radio_loss_pct"] == pytest.approx(5.0, abs=1.5)  # the default impairment is on
+
+
+@pytest.fixture(scope="module")
+def short_runs() -> dict[tuple[str, bool], dict[str, Any]]:
+    out = {}
+    for name in ("paper-i-rod-short", "paper-l-rod-short"):
+        for consensus in (True, False):
+            out[(name, consensus)] = run_scenario(
+                get_scenario(name), RunOptions(seed=0, consensus=consensus), None
+            ).metrics
+    return out
+
+
+@pytest.mark.parametrize("name", ["paper-i-rod-short", "paper-l-rod-short"])
+def test_short_scenario_meets_the_targets(name: str, short_runs) -> None:
+    _check_must_show(short_runs[(name, True)])
+
+
+@pytest.mark.parametrize("name", ["paper-i-rod-short", "paper-l-rod-short"])
+def test_consensus_narrows_the_spread(name: str, short_runs) -> None:
+    with_c, without = short_runs[(name, True)], short_runs[(name, False)]
+    assert without["outcome"] == "completed"
+    assert without["consensus_spread_pct"] > with_c["consensus_spread_pct"]
+
+
+def test_same_seed_same_metrics_json(tmp_path: Path) -> None:
+    sc = get_scenario("paper-i-rod-short")
+    runs = []
+    for k, seed in enumerate((5, 5, 6)):
+        out = run_scenario(
+            sc, RunOptions(seed=seed, duration_s=3.0), tmp_path / str(k), write_log=False
+        )
+        assert out.metrics_path is not None
+        runs.append(without_wall_clock(json.loads(out.metrics_path.read_text())))
+    assert runs[0] == runs[1]
+    assert runs[0] != runs[2]  # the seed reaches the noise
+
+
+def test_links_carry_real_frames() -> None:
+    """Bytes on the flight-controller links are whole MAVLink 2 frames; CAN ids are the DBC's."""
+    from onboard.protocol import arm_can
+    from onboard.protocol import mavlink as mavproto
+
+    bench = Lockstep(get_scenario("paper-i-rod-short"), RunOptions(seed=0, duration_s=0.5))
+    seen: list[bytes] = []
+    for end in bench.fc_ends:
+        for ch in (end.tx, end.rx):
+            orig = ch.send
+
+            def spy(data: bytes, orig=orig) -> None:
+                if data:
+                    seen.append(data)
+                orig(data)
+
+            ch.send = spy  # type: ignore[method-assign]
+    can_ids: set[int] = set()
+    for node in bench.nodes:
+        orig_send = node.arm_bus.send
+
+        def can_spy(msg: Any, timeout: float | None = None, orig_send: Any = orig_send) -> None:
+            can_ids.add(msg.arbitration_id)
+            orig_send(msg, timeout)
+
+        node.arm_bus.send = can_spy  # type: ignore[method-assign]
+    result = bench.run()
+    assert result.outcome == "completed" and seen
+    parser = mavproto.new_link(0, 0)
+    n = 0
+    for data in seen:
+        assert data[0] == 0xFD
+        msgs = mavproto.parse(parser, data)
+        assert msgs
+        n += len(msgs)
+    assert getattr(parser, "bad_frames", 0) == 0 and n > 500
+    assert can_ids == {arm_can.frame_id(arm_can.GOAL)}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+@pytest.mark.parametrize("package", ["onboard", "groundstation"])
+def test_no_ground_truth_reaches_the_controllers(package: str) -> None:
+    """onboard and groundstation never import the bench (where the truth lives)."""
+    for path in (ROOT / package).rglob("*.py"):
+        assert "hil" not in _imports(path), path
+    for path in (ROOT / "onboard").rglob("*.py"):
+        assert "groundstation" not in _imports(path), path
+
+
+def test_scenario_registry_is_complete() -> None:
+    assert {"paper-i-rod", "paper-l-rod"} <= set(SCENARIOS)
+    with pytest.raises(KeyError, match="choose one of"):
+        get_scenario("nope")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper-i-rod", "paper-l-rod"])
+def test_full_paper_scenario(name: str, tmp_path: Path) -> None:
+    m = run_scenario(get_scenario(name), RunOptions(seed=0), tmp_path).metrics
+    _check_must_show(m)
+    assert m["sim_s"] >= 62.0
+
+
+def test_tracking_records_cover_the_mission() -> None:
+    bench = Lockstep(get_scenario("paper-l-rod-short"), RunOptions(seed=1, duration_s=2.0))
+    r = bench.run()
+    t = np.array(r.recorder.series.mission_t_s)
+    assert np.isfinite(t).any() and np.nanmax(t) >= 1.99

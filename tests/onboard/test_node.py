@@ -1,0 +1,185 @@
+"""The vehicle program behind its links: preflight handshake, setpoints, consensus."""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+
+from onboard.model.frames import quat_wxyz_from_euler
+from onboard.model.params import Setup
+from onboard.node import MODE_OFFBOARD, NodeConfig, Phase, VehicleNode
+from onboard.protocol import arm_can
+from onboard.protocol import mavlink as mavproto
+from tests.onboard.synthetic_plant import q_start
+
+MS = 1_000_000
+_ids = itertools.count()
+
+
+class Pipe:
+    """A ByteLink end whose far side is the test."""
+
+    def __init__(self) -> None:
+        self.inbox = b""
+        self.sent: list[bytes] = []
+
+    def send(self, data: bytes) -> None:
+        self.sent.append(data)
+
+    def receive(self) -> bytes:
+        data, self.inbox = self.inbox, b""
+        return data
+
+
+class Harness:
+    def __init__(self, setup: Setup, consensus: bool = True) -> None:
+        self.fc, self.radio = Pipe(), Pipe()
+        ch = f"node-test-{next(_ids)}"
+        self.bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
+        self.bridge = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
+        self.node = VehicleNode(
+            setup, NodeConfig(1, 0, consensus=consensus), self.fc, self.radio, self.bus
+        )
+        self.d = mavproto.dialect()
+        self.fc_mav, self.gcs_mav = mavproto.new_link(1, 1), mavproto.new_link(255, 190)
+        self.rx = mavproto.new_link(0, 0)
+        self.q = q_start(setup, 0)
+
+    def close(self) -> None:
+        self.bus.shutdown()
+        self.bridge.shutdown()
+
+    def feed_sensors(self, t_ns: int) -> None:
+        d, q = self.d, self.q
+        quat = mavproto.quat_to_ned(quat_wxyz_from_euler(*q[3:6]))
+        self.fc.inbox += mavproto.pack(
+            self.fc_mav,
+            d.MAVLink_attitude_quaternion_message(t_ns // MS, *quat.tolist(), 0.0, 0.0, 0.0),
+        )
+        self.fc.inbox += mavproto.pack(
+            self.fc_mav,
+            d.MAVLink_highres_imu_message(
+                t_ns // 1000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 1013.0, 0, 0, 20.0, 63
+            ),
+        )
+        p = mavproto.vec_to_ned(q[:3])
+        self.radio.inbox += mavproto.pack(
+            self.gcs_mav, d.MAVLink_att_pos_mocap_message(t_ns // 1000, quat.tolist(), *p.tolist())
+        )
+        fid, data = arm_can.encode(
+            arm_can.STATE,
+            {
+                "present_position_1": q[6],
+                "present_position_2": q[7],
+                "present_velocity_1": 0.0,
+                "present_velocity_2": 0.0,
+            },
+        )
+        self.bridge.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+    def fc_frames(self) -> list[Any]:
+        msgs = [m for data in self.fc.sent for m in mavproto.parse(self.rx, data)]
+        self.fc.sent.clear()
+        return msgs
+
+    def ack(self, command: int) -> None:
+        self.fc.inbox += mavproto.pack(
+            self.fc_mav, self.d.MAVLink_command_ack_message(command, self.d.MAV_RESULT_ACCEPTED)
+        )
+
+
+@pytest.fixture
+def harness(i_rod: Setup):
+    h = Harness(i_rod)
+    yield h
+    h.close()
+
+
+def test_no_commands_before_every_sensor_has_spoken(harness: Harness) -> None:
+    for k in range(20):
+        assert harness.node.step(k * MS) is None
+    assert harness.fc_frames() == []
+    assert harness.node.core is None
+
+
+def test_preflight_arms_then_switches_to_offboard(harness: Harness) -> None:
+    h, d = harness, harness.d
+    h.feed_sensors(0)
+    assert h.node.step(0) is not None  # the core starts from the first pose and joints
+    frames = h.fc_frames()
+    kinds = [m.get_type() for m in frames]
+    assert "SET_ATTITUDE_TARGET" in kinds  # setpoints stream before offboard, as PX4 wants
+    cmds = [m for m in frames if m.get_type() == "COMMAND_LONG"]
+    assert [c.command for c in cmds] == [d.MAV_CMD_COMPONENT_ARM_DISARM] and cmds[0].param1 == 1
+    h.ack(d.MAV_CMD_COMPONENT_ARM_DISARM)
+    t = MS
+    cmds = []
+    while t < 300 * MS:
+        h.node.step(t)
+        cmds += [m for m in h.fc_frames() if m.get_type() == "COMMAND_LONG"]
+        t += MS
+    assert [c.command for c in cmds] == [d.MAV_CMD_DO_SET_MODE]
+    assert int(cmds[0].param2) == 6  # PX4 main mode OFFBOARD
+    assert h.node.phase == Phase.PREFLIGHT
+    h.ack(d.MAV_CMD_DO_SET_MODE)
+    h.node.step(t)
+    assert h.node.fc_mode == MODE_OFFBOARD and h.node.phase == Phase.HOVER
+    h.fc_frames()
+    sent_at = []
+    for k in range(1, 101):  # 250 Hz, each a sane unit quaternion and thrust
+        h.node.step(t + k * MS)
+        for m in h.fc_frames():
+            if m.get_type() == "SET_ATTITUDE_TARGET":
+                sent_at.append(k)
+                assert np.linalg.norm(m.q) == pytest.approx(1.0, abs=1e-6)
+                assert 0.2 < m.thrust < 0.8 and m.target_system == 1
+    assert set(np.diff(sent_at)) == {4} and len(sent_at) >= 24
+
+
+def test_setpoints_are_extrapolated_and_held_when_stale(harness: Harness) -> None:
+    h, d = harness, harness.d
+    h.feed_sensors(0)
+    h.node.step(0)
+    q = h.q + 0.01
+    qd = np.linspace(0.1, 0.8, 8)
+    h.radio.inbox += mavproto.pack(
+        h.gcs_mav,
+        d.MAVLink_aerocarry_trajectory_message(
+            0, 1, Phase.HOVER, q.tolist(), qd.tolist(), [0.0] * 8
+        ),
+    )
+    h.node.step(MS)
+    sp = h.node._current_setpoint(21 * MS, h.q)
+    np.testing.assert_allclose(sp.q, q + qd * 0.020, atol=1e-6)
+    np.testing.assert_allclose(sp.qdot, qd, atol=1e-6)
+    stale = h.node._current_setpoint(700 * MS, h.q)
+    np.testing.assert_allclose(stale.qdot, 0.0)  # older than 0.5 s: hold, at rest
+    np.testing.assert_allclose(stale.q, q + qd * 0.2, atol=1e-6)  # where it led, at most 0.2 s on
+
+
+@pytest.mark.parametrize("consensus", [True, False])
+def test_neighbour_estimates_reach_the_estimator_only_with_consensus(
+    i_rod: Setup, consensus: bool
+) -> None:
+    h = Harness(i_rod, consensus=consensus)
+    try:
+        d = h.d
+        other = mavproto.new_link(2, 191)
+        h.radio.inbox += mavproto.pack(other, d.MAVLink_aerocarry_mass_estimate_message(0, 2, 0.3))
+        h.radio.inbox += mavproto.pack(
+            other, d.MAVLink_aerocarry_mass_estimate_message(0, 1, 9.9)
+        )  # own
+        h.feed_sensors(0)
+        h.node.step(0)
+        nb = h.node._neighbours(10 * MS)
+        if consensus:
+            assert len(nb) == 1 and nb[0].age_ns == 10 * MS
+            assert nb[0].mass_kg == pytest.approx(0.3)
+        else:
+            assert nb == []
+    finally:
+        h.close()
