@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out
 
-.PHONY: test lint demo bench clean
+.PHONY: test test-slow lint demo bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,7 +21,18 @@ lint: $(STAMP)
 test: lint
 	$(PY) -m pytest -q
 
+# the full 62 s paper scenarios (a few minutes)
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow
+
+# The paper's experiment in the HIL bench (both rods; the 'I' rod again without
+# consensus for Fig. 8(d)), then its figures, the envelope and the planner dry runs.
 demo: $(STAMP)
+	$(VENV)/bin/hil run --scenario paper-i-rod --out $(OUT)/hil/paper-i-rod
+	$(VENV)/bin/hil run --scenario paper-i-rod --no-consensus --out $(OUT)/hil/paper-i-rod-no-consensus
+	$(VENV)/bin/hil run --scenario paper-l-rod --out $(OUT)/hil/paper-l-rod
+	$(VENV)/bin/groundstation plot $(OUT)/hil/paper-i-rod --compare $(OUT)/hil/paper-i-rod-no-consensus
+	$(VENV)/bin/groundstation plot $(OUT)/hil/paper-l-rod
 	$(VENV)/bin/groundstation envelope --plot $(OUT)/envelope.png
 	$(VENV)/bin/groundstation dryrun paper-i-rod --plot $(OUT)/dryrun-i-rod.png
 	$(VENV)/bin/groundstation dryrun paper-l-rod --plot $(OUT)/dryrun-l-rod.png

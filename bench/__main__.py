@@ -106,8 +106,11 @@ def main() -> int:
     ap.add_argument(
         "--out", default=".bench/results.json", help="results file (default: %(default)s)"
     )
+    ap.add_argument(
+        "--no-hil", action="store_true", help="skip the 62 s lockstep scenario (about a minute)"
+    )
     args = ap.parse_args()
-    results = {}
+    results: dict[str, object] = {}
     print(
         f"python {platform.python_version()} on {platform.machine()}, "
         f"{args.rounds} x {args.n} calls each",
@@ -127,6 +130,28 @@ def main() -> int:
         mark = "" if target is None else ("  ok" if med <= target else "  OVER")
         tgt = "" if target is None else f"{target:.0f}"
         print(f"{name:26s} {med:12.1f} {p99:10.1f} {tgt:>12}{mark}")
+    if not args.no_hil:
+        from bench.hil_profile import TARGET_RTF, profile, realtime_factor
+
+        print("lockstep paper-i-rod, 62 s of flight: ...", file=sys.stderr)
+        rtf = realtime_factor()
+        mark = "ok" if rtf["realtime_factor"] >= TARGET_RTF else "UNDER"
+        print(
+            f"{'hil_paper_i_rod_rtf':26s} {rtf['realtime_factor']:12.2f}x "
+            f"(wall {rtf['wall_s']:.1f} s for {rtf['sim_s']:.1f} s)"
+            f"  target >= {TARGET_RTF:g}x  {mark}"
+        )
+        prof = profile()
+        print(
+            "where the time goes (us per 1 ms tick, two vehicles; "
+            f"total {prof['us_per_tick']:.0f}):"
+        )
+        for part, us in prof["parts_us_per_tick"].items():
+            print(f"  {part:40s} {us:8.1f}")
+        print(
+            f"  {'(loop, channels, mocap: not wrapped)':40s} {prof['unaccounted_us_per_tick']:8.1f}"
+        )
+        results["hil_paper_i_rod"] = {**rtf, "target_rtf": TARGET_RTF, "profile": prof}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
