@@ -266,7 +266,7 @@ class VehicleNode:
         out = core.step(t_ns, measurements, setpoint, self._neighbours(t_ns))
         self.output = out
         self._command_fc(t_ns, out)
-        self._command_arm(t_ns, setpoint)
+        self._command_arm(t_ns, out)
         self._report(t_ns)
         return out
 
@@ -323,17 +323,17 @@ class VehicleNode:
         if frames:
             self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
 
-    def _command_arm(self, t_ns: int, setpoint: Setpoint) -> None:
+    def _command_arm(self, t_ns: int, out: OnboardOutput) -> None:
         if t_ns < self._next_goal_ns:
             return
         self._next_goal_ns = t_ns + self._goal_period_ns
         fid, data = arm_can.encode(
             arm_can.GOAL,
             {
-                "goal_position_1": float(setpoint.q[6]),
-                "goal_position_2": float(setpoint.q[7]),
-                "goal_velocity_1": float(setpoint.qdot[6]),
-                "goal_velocity_2": float(setpoint.qdot[7]),
+                "goal_position_1": float(out.arm_goal_rad[0]),
+                "goal_position_2": float(out.arm_goal_rad[1]),
+                "goal_velocity_1": float(out.arm_goal_rate_rad_s[0]),
+                "goal_velocity_2": float(out.arm_goal_rate_rad_s[1]),
             },
         )
         self.arm_bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))

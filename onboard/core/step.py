@@ -42,7 +42,7 @@ class OnboardOutput(NamedTuple):
     t_ns: int
     attitude: AttitudeSetpoint  # to the flight controller
     arm_goal_rad: Array  # (2,) to the arm bridge
-    arm_goal_rate_rad_s: Array  # (2,)
+    arm_goal_rate_rad_s: Array  # (2,) Dynamixel profile velocity; 0 = no limit
     tau: Array  # (8,) generalised force of (21)
     mass_estimate_kg: float
     q: Array  # (8,) filtered state
@@ -155,6 +155,8 @@ class OnboardCore:
         self.servo_torque_nm: Array | None = None
         self._thrust_n = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None
+        self.arm_trim_rad = np.zeros(2)  # integral trim of the servo goals
+        self._arm_trim_max = math.radians(v.controller.arm_trim_max_deg)
         self._attitude_d = np.zeros(2)  # roll, pitch wanted by (7) last step: part of q_d (44)
 
     @property
@@ -189,6 +191,17 @@ class OnboardCore:
         self.tau_applied[:3] = R[:, 2] * self._thrust_n
         if self.servo_torque_nm is not None:
             self.tau_applied[6:8] = self.servo_torque_nm
+
+    def _arm_goal(self, dt: float, q: Array, setpoint: Setpoint) -> Array:
+        """Servo goals: q_d plus an integral trim of the joints' error, so that a
+        position-controlled servo's droop under load is taken out (rate in 1/s)."""
+        rate = self.vehicle.controller.arm_trim_rate
+        if rate > 0.0:
+            self.arm_trim_rad += rate * dt * (setpoint.q[6:8] - q[6:8])
+            np.clip(
+                self.arm_trim_rad, -self._arm_trim_max, self._arm_trim_max, out=self.arm_trim_rad
+            )
+        return setpoint.q[6:8] + self.arm_trim_rad
 
     def control(
         self,
@@ -256,8 +269,8 @@ class OnboardCore:
         return OnboardOutput(
             t_ns=t_ns,
             attitude=att,
-            arm_goal_rad=setpoint.q[6:8].copy(),
-            arm_goal_rate_rad_s=setpoint.qdot[6:8].copy(),
+            arm_goal_rad=self._arm_goal(dt, q, setpoint),
+            arm_goal_rate_rad_s=np.zeros(2),  # profile velocity 0: the goals stream at 200 Hz
             tau=tau,
             mass_estimate_kg=m_hat,
             q=q,

@@ -150,6 +150,8 @@ class ControllerGains:
     xi_filter_time_constant_s: float  # alpha of (22)
     max_tilt_deg: float
     xi_gain: tuple[float, ...] = (1.0,) * N_DOF  # scales xi_f in (21); the paper's is 1
+    arm_trim_rate: float = 0.0  # 1/s: integral trim of the servo goals (0: goal = q_d)
+    arm_trim_max_deg: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -332,6 +334,8 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         xi_filter_time_constant_s=t.real("xi_filter_time_constant_s", 1e-3, 10.0),
         max_tilt_deg=t.real("max_tilt_deg", 1.0, 60.0),
         xi_gain=t.vector("xi_gain", N_DOF, 0.0, 1.0, default=[1.0] * N_DOF),
+        arm_trim_rate=t.real("arm_trim_rate", 0.0, 100.0, default=0.0),
+        arm_trim_max_deg=t.real("arm_trim_max_deg", 0.0, 45.0, default=10.0),
     )
     t.done()
 
