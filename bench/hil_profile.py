@@ -108,12 +108,7 @@ def profile(
     wall = time.perf_counter() - marks["t0"]
     ticks = (result.sim_s - marks["sim0"]) * 1000.0
     parts = {k: v / ticks * 1e6 for k, v in sorted(total.items(), key=lambda kv: -kv[1])}
-    nested = {
-        "onboard core: filter predict",
-        "onboard core: filter updates",
-        "onboard core: estimator + controller",
-    }
-    accounted = sum(v for k, v in parts.items() if k not in nested)
+    accounted = sum(parts.values())  # the parts are disjoint: none calls another
     return {
         "us_per_tick": wall / ticks * 1e6,
         "parts_us_per_tick": parts,

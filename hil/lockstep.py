@@ -195,7 +195,7 @@ class Lockstep:
                         outcome = "preflight: flight controllers not armed in offboard after 5 s"
                         break
                 self.recorder.tick(t, truths, release_ns)
-                reason = self._failsafe(truths, release_ns)
+                reason = self._failsafe(truths, release_ns) if k % 10 == 0 else ""
                 if reason:
                     outcome = reason
                     break

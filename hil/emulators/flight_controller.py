@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.plants.base import VehicleTruth
-from onboard.core.allocation import Allocator, max_collective_thrust_n
+from onboard.core.allocation import Allocator, allocate_kernel, max_collective_thrust_n
 from onboard.jit import jit
 from onboard.model.frames import (
     Array,
@@ -94,6 +94,31 @@ def attitude_kernel(
     return torque
 
 
+@jit
+def fc_kernel(
+    R: Array,
+    R_sp: Array,
+    omega: Array,
+    integral: Array,
+    gains: Array,
+    integral_max: float,
+    inertia: Array,
+    dt: float,
+    pinv: Array,
+    thrust_n: float,
+    f_min: float,
+    f_max: float,
+    k_f: float,
+) -> tuple[Array, bool]:
+    """One step of the attitude loops and the mixer: rotor speeds (RPM), saturated.
+    gains rows: attitude P, rate P, rate I, rate limit."""
+    torque = attitude_kernel(
+        R, R_sp, omega, integral, gains[0], gains[1], gains[2], gains[3], integral_max, inertia, dt
+    )
+    speed, _, saturated = allocate_kernel(pinv, thrust_n, torque, f_min, f_max, k_f)
+    return speed, saturated
+
+
 class FlightControllerEmulator:
     """One vehicle's autopilot: MAVLink in and out, rotor speed commands to the plant."""
 
@@ -128,6 +153,7 @@ class FlightControllerEmulator:
         self._rate_p = np.array(g.rate_p)
         self._rate_i = np.array(g.rate_i)
         self._rate_max = np.array(g.rate_max_rad_s)
+        self._gain_table = np.array([g.attitude_p, g.rate_p, g.rate_i, g.rate_max_rad_s])
         self._thrust = 0.0
         self._setpoint_t_ns: int | None = None
         self._integral = np.zeros(3)
@@ -206,22 +232,24 @@ class FlightControllerEmulator:
                 yaw = math.atan2(truth.R_WB[1, 0], truth.R_WB[0, 0])
                 R_sp = rotation_zyx(0.0, 0.0, yaw)
                 thrust = self._thrust
-            torque = attitude_kernel(
+            a = self.allocator
+            speed, saturated = fc_kernel(
                 truth.R_WB,
                 R_sp,
                 truth.omega_B_rad_s,
                 self._integral,
-                self._att_p,
-                self._rate_p,
-                self._rate_i,
-                self._rate_max,
+                self._gain_table,
                 self.gains.integrator_limit,
                 self.inertia,
                 dt,
+                a.pinv,
+                thrust * self.max_thrust_n,
+                a.f_min,
+                a.f_max,
+                a.hexa.thrust_coefficient_n_s2,
             )
-            cmd = self.allocator.allocate(thrust * self.max_thrust_n, torque)
-            self.saturated_steps += int(cmd.saturated)
-            self.rotor_speed_cmd_rpm = cmd.speed_rpm
+            self.saturated_steps += int(saturated)
+            self.rotor_speed_cmd_rpm = speed
         if t_ns >= self._next_slow_ns:
             self._next_slow_ns += 1_000_000_000
             self._send_slow()

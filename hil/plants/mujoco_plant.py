@@ -181,6 +181,14 @@ def plant_xml(
 </mujoco>"""
 
 
+def _pair_slice(idx: Array) -> slice:
+    """The slice of two consecutive indices (MuJoCo numbers a vehicle's arm joints so)."""
+    a, b = int(idx[0]), int(idx[1])
+    if b != a + 1:
+        raise ValueError(f"indices {a}, {b} are not consecutive")
+    return slice(a, a + 2)
+
+
 class MujocoPlant:
     """N aerial manipulators welded to one payload; inputs are rotor-speed and servo goals."""
 
@@ -225,6 +233,9 @@ class MujocoPlant:
         arm_j = [[mujoco.mj_name2id(m, jnt, f"v{i}_arm{j}") for j in (1, 2)] for i in range(n)]
         self._arm_qpos = np.array([[m.jnt_qposadr[j] for j in row] for row in arm_j])
         self._arm_qvel = np.array([[m.jnt_dofadr[j] for j in row] for row in arm_j])
+        self._arm_qpos_slice = [_pair_slice(r) for r in self._arm_qpos]
+        self._arm_qvel_slice = [_pair_slice(r) for r in self._arm_qvel]
+        self._servo_slice = [_pair_slice(r) for r in self._servo_act]
         self._payload_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, jnt, "payload")])
         self._payload_qvel = int(m.jnt_dofadr[mujoco.mj_name2id(m, jnt, "payload")])
         sens = mujoco.mjtObj.mjOBJ_SENSOR
@@ -301,9 +312,9 @@ class MujocoPlant:
             v_WB_m_s=d.qvel[b : b + 3].copy(),
             omega_B_rad_s=d.sensordata[gyro : gyro + 3].copy(),
             specific_force_B_m_s2=d.sensordata[acc : acc + 3].copy(),
-            eta_rad=d.qpos[self._arm_qpos[vehicle]].copy(),
-            eta_dot_rad_s=d.qvel[self._arm_qvel[vehicle]].copy(),
-            servo_torque_nm=d.actuator_force[self._servo_act[vehicle]].copy(),
+            eta_rad=d.qpos[self._arm_qpos_slice[vehicle]].copy(),
+            eta_dot_rad_s=d.qvel[self._arm_qvel_slice[vehicle]].copy(),
+            servo_torque_nm=d.actuator_force[self._servo_slice[vehicle]].copy(),
             rotor_speed_rpm=self.omega_rad_s[vehicle] * RPM_PER_RAD_S,
             p_WE_m=d.site_xpos[self._ee_site[vehicle]].copy(),
         )

@@ -76,25 +76,25 @@ class Allocator:
     def __init__(self, hexa: Hexacopter) -> None:
         self.hexa = hexa
         self.Xi = mixer_matrix(hexa)
-        self._pinv: Array = np.asarray(
+        self.pinv: Array = np.asarray(
             np.linalg.pinv(self.Xi[2:]), np.float64
         )  # (6, 4): rows 1-2 of Xi are zero
-        self._f_min = hexa.thrust_coefficient_n_s2 * (hexa.rotor_speed_min_rpm / RPM_PER_RAD_S) ** 2
-        self._f_max = hexa.thrust_coefficient_n_s2 * (hexa.rotor_speed_max_rpm / RPM_PER_RAD_S) ** 2
+        self.f_min = hexa.thrust_coefficient_n_s2 * (hexa.rotor_speed_min_rpm / RPM_PER_RAD_S) ** 2
+        self.f_max = hexa.thrust_coefficient_n_s2 * (hexa.rotor_speed_max_rpm / RPM_PER_RAD_S) ** 2
 
     def rotor_thrusts(self, thrust_n: float, torque_B_nm: Array) -> Array:
         """Unsaturated rotor thrusts (N) of (31), Xi^dagger @ wrench."""
         w = np.array([thrust_n, torque_B_nm[0], torque_B_nm[1], torque_B_nm[2]])
-        return self._pinv @ w
+        return self.pinv @ w
 
     def allocate(self, thrust_n: float, torque_B_nm: Array) -> RotorCommand:
         """Rotor speeds for a collective thrust (N) and body torques (N m), saturated."""
         speed, fc, saturated = allocate_kernel(
-            self._pinv,
+            self.pinv,
             thrust_n,
             torque_B_nm,
-            self._f_min,
-            self._f_max,
+            self.f_min,
+            self.f_max,
             self.hexa.thrust_coefficient_n_s2,
         )
         return RotorCommand(speed, fc, saturated)

@@ -193,14 +193,18 @@ class OnboardCore:
             self.tau_applied[6:8] = self.servo_torque_nm
 
     def _arm_goal(self, dt: float, q: Array, setpoint: Setpoint) -> Array:
-        """Servo goals: q_d plus an integral trim of the joints' error, so that a
-        position-controlled servo's droop under load is taken out (rate in 1/s)."""
+        """Servo goals: q_d plus a leaky integral trim of the joints' error, which takes
+        most of a position-controlled servo's droop under load out (rate in 1/s; in
+        steady state the trim is rate * leak times the error). The leak bounds what two
+        arms holding one object can wind up against each other through it."""
         rate = self.vehicle.controller.arm_trim_rate
+        leak = self.vehicle.controller.arm_trim_leak_s
         if rate > 0.0:
-            self.arm_trim_rad += rate * dt * (setpoint.q[6:8] - q[6:8])
-            np.clip(
-                self.arm_trim_rad, -self._arm_trim_max, self._arm_trim_max, out=self.arm_trim_rad
-            )
+            cap, trim = self._arm_trim_max, self.arm_trim_rad
+            for j in range(2):
+                t = float(trim[j])
+                t += dt * (rate * float(setpoint.q[6 + j] - q[6 + j]) - t / leak)
+                trim[j] = min(max(t, -cap), cap)
         return setpoint.q[6:8] + self.arm_trim_rad
 
     def control(

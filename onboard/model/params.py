@@ -152,6 +152,7 @@ class ControllerGains:
     xi_gain: tuple[float, ...] = (1.0,) * N_DOF  # scales xi_f in (21); the paper's is 1
     arm_trim_rate: float = 0.0  # 1/s: integral trim of the servo goals (0: goal = q_d)
     arm_trim_max_deg: float = 10.0
+    arm_trim_leak_s: float = 2.0  # time constant of the trim's leak
 
 
 @dataclass(frozen=True)
@@ -336,6 +337,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         xi_gain=t.vector("xi_gain", N_DOF, 0.0, 1.0, default=[1.0] * N_DOF),
         arm_trim_rate=t.real("arm_trim_rate", 0.0, 100.0, default=0.0),
         arm_trim_max_deg=t.real("arm_trim_max_deg", 0.0, 45.0, default=10.0),
+        arm_trim_leak_s=t.real("arm_trim_leak_s", 0.01, 1000.0, default=2.0),
     )
     t.done()
 

@@ -138,21 +138,27 @@ def test_onboard_core_is_deterministic_and_holds_hover(i_rod: Setup) -> None:
 
 
 def test_arm_goal_trim_takes_out_servo_droop(i_rod: Setup) -> None:
-    """A joint that sits below its setpoint gets a goal raised at arm_trim_rate, up to a cap."""
+    """A joint that sits below its setpoint gets its goal raised: a leaky integral of the
+    error, rate * leak times the error in steady state, never beyond the cap."""
     c = i_rod.vehicle.controller
     assert c.arm_trim_rate > 0.0
     q = q_start(i_rod, 0)
-    core = OnboardCore(i_rod, 0, q)
-    sp = Setpoint.hold(q)
-    droop = q.copy()
-    droop[6] -= 0.01  # the shoulder hangs 10 mrad low
-    out = core.control(0, 0.001, droop, np.zeros(8), np.zeros(8), sp)
-    goal0 = out.arm_goal_rad.copy()
-    for k in range(1, 101):
-        out = core.control(k, 0.001, droop, np.zeros(8), np.zeros(8), sp)
-    raised = out.arm_goal_rad - goal0
-    assert raised[0] == pytest.approx(c.arm_trim_rate * 0.01 * 0.1, rel=1e-6)
-    assert raised[1] == pytest.approx(0.0, abs=1e-12)
-    for k in range(101, 200_000, 50):
-        out = core.control(k, 0.05, droop, np.zeros(8), np.zeros(8), sp)
-    assert out.arm_goal_rad[0] - q[6] == pytest.approx(np.radians(c.arm_trim_max_deg))
+
+    def trim_after(droop_rad: float, steps: int, dt: float) -> np.ndarray:
+        core = OnboardCore(i_rod, 0, q)
+        sp = Setpoint.hold(q)
+        low = q.copy()
+        low[6] -= droop_rad  # the shoulder hangs low
+        out = None
+        for k in range(steps):
+            out = core.control(k, dt, low, np.zeros(8), np.zeros(8), sp)
+        assert out is not None
+        return out.arm_goal_rad - q[6:8]
+
+    early = trim_after(0.01, 100, 0.001)  # 0.1 s: still nearly the pure integral
+    assert early[0] == pytest.approx(c.arm_trim_rate * 0.01 * 0.1, rel=0.05)
+    assert early[1] == pytest.approx(0.0, abs=1e-12)
+    steady = trim_after(0.01, 4000, 0.005)  # 20 s = 10 leak time constants
+    assert steady[0] == pytest.approx(c.arm_trim_rate * c.arm_trim_leak_s * 0.01, rel=1e-3)
+    capped = trim_after(0.5, 4000, 0.005)
+    assert capped[0] == pytest.approx(np.radians(c.arm_trim_max_deg))
