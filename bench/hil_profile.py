@@ -90,7 +90,6 @@ def profile(
     wrap(bench.plant, "step", "plant: MuJoCo step + motors")
     wrap(bench.plant, "vehicle", "plant: truth read-out")
     wrap(bench.gs, "step", "groundstation (25 Hz)")
-    wrap(bench.recorder, "tick", "recorder (100 Hz)")
     skip_ns = round(skip_s * 1e9)
     marks: dict[str, float] = {}
     orig_tick = bench.recorder.tick
