@@ -144,3 +144,16 @@ def test_tracking_records_cover_the_mission() -> None:
     r = bench.run()
     t = np.array(r.recorder.series.mission_t_s)
     assert np.isfinite(t).any() and np.nanmax(t) >= 1.99
+
+
+def test_direct_mocap_reaches_the_vehicles_at_100_hz() -> None:
+    bench = Lockstep(get_scenario("paper-i-rod-direct-mocap"), RunOptions(seed=0, duration_s=2.0))
+    assert not bench.gs.forward_mocap and len(bench.direct_mocap) == 2
+    result = bench.run()
+    assert result.outcome == "completed"
+    for ch in bench.direct_mocap:
+        rate = ch.stats.delivered / result.sim_s
+        assert 90.0 <= rate <= 100.5  # 100 Hz less the 1 % dropped frames
+    radio = Lockstep(get_scenario("paper-i-rod-short"), RunOptions(seed=0, duration_s=0.1))
+    assert radio.gs.forward_mocap and radio.direct_mocap == []
+    radio.close()
