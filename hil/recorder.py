@@ -9,8 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hil.plants.base import VehicleTruth
-from onboard.core.allocation import RPM_PER_RAD_S
-from onboard.model.frames import Array, euler_zyx
+from onboard.model.frames import Array, euler_zyx, rotation_zyx
 
 if TYPE_CHECKING:
     from hil.lockstep import Lockstep
@@ -71,9 +70,9 @@ class Recorder:
     def tick(self, t_ns: int, truths: list[VehicleTruth], release_ns: int | None) -> None:
         plant = self.bench.plant
         if release_ns is not None:
-            omega = plant.omega_rad_s
-            self.rotor_rpm_min = min(self.rotor_rpm_min, float(omega.min()) * RPM_PER_RAD_S)
-            self.rotor_rpm_max = max(self.rotor_rpm_max, float(omega.max()) * RPM_PER_RAD_S)
+            for tr in truths:
+                self.rotor_rpm_min = min(self.rotor_rpm_min, float(tr.rotor_speed_rpm.min()))
+                self.rotor_rpm_max = max(self.rotor_rpm_max, float(tr.rotor_speed_rpm.max()))
         if t_ns < self._next_ns:
             return
         self._next_ns += RECORD_PERIOD_NS
@@ -91,8 +90,6 @@ class Recorder:
         des = self.bench.trajectory.sample(t_m)
         s.p_WO_des_m.append(des.p_WO_m)
         s.Phi_O_des_rad.append(des.Phi_rad)
-        from onboard.model.frames import rotation_zyx
-
         s.R_WO_des.append(
             rotation_zyx(float(des.Phi_rad[0]), float(des.Phi_rad[1]), float(des.Phi_rad[2]))
         )
@@ -118,4 +115,4 @@ class Recorder:
             vs.h_x.append(plan.h_x if plan else 0.0)
             vs.h_z.append(plan.h_z if plan else 0.0)
             vs.eta_goal_rad.append(plan.setpoint.q[6:8].copy() if plan else np.full(2, np.nan))
-            vs.rotor_rpm.append(plant.omega_rad_s[i] * RPM_PER_RAD_S)
+            vs.rotor_rpm.append(tr.rotor_speed_rpm)

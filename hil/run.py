@@ -71,6 +71,7 @@ def run_scenario(
             "transport_s": sc.transport_s,
             "rotor_rpm_min": rec.rotor_rpm_min,
             "rotor_rpm_max": rec.rotor_rpm_max,
+            "rotor_saturated_s": sum(fc.saturated_steps for fc in bench.fcs) * bench.dt_ns * 1e-9,
             "sim_s": result.sim_s,
             "mission_s": result.sim_s - (result.mission_start_s or result.sim_s),
             "outcome": result.outcome,

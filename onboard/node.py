@@ -13,6 +13,7 @@ estimate and loop health out).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,7 +32,12 @@ from onboard.core.state_filter import (
 )
 from onboard.core.step import OnboardCore, OnboardOutput
 from onboard.links.transport import ByteLink
-from onboard.model.frames import Array, quat_wxyz_from_euler
+from onboard.model.frames import (
+    Array,
+    euler_zyx,
+    quat_wxyz_from_euler,
+    rotation_from_quat_wxyz,
+)
 from onboard.model.params import N_DOF, Setup
 from onboard.protocol import arm_can
 from onboard.protocol import mavlink as mavproto
@@ -65,6 +71,7 @@ class NodeConfig:
     radio_report_hz: float = 25.0
     health_hz: float = 1.0
     setpoint_max_age_s: float = 0.5  # older: hold the last setpoint at rest
+    control_period_ns: int = 1_000_000  # a step later than 1.5 periods is an overrun
 
 
 @dataclass
@@ -107,6 +114,9 @@ class VehicleNode:
         self.fc_armed = False
         self.fc_mode = 0
         self.loops = 0
+        self.overruns = 0
+        self._periods_us: deque[float] = deque(maxlen=1000)
+        self._last_step_ns: int | None = None
         self._pending: list[Measurement] = []
         self._last_pose: MocapPose | None = None
         self._last_joints: JointSample | None = None
@@ -238,8 +248,6 @@ class VehicleNode:
             return True
         if self._last_pose is None or self._last_joints is None or not self._have_fc:
             return False
-        from onboard.model.frames import euler_zyx, rotation_from_quat_wxyz
-
         q0 = np.zeros(N_DOF)
         q0[:3] = self._last_pose.p_WB_m
         q0[3:6] = euler_zyx(rotation_from_quat_wxyz(self._last_pose.q_WB))
@@ -251,6 +259,12 @@ class VehicleNode:
     def step(self, t_ns: int) -> OnboardOutput | None:
         """One control period at t_ns (integer ns from the injected clock)."""
         self.loops += 1
+        if self._last_step_ns is not None:
+            period = t_ns - self._last_step_ns
+            self._periods_us.append(period * 1e-3)
+            if period > 1.5 * self.config.control_period_ns:
+                self.overruns += 1
+        self._last_step_ns = t_ns
         self._read_fc(t_ns)
         self._read_arm(t_ns)
         self._read_radio(t_ns)
@@ -269,6 +283,13 @@ class VehicleNode:
         self._command_arm(t_ns, out)
         self._report(t_ns)
         return out
+
+    def period_stats_us(self) -> tuple[float, float, float]:
+        """Median, 99th percentile and largest of the last 1,000 step periods (us)."""
+        if not self._periods_us:
+            return 0.0, 0.0, 0.0
+        p = np.fromiter(self._periods_us, dtype=np.float64)
+        return float(np.median(p)), float(np.percentile(p, 99)), float(p.max())
 
     # -- links out --------------------------------------------------------------
 
@@ -368,14 +389,15 @@ class VehicleNode:
                     3,
                 )
             )
+            p50, p99, pmax = self.period_stats_us()
             frames.append(
                 d.MAVLink_aerocarry_loop_health_message(
                     t_ns // 1000,
                     self.loops,
-                    0,
-                    1000.0,
-                    1000.0,
-                    1000.0,
+                    self.overruns,
+                    p50,
+                    p99,
+                    pmax,
                     _age_ms(t_ns, self.counters.last_mocap_ns),
                     _age_ms(t_ns, self.counters.last_setpoint_ns),
                 )

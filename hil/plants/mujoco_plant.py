@@ -21,7 +21,7 @@ import numpy as np
 from hil.plants.base import PayloadTruth, VehicleTruth
 from onboard.core.allocation import RPM_PER_RAD_S
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
-from onboard.model.params import GRAVITY_M_S2, Payload, Setup
+from onboard.model.params import GRAVITY_M_S2, Payload, Setup, l_rod_corners_O
 
 N_ROTORS = 6
 
@@ -75,8 +75,6 @@ def _payload_xml(payload: Payload, state: InitialState) -> str:
     elif payload.shape == "box":
         geom = f'<geom type="box" size="{_vec(np.array(payload.size_m) / 2.0)}"/>'
     else:
-        from onboard.model.params import l_rod_corners_O
-
         c, a, b = l_rod_corners_O(payload.length_m)
         geom = (
             f'<geom type="capsule" fromto="{_vec(c)} {_vec(a)}" size="{r}"/>'

@@ -183,3 +183,23 @@ def test_neighbour_estimates_reach_the_estimator_only_with_consensus(
             assert nb == []
     finally:
         h.close()
+
+
+def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> None:
+    h = harness
+    t = 0
+    for k in range(2000):
+        t += 2 * MS if k == 1500 else MS  # one late step
+        h.node.step(t)
+    p50, p99, pmax = h.node.period_stats_us()
+    assert p50 == pytest.approx(1000.0) and pmax == pytest.approx(2000.0)
+    assert p99 == pytest.approx(1000.0)  # one late step in a thousand is the 99.9th
+    assert h.node.overruns == 1
+    health = [
+        m
+        for data in h.radio.sent
+        for m in mavproto.parse(h.rx, data)
+        if m.get_type() == "AEROCARRY_LOOP_HEALTH"
+    ]
+    assert health and health[-1].loops == 2000 and health[-1].overruns == 1
+    assert health[-1].period_max_us == pytest.approx(2000.0)
