@@ -20,6 +20,7 @@ import numpy as np
 
 from hil.plants.base import PayloadTruth, VehicleTruth
 from onboard.core.allocation import RPM_PER_RAD_S
+from onboard.jit import jit
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
 from onboard.model.params import GRAVITY_M_S2, Payload, Setup, l_rod_corners_O
 
@@ -179,6 +180,40 @@ def plant_xml(
 </mujoco>"""
 
 
+@jit
+def actuator_kernel(
+    omega: Array,
+    rpm_cmd: Array,
+    blend: float,
+    k_f: float,
+    omega_min: float,
+    omega_max: float,
+    goal: Array,
+    goal_target: Array,
+    goal_rate: Array,
+    dt: float,
+) -> Array:
+    """One step of the motors and the servos' goal profiles, in place; rotor thrusts (N).
+
+    Each motor's speed (rad/s) lags its command (first order): a command of 0 stops it,
+    any other is held to [omega_min, omega_max]. Each servo's internal goal moves toward
+    the commanded one at no more than its profile velocity (rad/s).
+    """
+    n, m = omega.shape
+    thrust = np.empty((n, m))
+    for i in range(n):
+        for k in range(m):
+            c = rpm_cmd[i, k] / RPM_PER_RAD_S
+            c = min(max(c, omega_min), omega_max) if c > 0.0 else 0.0
+            w = omega[i, k] + blend * (c - omega[i, k])
+            omega[i, k] = w
+            thrust[i, k] = k_f * w * w
+        for j in range(goal.shape[1]):
+            lim = goal_rate[i, j] * dt
+            goal[i, j] += min(max(goal_target[i, j] - goal[i, j], -lim), lim)
+    return thrust
+
+
 def _pair_slice(idx: Array) -> slice:
     """The slice of two consecutive indices (MuJoCo numbers a vehicle's arm joints so)."""
     a, b = int(idx[0]), int(idx[1])
@@ -254,7 +289,7 @@ class MujocoPlant:
         self._motor_blend = 1.0 - math.exp(-dt / hexa.motor_time_constant_s)
         hover = math.sqrt((setup.vehicle.total_mass_kg * GRAVITY_M_S2 / N_ROTORS) / self._kf)
         self.omega_rad_s = np.full((n, N_ROTORS), hover)
-        self.omega_cmd_rad_s = self.omega_rad_s.copy()
+        self._rpm_cmd = self.omega_rad_s * RPM_PER_RAD_S  # the last commands, RPM
         self._goal = np.array([q[6:8] for q in initial.q_vehicles], dtype=np.float64)
         self._goal_target = self._goal.copy()
         self._goal_rate = np.full((n, 2), self.servo.max_rate_rad_s)
@@ -264,10 +299,7 @@ class MujocoPlant:
 
     def command_rotors(self, vehicle: int, speed_rpm: Array) -> None:
         """Rotor speeds (RPM): 0 stops a motor, anything else is held to its speed range."""
-        cmd = np.asarray(speed_rpm) / RPM_PER_RAD_S
-        self.omega_cmd_rad_s[vehicle] = np.where(
-            cmd > 0.0, np.clip(cmd, self._omega_min, self._omega_max), 0.0
-        )
+        self._rpm_cmd[vehicle] = speed_rpm
 
     def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
         """Goal position; the profile velocity is |goal rate| (0: the servo's top speed)."""
@@ -285,14 +317,21 @@ class MujocoPlant:
         return not bool(self.data.eq_active[self._jig[0]])
 
     def step(self) -> None:
-        self.omega_rad_s += self._motor_blend * (self.omega_cmd_rad_s - self.omega_rad_s)
-        self.data.ctrl[self._rotor_act] = self._kf * self.omega_rad_s * self.omega_rad_s
-        # profile velocity: the servo's internal goal moves toward the commanded one
-        step = np.clip(
-            self._goal_target - self._goal, -self._goal_rate * self._dt, self._goal_rate * self._dt
+        thrust = actuator_kernel(
+            self.omega_rad_s,
+            self._rpm_cmd,
+            self._motor_blend,
+            self._kf,
+            self._omega_min,
+            self._omega_max,
+            self._goal,
+            self._goal_target,
+            self._goal_rate,
+            self._dt,
         )
-        self._goal += step
-        self.data.ctrl[self._servo_act] = self._goal
+        ctrl = self.data.ctrl
+        ctrl[self._rotor_act] = thrust
+        ctrl[self._servo_act] = self._goal
         mujoco.mj_step(self.model, self.data)
 
     @property
