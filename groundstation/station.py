@@ -19,7 +19,7 @@ import numpy as np
 
 from groundstation.coordination import end_effector_target
 from groundstation.planner import PlannerOutput, VehiclePlanner
-from groundstation.trajectory import ObjectSample, PaperTrajectory
+from groundstation.trajectory import PaperTrajectory
 from onboard.links.transport import ByteLink
 from onboard.model.frames import Array, quat_wxyz_from_rotation
 from onboard.model.params import Setup
@@ -45,10 +45,7 @@ class VehicleLink:
     mav: Any
     phase: int = Phase.PREFLIGHT
     mass_estimate_kg: float | None = None
-    mass_time_us: int = 0
-    q: Array | None = None
     frames_in: int = 0
-    last_heard_ns: int | None = None
     pose: MocapFrame | None = None
 
 
@@ -60,7 +57,6 @@ class StationState:
     phase: int = Phase.PREFLIGHT
     consensus_mass_kg: float = 0.0
     last_plan: list[PlannerOutput] = field(default_factory=list)
-    last_object: ObjectSample | None = None
 
 
 class GroundStation:
@@ -102,19 +98,16 @@ class GroundStation:
                 if 0 <= i < len(self.vehicles):
                     self.vehicles[i].pose = f
 
-    def _read_radio(self, t_ns: int) -> list[tuple[int, bytes]]:
+    def _read_radio(self) -> list[tuple[int, bytes]]:
         relays: list[tuple[int, bytes]] = []
         for i, v in enumerate(self.vehicles):
             for msg in mavproto.parse(v.mav, v.radio.receive()):
                 v.frames_in += 1
-                v.last_heard_ns = t_ns
                 kind = msg.get_type()
                 if kind == "AEROCARRY_STATE":
                     v.phase = int(msg.phase)
-                    v.q = np.array(msg.q, dtype=np.float64)
                 elif kind == "AEROCARRY_MASS_ESTIMATE":
                     v.mass_estimate_kg = float(msg.mass_kg)
-                    v.mass_time_us = int(msg.time_usec)
                     relays.append((i, msg.get_msgbuf()))
         return relays
 
@@ -125,7 +118,7 @@ class GroundStation:
     def step(self, t_ns: int) -> None:
         """One planning period at t_ns."""
         d, st = self.dialect, self.state
-        relays = self._read_radio(t_ns)
+        relays = self._read_radio()
         if st.mission_start_ns is None and all(
             v.phase in (Phase.HOVER, Phase.TRANSPORT) for v in self.vehicles
         ):
@@ -142,7 +135,6 @@ class GroundStation:
         estimates = [v.mass_estimate_kg for v in self.vehicles if v.mass_estimate_kg is not None]
         st.consensus_mass_kg = float(np.mean(estimates)) if estimates else 0.0
         obj = self.trajectory.sample(t_m)
-        st.last_object = obj
         plans = []
         running = st.mission_start_ns is not None
         for g, planner in zip(self.setup.grasps, self.planners, strict=True):

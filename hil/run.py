@@ -77,6 +77,19 @@ def run_scenario(
             "outcome": result.outcome,
             "radio_loss_pct": 100.0 * radio_lost / radio_sent if radio_sent else 0.0,
             "mocap_frames_dropped": bench.mocap.dropped,
+            "frames_received": {
+                "onboard": [
+                    {
+                        "flight_controller": n.counters.fc_frames,
+                        "radio": n.counters.radio_frames,
+                        "can": n.counters.can_frames,
+                        "can_unknown": n.counters.can_unknown,
+                    }
+                    for n in bench.nodes
+                ],
+                "groundstation": [v.frames_in for v in bench.gs.vehicles],
+                "arm_bridge": [b.frames_in for b in bench.bridges],
+            },
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
         }

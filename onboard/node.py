@@ -222,7 +222,7 @@ class VehicleNode:
             else t_ns - self.counters.last_setpoint_ns
         )
         if self._setpoint is None or age is None:
-            if self._hold is None:
+            if self._hold is None:  # nothing from the groundstation yet: hold where we are
                 self._hold = Setpoint.hold(q_now)
             return self._hold
         q, qd, qdd = self._setpoint
@@ -275,8 +275,7 @@ class VehicleNode:
         core = self.core
         assert core is not None
         measurements, self._pending = self._pending, []
-        q_est = core.filter.state()[0]
-        setpoint = self._current_setpoint(t_ns, q_est)
+        setpoint = self._current_setpoint(t_ns, core.filter.X[:, 0])
         out = core.step(t_ns, measurements, setpoint, self._neighbours(t_ns))
         self.output = out
         self._command_fc(t_ns, out)

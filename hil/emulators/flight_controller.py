@@ -149,10 +149,6 @@ class FlightControllerEmulator:
         self.failsafe_reason = ""
         self._R_sp = np.eye(3)  # attitude setpoint R_WB (W z up, FLU)
         g = self.gains
-        self._att_p = np.array(g.attitude_p)
-        self._rate_p = np.array(g.rate_p)
-        self._rate_i = np.array(g.rate_i)
-        self._rate_max = np.array(g.rate_max_rad_s)
         self._gain_table = np.array([g.attitude_p, g.rate_p, g.rate_i, g.rate_max_rad_s])
         self._thrust = 0.0
         self._setpoint_t_ns: int | None = None

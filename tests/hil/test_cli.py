@@ -80,6 +80,11 @@ def test_run_then_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) >= REQUIRED
     assert metrics["outcome"] == "completed" and metrics["sim_s"] >= 2.0
+    frames = metrics["frames_received"]
+    for node in frames["onboard"]:  # 2 s: 250 Hz telemetry (2 frames), 200 Hz joint state
+        assert node["flight_controller"] > 900 and node["can"] > 700 and node["can_unknown"] == 0
+        assert node["radio"] > 100
+    assert all(n > 100 for n in frames["groundstation"] + frames["arm_bridge"])
     assert (out / "log" / "metadata.yaml").exists()
     assert list((out / "log").glob("*.mcap"))
     assert gs_main(["plot", str(out), "--out", str(tmp_path / "plots")]) == 0
