@@ -21,7 +21,7 @@ from groundstation.coordination import end_effector_target
 from groundstation.planner import PlannerOutput, VehiclePlanner
 from groundstation.trajectory import PaperTrajectory
 from onboard.links.transport import ByteLink
-from onboard.model.frames import Array, quat_wxyz_from_rotation
+from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
 from onboard.model.params import Setup
 from onboard.node import GCS_SYSTEM_ID, Phase
 from onboard.protocol import mavlink as mavproto
@@ -88,15 +88,23 @@ class GroundStation:
             for g in setup.grasps
         ]
         self.state = StationState()
+        self._mocap_mav = mavproto.new_link(GCS_SYSTEM_ID, 190)
         self.dt_s = 1.0 / setup.vehicle.planner.rate_hz
 
-    def on_mocap(self, frames: list[MocapFrame]) -> None:
-        """Poses from the mocap system (body names 'v0', 'v1', ...)."""
-        for f in frames:
-            if f.body.startswith("v"):
-                i = int(f.body[1:])
-                if 0 <= i < len(self.vehicles):
-                    self.vehicles[i].pose = f
+    def on_mocap(self, data: bytes) -> None:
+        """Frames from the mocap bridge: ATT_POS_MOCAP sent on behalf of each tracked
+        vehicle (source system = the vehicle's), NED, time of capture."""
+        for msg in mavproto.parse(self._mocap_mav, data):
+            if msg.get_type() != "ATT_POS_MOCAP":
+                continue
+            sid = msg.get_srcSystem()
+            for v in self.vehicles:
+                if v.system_id == sid:
+                    q = mavproto.quat_from_ned(np.array(msg.q, dtype=np.float64))
+                    p = mavproto.vec_to_ned(np.array([msg.x, msg.y, msg.z]))
+                    v.pose = MocapFrame(
+                        int(msg.time_usec) * 1000, f"v{sid - 1}", p, rotation_from_quat_wxyz(q)
+                    )
 
     def _read_radio(self) -> list[tuple[int, bytes]]:
         relays: list[tuple[int, bytes]] = []
@@ -183,6 +191,18 @@ def _mocap_message(d: Any, pose: MocapFrame) -> Any:
     )
 
 
-def mocap_message(pose: MocapFrame) -> Any:
-    """ATT_POS_MOCAP of a pose (NED), for a direct mocap link to a vehicle."""
-    return _mocap_message(mavproto.dialect(), pose)
+MOCAP_COMPONENT_ID = 197  # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY: the mocap bridge
+
+
+class MocapBridge:
+    """What a lab's Vicon-to-MAVLink bridge sends: one ATT_POS_MOCAP per tracked
+    vehicle, from that vehicle's system id (component MOCAP_COMPONENT_ID)."""
+
+    def __init__(self) -> None:
+        self._links: dict[int, Any] = {}
+
+    def frame(self, pose: MocapFrame, system_id: int) -> bytes:
+        mav = self._links.get(system_id)
+        if mav is None:
+            mav = self._links[system_id] = mavproto.new_link(system_id, MOCAP_COMPONENT_ID)
+        return mavproto.pack(mav, _mocap_message(mavproto.dialect(), pose))

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from groundstation.station import GroundStation, MocapFrame, mocap_message
+from groundstation.station import GroundStation, MocapBridge, MocapFrame
 from hil.channels import Channel, ChannelEnd, DelayLine, Impairment, LinkPair
 from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
@@ -29,7 +29,6 @@ from hil.scenarios import Scenario, initial_state
 from hil.sensors import MocapSimulator
 from onboard.links.transport import ByteLink
 from onboard.node import NodeConfig, VehicleNode
-from onboard.protocol import mavlink as mavproto
 
 _bus_ids = itertools.count()
 LOST_TILT_RAD = math.radians(60.0)
@@ -135,7 +134,7 @@ class Lockstep:
         self.mocap = MocapSimulator(imp.mocap, rngs[0], self.mocap_out)
         self.gs_period_ns = round(1e9 / setup.vehicle.planner.rate_hz)
         self.recorder = Recorder(self)
-        self._mocap_mav = mavproto.new_link(0, 0)
+        self.mocap_bridge = MocapBridge()
 
     def close(self) -> None:
         for bus in self.buses:
@@ -171,11 +170,14 @@ class Lockstep:
                     self.mocap.sample(
                         t, {f"v{i}": (truths[i].p_WB_m, truths[i].R_WB) for i in range(n)}
                     )
-                for batch in self.mocap_out.take():
-                    self.gs.on_mocap(batch)
-                    for f in batch if self.direct_mocap else ():
-                        j = int(f.body[1:])
-                        self.direct_mocap[j].send(mavproto.pack(self._mocap_mav, mocap_message(f)))
+                for batch in self.mocap_out.take():  # through the mocap bridge: MAVLink
+                    packets = [
+                        (int(f.body[1:]), self.mocap_bridge.frame(f, int(f.body[1:]) + 1))
+                        for f in batch
+                    ]
+                    self.gs.on_mocap(b"".join(p for _, p in packets))
+                    for j, packet in packets if self.direct_mocap else ():
+                        self.direct_mocap[j].send(packet)
                 if t >= next_gs:
                     next_gs += self.gs_period_ns
                     self.gs.step(t)

@@ -92,8 +92,22 @@ def test_links_carry_real_frames() -> None:
             orig_send(msg, timeout)
 
         node.arm_bus.send = can_spy  # type: ignore[method-assign]
+    mocap: list[bytes] = []
+    orig_mocap = bench.gs.on_mocap
+
+    def mocap_spy(data: bytes) -> None:
+        mocap.append(data)
+        orig_mocap(data)
+
+    bench.gs.on_mocap = mocap_spy  # type: ignore[method-assign]
     result = bench.run()
     assert result.outcome == "completed" and seen
+    bridge = mavproto.new_link(0, 0)
+    poses = [m for data in mocap for m in mavproto.parse(bridge, data)]
+    assert {m.get_type() for m in poses} == {"ATT_POS_MOCAP"}
+    assert {m.get_srcSystem() for m in poses} == {1, 2}  # on behalf of each tracked vehicle
+    expected = 200.0 * (result.sim_s - 0.01)  # 100 Hz x 2 bodies, after the 10 ms latency
+    assert 0.95 * expected <= len(poses) <= expected + 2  # less the 1 % dropouts
     parser = mavproto.new_link(0, 0)
     n = 0
     for data in seen:
