@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -43,7 +45,7 @@ def _report(radio: Radio, mav, phase: int, mass_kg: float, sid: int) -> None:
     radio.inbox += mavproto.pack(mav, d.MAVLink_aerocarry_mass_estimate_message(0, sid, mass_kg))
 
 
-def _received(radio: Radio) -> list:
+def _received(radio: Radio) -> list[Any]:
     rx = mavproto.new_link(0, 0)
     out = [m for data in radio.sent for m in mavproto.parse(rx, data)]
     radio.sent.clear()
