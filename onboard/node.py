@@ -39,11 +39,9 @@ from onboard.model.frames import (
     rotation_from_quat_wxyz,
 )
 from onboard.model.params import N_DOF, Setup
-from onboard.protocol import arm_can
+from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
 
-PX4_MAIN_OFFBOARD = 6
-MODE_OFFBOARD = PX4_MAIN_OFFBOARD << 16
 COMMAND_RETRY_NS = 200_000_000
 SETPOINT_EXTRAPOLATION_MAX_NS = 200_000_000
 GCS_SYSTEM_ID = 255
@@ -157,7 +155,7 @@ class VehicleNode:
                 if msg.command == d.MAV_CMD_COMPONENT_ARM_DISARM:
                     self.fc_armed = True
                 elif msg.command == d.MAV_CMD_DO_SET_MODE:
-                    self.fc_mode = MODE_OFFBOARD
+                    self.fc_mode = px4.MODE_OFFBOARD
 
     def _read_arm(self, t_ns: int) -> None:
         while (frame := self.arm_bus.recv(timeout=0.0)) is not None:
@@ -322,7 +320,7 @@ class VehicleNode:
                         sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0, 0, 0, 0, 0, 0, 0
                     )
                 )
-            elif self.fc_mode != MODE_OFFBOARD:
+            elif self.fc_mode != px4.MODE_OFFBOARD:
                 frames.append(
                     d.MAVLink_command_long_message(
                         sid,
@@ -330,7 +328,7 @@ class VehicleNode:
                         d.MAV_CMD_DO_SET_MODE,
                         0,
                         float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-                        float(PX4_MAIN_OFFBOARD),
+                        float(px4.MAIN_OFFBOARD),
                         0,
                         0,
                         0,
@@ -338,7 +336,7 @@ class VehicleNode:
                         0,
                     )
                 )
-        if self.phase == Phase.PREFLIGHT and self.fc_armed and self.fc_mode == MODE_OFFBOARD:
+        if self.phase == Phase.PREFLIGHT and self.fc_armed and self.fc_mode == px4.MODE_OFFBOARD:
             self.phase = Phase.HOVER
         if frames:
             self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))

@@ -29,15 +29,7 @@ from onboard.model.frames import (
 )
 from onboard.model.params import VehicleParams
 from onboard.protocol import mavlink as mavproto
-
-PX4_MAIN_OFFBOARD = 6
-PX4_MAIN_AUTO = 4
-PX4_SUB_LOITER = 3
-PX4_SUB_LAND = 6
-MODE_OFFBOARD = PX4_MAIN_OFFBOARD << 16
-MODE_HOLD = (PX4_MAIN_AUTO << 16) | (PX4_SUB_LOITER << 24)
-MODE_LAND = (PX4_MAIN_AUTO << 16) | (PX4_SUB_LAND << 24)
-MODE_MANUAL = 1 << 16
+from onboard.protocol import px4
 
 
 @dataclass(frozen=True)
@@ -145,7 +137,7 @@ class FlightControllerEmulator:
         self.telemetry_period_ns = round(1e9 / telemetry_hz)
         self.setpoint_timeout_ns = round(setpoint_timeout_s * 1e9)
         self.armed = False
-        self.custom_mode = MODE_MANUAL
+        self.custom_mode = px4.MODE_MANUAL
         self.failsafe_reason = ""
         self._R_sp = np.eye(3)  # attitude setpoint R_WB (W z up, FLU)
         g = self.gains
@@ -161,7 +153,7 @@ class FlightControllerEmulator:
 
     @property
     def offboard(self) -> bool:
-        return self.custom_mode == MODE_OFFBOARD
+        return self.custom_mode == px4.MODE_OFFBOARD
 
     def receive(self, t_ns: int, data: bytes) -> None:
         """Handle frames from the companion computer."""
@@ -186,7 +178,7 @@ class FlightControllerEmulator:
         if cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = p1 > 0.5
             if not self.armed:
-                self.custom_mode = MODE_MANUAL
+                self.custom_mode = px4.MODE_MANUAL
             self._ack(cmd, d.MAV_RESULT_ACCEPTED)
         elif cmd == d.MAV_CMD_DO_SET_MODE:
             main = int(float(msg.param2))  # type: ignore[attr-defined]
@@ -195,10 +187,10 @@ class FlightControllerEmulator:
                 self._setpoint_t_ns is not None
                 and t_ns - self._setpoint_t_ns <= self.setpoint_timeout_ns
             )
-            if main == PX4_MAIN_OFFBOARD and not fresh:
+            if main == px4.MAIN_OFFBOARD and not fresh:
                 self._ack(cmd, d.MAV_RESULT_TEMPORARILY_REJECTED)  # PX4: stream setpoints first
-            elif main in (PX4_MAIN_OFFBOARD, PX4_MAIN_AUTO):
-                self.custom_mode = (main << 16) | (sub << 24 if main == PX4_MAIN_AUTO else 0)
+            elif main in (px4.MAIN_OFFBOARD, px4.MAIN_AUTO):
+                self.custom_mode = px4.custom_mode(main, sub if main == px4.MAIN_AUTO else 0)
                 self._ack(cmd, d.MAV_RESULT_ACCEPTED)
             else:
                 self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
@@ -216,7 +208,7 @@ class FlightControllerEmulator:
             and self._setpoint_t_ns is not None
             and t_ns - self._setpoint_t_ns > self.setpoint_timeout_ns
         ):
-            self.custom_mode = MODE_HOLD
+            self.custom_mode = px4.MODE_HOLD
             self.failsafe_reason = f"vehicle {self.system_id}: offboard setpoint timeout"
         if not self.armed:
             self.rotor_speed_cmd_rpm = np.zeros(6)

@@ -334,10 +334,6 @@ class MujocoPlant:
         ctrl[self._servo_act] = self._goal
         mujoco.mj_step(self.model, self.data)
 
-    @property
-    def time_ns(self) -> int:
-        return round(self.data.time * 1e9)
-
     def vehicle(self, vehicle: int) -> VehicleTruth:
         d = self.data
         a, b = self._free_qpos[vehicle], self._free_qvel[vehicle]

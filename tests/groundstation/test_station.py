@@ -12,32 +12,20 @@ from groundstation.trajectory import PaperTrajectory
 from onboard.model.params import Setup
 from onboard.node import Phase
 from onboard.protocol import mavlink as mavproto
+from tests.links import Pipe
 
 MS = 1_000_000
 
 
-class Radio:
-    def __init__(self) -> None:
-        self.inbox = b""
-        self.sent: list[bytes] = []
-
-    def send(self, data: bytes) -> None:
-        self.sent.append(data)
-
-    def receive(self) -> bytes:
-        data, self.inbox = self.inbox, b""
-        return data
-
-
 @pytest.fixture
 def station(i_rod: Setup):
-    radios = [Radio(), Radio()]
+    radios = [Pipe(), Pipe()]
     gs = GroundStation(i_rod, radios, [1, 2], PaperTrajectory(hover_s=2.0, transport_s=2.0))
     vehicles = [mavproto.new_link(1, 191), mavproto.new_link(2, 191)]
     return gs, radios, vehicles
 
 
-def _report(radio: Radio, mav, phase: int, mass_kg: float, sid: int) -> None:
+def _report(radio: Pipe, mav, phase: int, mass_kg: float, sid: int) -> None:
     d = mavproto.dialect()
     radio.inbox += mavproto.pack(
         mav, d.MAVLink_aerocarry_state_message(0, phase, [0.0] * 8, [0.0] * 8, mass_kg)
@@ -45,7 +33,7 @@ def _report(radio: Radio, mav, phase: int, mass_kg: float, sid: int) -> None:
     radio.inbox += mavproto.pack(mav, d.MAVLink_aerocarry_mass_estimate_message(0, sid, mass_kg))
 
 
-def _received(radio: Radio) -> list[Any]:
+def _received(radio: Pipe) -> list[Any]:
     rx = mavproto.new_link(0, 0)
     out = [m for data in radio.sent for m in mavproto.parse(rx, data)]
     radio.sent.clear()

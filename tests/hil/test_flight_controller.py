@@ -7,17 +7,12 @@ from typing import Any
 
 import numpy as np
 
-from hil.emulators.flight_controller import (
-    MODE_HOLD,
-    MODE_OFFBOARD,
-    PX4_MAIN_OFFBOARD,
-    FlightControllerEmulator,
-    attitude_kernel,
-)
+from hil.emulators.flight_controller import FlightControllerEmulator, attitude_kernel
 from hil.plants.mujoco_plant import MujocoPlant
 from onboard.model.frames import quat_wxyz_from_euler
 from onboard.model.params import Setup
 from onboard.protocol import mavlink as mavproto
+from onboard.protocol import px4
 
 MS = 1_000_000
 
@@ -49,7 +44,7 @@ class Companion:
                 d.MAV_CMD_DO_SET_MODE,
                 0,
                 d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                PX4_MAIN_OFFBOARD,
+                px4.MAIN_OFFBOARD,
                 0,
                 0,
                 0,
@@ -104,14 +99,14 @@ def test_arming_and_offboard_are_acknowledged(i_rod: Setup, plant: MujocoPlant) 
         for m in gcs.parse(fc.tick(3 * MS, MS, plant.vehicle(0))[0])
         if m.get_type() == "COMMAND_ACK"
     ]
-    assert acks[0].result == d.MAV_RESULT_ACCEPTED and fc.custom_mode == MODE_OFFBOARD
+    assert acks[0].result == d.MAV_RESULT_ACCEPTED and fc.custom_mode == px4.MODE_OFFBOARD
     hb = []
     for k in range(4, 1001):  # stream setpoints at 250 Hz up to the next 1 Hz heartbeat
         if k % 4 == 0:
             fc.receive(k * MS, gcs.setpoint(0.0, 0.0, 0.4))
         out, _ = fc.tick(k * MS, MS, plant.vehicle(0))
         hb += [m for m in gcs.parse(out) if m.get_type() == "HEARTBEAT"]
-    assert hb[0].custom_mode == MODE_OFFBOARD and hb[0].base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb[0].custom_mode == px4.MODE_OFFBOARD and hb[0].base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 def test_offboard_setpoint_timeout_fails_safe_to_hold(i_rod: Setup, plant: MujocoPlant) -> None:
@@ -121,7 +116,7 @@ def test_offboard_setpoint_timeout_fails_safe_to_hold(i_rod: Setup, plant: Mujoc
     while t <= 600 * MS:
         fc.tick(t, MS, plant.vehicle(0))
         t += MS
-    assert fc.custom_mode == MODE_HOLD
+    assert fc.custom_mode == px4.MODE_HOLD
     assert "setpoint timeout" in fc.failsafe_reason
 
 

@@ -11,28 +11,14 @@ import pytest
 
 from onboard.model.frames import quat_wxyz_from_euler
 from onboard.model.params import Setup
-from onboard.node import MODE_OFFBOARD, NodeConfig, Phase, VehicleNode
-from onboard.protocol import arm_can
+from onboard.node import NodeConfig, Phase, VehicleNode
+from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
+from tests.links import Pipe
 from tests.onboard.synthetic_plant import q_start
 
 MS = 1_000_000
 _ids = itertools.count()
-
-
-class Pipe:
-    """A ByteLink end whose far side is the test."""
-
-    def __init__(self) -> None:
-        self.inbox = b""
-        self.sent: list[bytes] = []
-
-    def send(self, data: bytes) -> None:
-        self.sent.append(data)
-
-    def receive(self) -> bytes:
-        data, self.inbox = self.inbox, b""
-        return data
 
 
 class Harness:
@@ -127,7 +113,7 @@ def test_preflight_arms_then_switches_to_offboard(harness: Harness) -> None:
     assert h.node.phase == Phase.PREFLIGHT
     h.ack(d.MAV_CMD_DO_SET_MODE)
     h.node.step(t)
-    assert h.node.fc_mode == MODE_OFFBOARD and h.node.phase == Phase.HOVER
+    assert h.node.fc_mode == px4.MODE_OFFBOARD and h.node.phase == Phase.HOVER
     h.fc_frames()
     sent_at = []
     for k in range(1, 101):  # 250 Hz, each a sane unit quaternion and thrust
@@ -203,3 +189,9 @@ def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> 
     ]
     assert health and health[-1].loops == 2000 and health[-1].overruns == 1
     assert health[-1].period_max_us == pytest.approx(2000.0)
+
+
+def test_phases_are_the_dialects() -> None:
+    d = mavproto.dialect()
+    for name in ("PREFLIGHT", "HOVER", "TRANSPORT", "HOLD", "DONE"):
+        assert getattr(Phase, name) == getattr(d, f"AEROCARRY_PHASE_{name}")
