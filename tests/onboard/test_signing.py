@@ -1,0 +1,137 @@
+"""MAVLink 2 signing on the radio: what is refused, what flows, and restarts."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import pytest
+
+from onboard.errors import ConfigError
+from onboard.protocol import mavlink as mavproto
+from onboard.protocol import signing as sg
+
+KEY = bytes(range(32))
+OTHER = bytes(range(1, 33))
+
+
+def _heartbeat(mav) -> bytes:
+    d = mavproto.dialect()
+    return mavproto.pack(
+        mav, d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+    )
+
+
+def _pair(tmp_path: Path | None = None):
+    tx_mav = mavproto.new_link(255, 190)
+    rx_mav = mavproto.new_link(1, 191)
+    tx = sg.Signing(KEY, link_id=7, state_path=tmp_path / "tx.json" if tmp_path else None)
+    rx = sg.Signing(KEY, link_id=1, state_path=tmp_path / "rx.json" if tmp_path else None)
+    tx.attach(tx_mav)
+    rx.attach(rx_mav)
+    return tx, tx_mav, rx, rx_mav
+
+
+def _types(mav, data: bytes) -> list[str]:
+    return [m.get_type() for m in mavproto.parse(mav, data)]
+
+
+def test_genuine_frames_flow_and_are_signed():
+    _, tx_mav, rx, rx_mav = _pair()
+    frames = [_heartbeat(tx_mav) for _ in range(5)]
+    assert all(f[2] & 0x01 for f in frames)  # MAVLINK_IFLAG_SIGNED
+    assert _types(rx_mav, b"".join(frames)) == ["HEARTBEAT"] * 5
+    assert rx.rejected == 0
+
+
+def test_unsigned_frames_are_refused_but_radio_status_passes():
+    _, _, rx, rx_mav = _pair()
+    plain = mavproto.new_link(255, 190)
+    d = mavproto.dialect()
+    radio_status = mavproto.pack(plain, d.MAVLink_radio_status_message(200, 180, 90, 10, 5, 0, 0))
+    assert _types(rx_mav, _heartbeat(plain)) == []
+    assert _types(rx_mav, radio_status) == ["RADIO_STATUS"]
+    assert rx.rejected == 1
+
+
+def test_wrong_key_is_refused():
+    _, _, rx, rx_mav = _pair()
+    forger_mav = mavproto.new_link(255, 190)
+    sg.Signing(OTHER, link_id=7).attach(forger_mav)
+    assert _types(rx_mav, _heartbeat(forger_mav)) == []
+    assert rx.rejected == 1 and rx.rejected_bad_signature == 1
+
+
+def test_replayed_frames_are_refused():
+    _, tx_mav, rx, rx_mav = _pair()
+    frame = _heartbeat(tx_mav)
+    assert _types(rx_mav, frame) == ["HEARTBEAT"]
+    assert _types(rx_mav, frame) == []
+    assert rx.rejected_replay == 1
+    assert _types(rx_mav, _heartbeat(tx_mav)) == ["HEARTBEAT"]  # genuine traffic goes on
+
+
+def test_a_forged_future_timestamp_does_not_block_genuine_frames():
+    """pymavlink stores a stream's timestamp before checking the signature: not here."""
+    tx, tx_mav, _, rx_mav = _pair()
+    forger_mav = mavproto.new_link(255, 190)
+    forger = sg.Signing(OTHER, link_id=7, initial_timestamp=2**47)
+    forger.attach(forger_mav)
+    assert _types(rx_mav, _heartbeat(forger_mav)) == []
+    assert _types(rx_mav, _heartbeat(tx_mav)) == ["HEARTBEAT"]
+    assert tx.state.tx_timestamp < 2**47
+
+
+def test_tampered_payload_is_refused():
+    _, tx_mav, rx, rx_mav = _pair()
+    frame = bytearray(_heartbeat(tx_mav))
+    frame[12] ^= 0x01  # a payload byte (the CRC is then wrong too)
+    assert _types(rx_mav, bytes(frame)) == []
+    # a frame re-signed with a new timestamp but the old signature
+    good = bytearray(_heartbeat(tx_mav))
+    lo, hi = struct.unpack("<IH", good[-12:-6])
+    good[-12:-6] = struct.pack("<IH", lo + 1000, hi)
+    assert _types(rx_mav, bytes(good)) == []
+    assert rx_mav.bad_frames == 1  # the first fails its CRC
+    assert rx.rejected_bad_signature == 1
+
+
+def test_after_a_restart_old_frames_are_refused_and_new_ones_flow(tmp_path: Path):
+    tx, tx_mav, rx, rx_mav = _pair(tmp_path)
+    recorded = [_heartbeat(tx_mav) for _ in range(3)]
+    assert _types(rx_mav, b"".join(recorded)) == ["HEARTBEAT"] * 3
+    tx.tick(2_000_000_000)
+    rx.tick(2_000_000_000)
+    tx.save()
+    rx.save()
+    # both ends restart from their saved state
+    rx2_mav = mavproto.new_link(1, 191)
+    rx2 = sg.Signing(KEY, link_id=1, state_path=tmp_path / "rx.json")
+    rx2.attach(rx2_mav)
+    tx2_mav = mavproto.new_link(255, 190)
+    tx2 = sg.Signing(KEY, link_id=7, state_path=tmp_path / "tx.json")
+    tx2.attach(tx2_mav)
+    assert _types(rx2_mav, b"".join(recorded)) == []
+    assert rx2.rejected_replay == 3
+    assert _types(rx2_mav, _heartbeat(tx2_mav)) == ["HEARTBEAT"]
+
+
+def test_keys_are_stored_0600_and_loose_ones_refused(tmp_path: Path):
+    path = tmp_path / "keys" / "fleet.key"
+    key = sg.generate_key()
+    sg.write_key(path, key)
+    assert path.stat().st_mode & 0o777 == 0o600
+    assert sg.read_key(path) == key
+    with pytest.raises(ConfigError, match="already there"):
+        sg.write_key(path, key)
+    path.chmod(0o644)
+    with pytest.raises(ConfigError, match="must be 0600"):
+        sg.read_key(path)
+    path.chmod(0o600)
+    path.write_text("zz\n")
+    with pytest.raises(ConfigError, match="not a hex"):
+        sg.read_key(path)
+    with pytest.raises(ConfigError, match="no signing key"):
+        sg.read_key(tmp_path / "none.key")
+    assert sg.fingerprint(key) != sg.fingerprint(OTHER)
+    assert key.hex() not in sg.fingerprint(key)
