@@ -92,7 +92,7 @@ def test_tampered_payload_is_refused():
     lo, hi = struct.unpack("<IH", good[-12:-6])
     good[-12:-6] = struct.pack("<IH", lo + 1000, hi)
     assert _types(rx_mav, bytes(good)) == []
-    assert rx_mav.bad_frames == 1  # the first fails its CRC
+    assert rx_mav.bad_frames == 2  # the first fails its CRC, the second its signature
     assert rx.rejected_bad_signature == 1
 
 
