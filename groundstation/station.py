@@ -1,16 +1,21 @@
 """The groundstation's 25 Hz program without its runner: mocap in, radio to
-and from every vehicle, kinematic coordination, task priority and envelope
-supervision per vehicle. The runner calls on_mocap() as poses arrive and
-step(t_ns) at the planner's rate; nothing here reads a clock.
+and from every vehicle, the mission's sequence, kinematic coordination, task
+priority and envelope supervision per vehicle. The runner calls on_mocap() as
+poses arrive and step(t_ns) at the planner's rate; nothing here reads a clock.
 
-The mission: wait until every vehicle reports the grasped hover (armed, in
-offboard), hover for the trajectory's hover time estimating the payload, then
-fly the object trajectory. Each vehicle's mass estimate is relayed to the
-others (consensus, eq. 18); the envelope uses the fleet's mean estimate.
+The mission: wait for every vehicle's status, run the pre-flight checks (links,
+mocap, flight controller ready to arm, arm bridge online, estimate sane), arm
+(each vehicle then arms its flight controller and enters offboard), hover for
+the trajectory's hover time estimating the payload, check the consensus mass
+against what the fleet can carry, fly the object trajectory, descend and land.
+A failure before arming refuses with its reasons, nothing armed; abort() holds
+every vehicle where it is, then lands. Each vehicle's mass estimate is relayed
+to the others (consensus, eq. 18); the envelope uses the fleet's mean estimate.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -19,12 +24,17 @@ import numpy as np
 
 from groundstation.coordination import end_effector_target
 from groundstation.planner import PlannerOutput, VehiclePlanner
-from groundstation.trajectory import PaperTrajectory
+from groundstation.trajectory import LandingTrajectory, ObjectSample, PaperTrajectory
+from onboard.core.allocation import max_collective_thrust_n
 from onboard.links.transport import ByteLink
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
-from onboard.model.params import Setup
+from onboard.model.params import GRAVITY_M_S2, Setup
 from onboard.node import GCS_SYSTEM_ID, Phase
 from onboard.protocol import mavlink as mavproto
+from onboard.protocol import px4
+from onboard.protocol.signing import Signing
+
+COMMAND_PERIOD_NS = 200_000_000
 
 
 class MocapFrame(NamedTuple):
@@ -34,6 +44,21 @@ class MocapFrame(NamedTuple):
     body: str
     p_W_m: Array
     R_W: Array
+
+
+@dataclass(frozen=True)
+class MissionRules:
+    """Timeouts (s), limits and speeds of the mission's sequence."""
+
+    connect_timeout_s: float = 10.0  # every vehicle's first status
+    checks_timeout_s: float = 5.0  # pre-flight checks passing
+    arm_timeout_s: float = 5.0  # every vehicle armed and in offboard
+    hold_s: float = 2.0  # abort: hold this long, then land
+    link_max_age_ms: int = 1000  # flight controller and arm bridge
+    mocap_max_age_ms: int = 500
+    max_thrust_fraction: float = 0.8  # of full thrust, for what the fleet can carry
+    land_speed_m_s: float = 0.15
+    land_height_m: float | None = None  # object height to descend to; None: where it started
 
 
 @dataclass
@@ -47,16 +72,58 @@ class VehicleLink:
     mass_estimate_kg: float | None = None
     frames_in: int = 0
     pose: MocapFrame | None = None
+    pose_rx_ns: int | None = None
+    status: Any = None  # the newest AEROCARRY_VEHICLE_STATUS
+    health: Any = None  # the newest AEROCARRY_LOOP_HEALTH
+    first_frame_ns: int | None = None
+    last_frame_ns: int | None = None
+    acked: set[int] = field(default_factory=set)  # commands acknowledged as accepted
+    denied: dict[int, int] = field(default_factory=dict)  # command -> MAV_RESULT
 
 
 @dataclass
 class StationState:
     """The mission as the groundstation sees it."""
 
+    stage: str = "connecting"  # connecting checks arming hover transport hold landing landed
+    stage_ns: int | None = None
     mission_start_ns: int | None = None
     phase: int = Phase.PREFLIGHT
     consensus_mass_kg: float = 0.0
+    capacity_kg: float = 0.0
     last_plan: list[PlannerOutput] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)  # the checks that do not pass yet
+    failure: str = ""  # why the mission stopped before flying
+    refusal: str = ""  # why transport was refused
+    abort_reason: str = ""
+    armed_any: bool = False
+
+    @property
+    def finished(self) -> bool:
+        return self.stage in ("landed", "failed")
+
+
+STAGE_PHASE = {
+    "connecting": Phase.PREFLIGHT,
+    "checks": Phase.PREFLIGHT,
+    "arming": Phase.PREFLIGHT,
+    "failed": Phase.PREFLIGHT,
+    "hover": Phase.HOVER,
+    "transport": Phase.TRANSPORT,
+    "hold": Phase.HOLD,
+    "landing": Phase.LANDING,
+    "touchdown": Phase.LANDING,
+    "landed": Phase.DONE,
+}
+
+
+def fleet_capacity_kg(setup: Setup, max_thrust_fraction: float) -> float:
+    """The payload (kg) the fleet can hold at max_thrust_fraction of full thrust."""
+    v = setup.vehicle
+    per_vehicle_n = (
+        max_thrust_fraction * max_collective_thrust_n(v.hexacopter) - v.total_mass_kg * GRAVITY_M_S2
+    )
+    return setup.n_vehicles * per_vehicle_n / GRAVITY_M_S2
 
 
 class GroundStation:
@@ -69,15 +136,22 @@ class GroundStation:
         system_ids: list[int],
         trajectory: PaperTrajectory,
         forward_mocap: bool = True,
+        rules: MissionRules | None = None,
+        signing: Sequence[Signing] | None = None,
     ) -> None:
         self.setup = setup
         self.trajectory = trajectory
         self.forward_mocap = forward_mocap
+        self.rules = rules or MissionRules()
         self.dialect = mavproto.dialect()
         self.vehicles = [
             VehicleLink(sid, radio, mavproto.new_link(GCS_SYSTEM_ID, 190))
             for sid, radio in zip(system_ids, radios, strict=True)
         ]
+        self.signing = list(signing or [])
+        if self.signing:
+            for sign, v in zip(self.signing, self.vehicles, strict=True):
+                sign.attach(v.mav)
         obj0 = trajectory.sample(0.0)
         self.planners = [
             VehiclePlanner.starting_at(
@@ -87,13 +161,21 @@ class GroundStation:
             )
             for g in setup.grasps
         ]
-        self.state = StationState()
+        self.state = StationState(
+            capacity_kg=fleet_capacity_kg(setup, self.rules.max_thrust_fraction)
+        )
         self._mocap_mav = mavproto.new_link(GCS_SYSTEM_ID, 190)
         self.dt_s = 1.0 / setup.vehicle.planner.rate_hz
+        self._landing: LandingTrajectory | None = None
+        self._last_object: ObjectSample = obj0
+        self._next_command_ns = 0
+        self._t_ns = 0
 
-    def on_mocap(self, data: bytes) -> None:
+    # -- inputs -----------------------------------------------------------------
+
+    def on_mocap(self, data: bytes, t_ns: int | None = None) -> None:
         """Frames from the mocap bridge: ATT_POS_MOCAP sent on behalf of each tracked
-        vehicle (source system = the vehicle's), NED, time of capture."""
+        vehicle (source system = the vehicle's), NED, time of capture; t_ns: arrival."""
         for msg in mavproto.parse(self._mocap_mav, data):
             if msg.get_type() != "ATT_POS_MOCAP":
                 continue
@@ -105,44 +187,215 @@ class GroundStation:
                     v.pose = MocapFrame(
                         int(msg.time_usec) * 1000, f"v{sid - 1}", p, rotation_from_quat_wxyz(q)
                     )
+                    v.pose_rx_ns = self._t_ns if t_ns is None else t_ns
 
-    def _read_radio(self) -> list[tuple[int, bytes]]:
+    def abort(self, reason: str = "operator abort") -> None:
+        """Coordinated hold where every vehicle is, then landing; before arming: stop."""
+        st = self.state
+        if st.finished or st.stage in ("hold", "landing"):
+            return
+        st.abort_reason = reason
+        if st.stage in ("connecting", "checks", "arming"):
+            self._fail(f"aborted before flight: {reason}")
+        else:
+            self._enter("hold")
+
+    def _read_radio(self, t_ns: int) -> list[tuple[int, bytes]]:
         relays: list[tuple[int, bytes]] = []
+        d = self.dialect
         for i, v in enumerate(self.vehicles):
             for msg in mavproto.parse(v.mav, v.radio.receive()):
                 v.frames_in += 1
+                v.last_frame_ns = t_ns
+                if v.first_frame_ns is None:
+                    v.first_frame_ns = t_ns
                 kind = msg.get_type()
                 if kind == "AEROCARRY_STATE":
                     v.phase = int(msg.phase)
+                elif kind == "AEROCARRY_VEHICLE_STATUS":
+                    v.status = msg
+                    v.phase = int(msg.phase)
+                elif kind == "AEROCARRY_LOOP_HEALTH":
+                    v.health = msg
                 elif kind == "AEROCARRY_MASS_ESTIMATE":
                     v.mass_estimate_kg = float(msg.mass_kg)
                     relays.append((i, msg.get_msgbuf()))
+                elif kind == "COMMAND_ACK":
+                    if msg.result == d.MAV_RESULT_ACCEPTED:
+                        v.acked.add(int(msg.command))
+                    else:
+                        v.denied[int(msg.command)] = int(msg.result)
         return relays
+
+    # -- the mission ------------------------------------------------------------
 
     def mission_time_s(self, t_ns: int) -> float:
         start = self.state.mission_start_ns
         return 0.0 if start is None else (t_ns - start) * 1e-9
 
+    def _enter(self, stage: str) -> None:
+        self.state.stage = stage
+        self.state.stage_ns = self._t_ns
+        self._next_command_ns = self._t_ns
+        for v in self.vehicles:
+            v.acked.clear()
+            v.denied.clear()
+        if stage == "landing":
+            land_z = self.rules.land_height_m
+            if land_z is None:
+                land_z = float(self.trajectory.sample(0.0).p_WO_m[2])
+            self._landing = LandingTrajectory(self._last_object, land_z, self.rules.land_speed_m_s)
+
+    def _fail(self, reason: str) -> None:
+        self.state.failure = reason
+        self._enter("failed")
+
+    def _stage_s(self, t_ns: int) -> float:
+        return 0.0 if self.state.stage_ns is None else (t_ns - self.state.stage_ns) * 1e-9
+
+    def preflight_problems(self, t_ns: int) -> list[str]:
+        """Every pre-flight check that does not pass, named by vehicle ([] when ready)."""
+        r, out = self.rules, []
+        for v in self.vehicles:
+            name = f"vehicle {v.system_id}"
+            s = v.status
+            if s is None:
+                out.append(f"{name}: no status on its radio")
+                continue
+            if s.fc_age_ms > r.link_max_age_ms:
+                out.append(f"{name}: flight controller silent for {s.fc_age_ms} ms")
+            elif s.fc_armed:
+                out.append(f"{name}: flight controller already armed")
+            if s.arm_age_ms > r.link_max_age_ms:
+                out.append(f"{name}: arm bridge offline (no CAN heartbeat for {s.arm_age_ms} ms)")
+            if s.arm_hardware_error:
+                out.append(f"{name}: arm servo hardware error 0x{s.arm_hardware_error:02x}")
+            if s.mocap_age_ms > r.mocap_max_age_ms:
+                out.append(f"{name}: no mocap pose at the vehicle for {s.mocap_age_ms} ms")
+            if v.pose_rx_ns is None or t_ns - v.pose_rx_ns > r.mocap_max_age_ms * 1_000_000:
+                out.append(f"{name}: mocap does not see the vehicle")
+            m = v.mass_estimate_kg
+            if m is None:
+                out.append(f"{name}: no mass estimate yet (estimator not running)")
+            elif not math.isfinite(m) or abs(m) > self.state.capacity_kg:
+                out.append(
+                    f"{name}: mass estimate {m:.3f} kg not sane "
+                    f"(|m| <= {self.state.capacity_kg:.3f} kg)"
+                )
+        return out
+
+    def _command_all(self, t_ns: int, command: int, *params: float) -> list[list[Any]]:
+        """COMMAND_LONG to every vehicle that has not acknowledged it, at COMMAND_PERIOD_NS."""
+        out: list[list[Any]] = [[] for _ in self.vehicles]
+        if t_ns < self._next_command_ns:
+            return out
+        self._next_command_ns = t_ns + COMMAND_PERIOD_NS
+        d = self.dialect
+        p = [*params, *([0.0] * (7 - len(params)))]
+        for i, v in enumerate(self.vehicles):
+            if command not in v.acked:
+                out[i].append(d.MAVLink_command_long_message(v.system_id, 191, command, 0, *p))
+        return out
+
+    def _sequence(self, t_ns: int) -> list[list[Any]]:
+        """Advance the mission's stages; the commands to send to each vehicle."""
+        st, r, d = self.state, self.rules, self.dialect
+        none: list[list[Any]] = [[] for _ in self.vehicles]
+        if st.stage_ns is None:
+            st.stage_ns = t_ns
+        if st.stage == "connecting":
+            if all(v.status is not None for v in self.vehicles):
+                self._enter("checks")
+            elif self._stage_s(t_ns) > r.connect_timeout_s:
+                silent = [str(v.system_id) for v in self.vehicles if v.status is None]
+                self._fail(
+                    f"vehicle {', '.join(silent)} never appeared on its radio "
+                    f"(no status in {r.connect_timeout_s:g} s)"
+                )
+            return none
+        if st.stage == "checks":
+            st.problems = self.preflight_problems(t_ns)
+            if not st.problems:
+                self._enter("arming")
+            elif self._stage_s(t_ns) > r.checks_timeout_s:
+                self._fail("pre-flight checks failed: " + "; ".join(st.problems))
+            return none
+        if st.stage == "arming":
+            if all(v.phase in (Phase.HOVER, Phase.TRANSPORT) for v in self.vehicles):
+                st.mission_start_ns = t_ns
+                self._enter("hover")
+                return none
+            st.armed_any = st.armed_any or any(
+                v.status is not None and v.status.fc_armed for v in self.vehicles
+            )
+            if self._stage_s(t_ns) > r.arm_timeout_s:
+                late = [str(v.system_id) for v in self.vehicles if v.phase != Phase.HOVER]
+                self._fail(
+                    f"vehicle {', '.join(late)} not armed in offboard after {r.arm_timeout_s:g} s"
+                )
+                return self._disarm_or_land()
+            return self._command_all(t_ns, d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        t_m = self.mission_time_s(t_ns)
+        if st.stage == "hover" and t_m >= self.trajectory.hover_s:
+            if st.consensus_mass_kg > st.capacity_kg:
+                st.refusal = (
+                    f"transport refused: consensus mass {st.consensus_mass_kg:.3f} kg exceeds the "
+                    f"{st.capacity_kg:.3f} kg the fleet can carry "
+                    f"({self.setup.n_vehicles} vehicles at "
+                    f"{100 * r.max_thrust_fraction:.0f} % thrust)"
+                )
+                self._enter("landing")
+            else:
+                self._enter("transport")
+        elif st.stage == "transport" and t_m > self.trajectory.duration_s:
+            self._enter("landing")
+        elif st.stage == "hold":
+            if self._stage_s(t_ns) >= r.hold_s:
+                self._enter("landing")
+            else:
+                return self._command_all(t_ns, d.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
+        elif st.stage == "landing":
+            assert self._landing is not None
+            if self._stage_s(t_ns) >= self._landing.duration_s:
+                self._enter("touchdown")
+        elif st.stage == "touchdown":
+            if all(d.MAV_CMD_NAV_LAND in v.acked for v in self.vehicles):
+                self._enter("landed")
+                return none
+            return self._command_all(t_ns, d.MAV_CMD_NAV_LAND)
+        return none
+
+    def _disarm_or_land(self) -> list[list[Any]]:
+        """After a failed arming: disarm who is still on the ground, land who is flying."""
+        d, out = self.dialect, []
+        for v in self.vehicles:
+            cmd = d.MAV_CMD_NAV_LAND if v.phase == Phase.HOVER else d.MAV_CMD_COMPONENT_ARM_DISARM
+            out.append([d.MAVLink_command_long_message(v.system_id, 191, cmd, 0, *[0.0] * 7)])
+        return out
+
+    def _object_target(self, t_ns: int) -> ObjectSample:
+        st = self.state
+        if st.stage in ("landing", "touchdown", "landed") and self._landing is not None:
+            return self._landing.sample(self._stage_s(t_ns) if st.stage == "landing" else 1e9)
+        if st.stage == "hold":
+            return self._last_object
+        return self.trajectory.sample(min(self.mission_time_s(t_ns), self.trajectory.duration_s))
+
     def step(self, t_ns: int) -> None:
         """One planning period at t_ns."""
         d, st = self.dialect, self.state
-        relays = self._read_radio()
-        if st.mission_start_ns is None and all(
-            v.phase in (Phase.HOVER, Phase.TRANSPORT) for v in self.vehicles
-        ):
-            st.mission_start_ns = t_ns
-        t_m = self.mission_time_s(t_ns)
-        if st.mission_start_ns is None:
-            st.phase = Phase.PREFLIGHT
-        elif t_m < self.trajectory.hover_s:
-            st.phase = Phase.HOVER
-        elif t_m <= self.trajectory.duration_s:
-            st.phase = Phase.TRANSPORT
-        else:
-            st.phase = Phase.DONE
-        estimates = [v.mass_estimate_kg for v in self.vehicles if v.mass_estimate_kg is not None]
+        self._t_ns = t_ns
+        for sign in self.signing:
+            sign.tick(t_ns)
+        relays = self._read_radio(t_ns)
+        estimates = [  # a vehicle's non-finite estimate fails its checks, never the planner
+            m for v in self.vehicles if (m := v.mass_estimate_kg) is not None and math.isfinite(m)
+        ]
         st.consensus_mass_kg = float(np.mean(estimates)) if estimates else 0.0
-        obj = self.trajectory.sample(t_m)
+        commands = self._sequence(t_ns)
+        st.phase = STAGE_PHASE[st.stage]
+        obj = self._object_target(t_ns)
+        self._last_object = obj
         plans = []
         running = st.mission_start_ns is not None
         for g, planner in zip(self.setup.grasps, self.planners, strict=True):
@@ -154,6 +407,7 @@ class GroundStation:
         for i, (v, plan) in enumerate(zip(self.vehicles, plans, strict=True)):
             sp = plan.setpoint
             frames = [
+                *commands[i],
                 d.MAVLink_aerocarry_trajectory_message(
                     t_us, v.system_id, st.phase, sp.q.tolist(), sp.qdot.tolist(), sp.qddot.tolist()
                 ),
@@ -176,6 +430,38 @@ class GroundStation:
             for j, buf in relays:  # relay every other vehicle's estimate as it was sent
                 if j != i:
                     v.radio.send(buf)
+
+    # -- for the operator -------------------------------------------------------
+
+    def vehicle_rows(self) -> list[dict[str, Any]]:
+        """Per vehicle: phase, flight mode, position error (m), m-hat (kg), envelope
+        margin (m), frames in, loop period p99 (us)."""
+        rows = []
+        plans: list[PlannerOutput | None] = list(self.state.last_plan) or [None] * len(
+            self.vehicles
+        )
+        for v, plan in zip(self.vehicles, plans, strict=True):
+            err = margin = float("nan")
+            if plan is not None:
+                margin = min(plan.x_bar_m - plan.x_e_m, plan.z_bar_m - plan.z_e_m)
+                if v.pose is not None:
+                    err = float(np.linalg.norm(v.pose.p_W_m - plan.setpoint.q[:3]))
+            s, h = v.status, v.health
+            rows.append(
+                {
+                    "vehicle": v.system_id,
+                    "phase": v.phase,
+                    "mode": px4.mode_name(int(s.fc_custom_mode)) if s is not None else "-",
+                    "armed": bool(s.fc_armed) if s is not None else False,
+                    "pos_err_m": err,
+                    "mass_kg": v.mass_estimate_kg,
+                    "margin_m": margin,
+                    "frames_in": v.frames_in,
+                    "signing_rejected": int(s.signing_rejected) if s is not None else 0,
+                    "loop_p99_us": float(h.period_p99_us) if h is not None else float("nan"),
+                }
+            )
+        return rows
 
 
 def _mocap_message(d: Any, pose: MocapFrame) -> Any:

@@ -53,3 +53,30 @@ class PaperTrajectory:
         else:
             v, Phi_dot = np.zeros(3), np.zeros(3)
         return ObjectSample(t_s, p, v, Phi, Phi_dot, world_rate_matrix(Phi) @ Phi_dot)
+
+
+@dataclass(frozen=True)
+class LandingTrajectory:
+    """From an object pose, straight down (or up) to height z_end_m at speed_m_s, at rest
+    in attitude; then held."""
+
+    start: ObjectSample
+    z_end_m: float
+    speed_m_s: float
+
+    @property
+    def duration_s(self) -> float:
+        return abs(float(self.start.p_WO_m[2]) - self.z_end_m) / self.speed_m_s
+
+    def sample(self, t_s: float) -> ObjectSample:
+        z0 = float(self.start.p_WO_m[2])
+        dz = self.z_end_m - z0
+        T = self.duration_s
+        s = 1.0 if T <= 0.0 else min(max(t_s / T, 0.0), 1.0)
+        p = self.start.p_WO_m.copy()
+        p[2] = z0 + s * dz
+        v = np.zeros(3)
+        if 0.0 < s < 1.0:
+            v[2] = math.copysign(self.speed_m_s, dz)
+        zero = np.zeros(3)
+        return ObjectSample(t_s, p, v, self.start.Phi_rad.copy(), zero, zero)

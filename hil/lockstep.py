@@ -29,6 +29,7 @@ from hil.scenarios import Scenario, initial_state
 from hil.sensors import MocapSimulator
 from onboard.links.transport import ByteLink
 from onboard.node import NodeConfig, VehicleNode
+from onboard.protocol.signing import Signing
 
 _bus_ids = itertools.count()
 LOST_TILT_RAD = math.radians(60.0)
@@ -77,6 +78,7 @@ class Lockstep:
         seeds = np.random.SeedSequence(options.seed).spawn(4 + 4 * setup.n_vehicles)
         rngs = [np.random.default_rng(s) for s in seeds]
         imp = scenario.impairments
+        fleet_key = rngs[1].bytes(32)  # the run's radio signing key (MAVLink 2 signing)
         self.plant = MujocoPlant(setup, initial_state(setup, self.trajectory))
         self.dt_ns = self.plant.timestep_ns
         self.fcs: list[FlightControllerEmulator] = []
@@ -120,6 +122,7 @@ class Lockstep:
                     radio.end_b,
                     bus_onboard,
                     mocap=mocap_end,
+                    signing=Signing(fleet_key, link_id=sid),
                 )
             )
             gs_radios.append(radio.end_a)
@@ -129,6 +132,7 @@ class Lockstep:
             [i + 1 for i in range(setup.n_vehicles)],
             self.trajectory,
             forward_mocap=scenario.mocap_path == "radio",
+            signing=[Signing(fleet_key, link_id=0) for _ in range(setup.n_vehicles)],
         )
         self.mocap_out: DelayLine[list[MocapFrame]] = DelayLine(clock.now_ns)
         self.mocap = MocapSimulator(imp.mocap, rngs[0], self.mocap_out)
@@ -175,7 +179,7 @@ class Lockstep:
                         (int(f.body[1:]), self.mocap_bridge.frame(f, int(f.body[1:]) + 1))
                         for f in batch
                     ]
-                    self.gs.on_mocap(b"".join(p for _, p in packets))
+                    self.gs.on_mocap(b"".join(p for _, p in packets), t)
                     for j, packet in packets if self.direct_mocap else ():
                         self.direct_mocap[j].send(packet)
                 if t >= next_gs:
@@ -193,8 +197,8 @@ class Lockstep:
                         if t - offboard_since >= release_delay_ns:
                             plant.release()
                             release_ns = t
-                    elif t > 5_000_000_000:
-                        outcome = "preflight: flight controllers not armed in offboard after 5 s"
+                    elif self.gs.state.stage == "failed":
+                        outcome = f"preflight: {self.gs.state.failure}"
                         break
                 self.recorder.tick(t, truths, release_ns)
                 reason = self._failsafe(truths, release_ns) if k % 10 == 0 else ""

@@ -5,9 +5,14 @@ clock or paces itself.
 
 Links: the flight controller over MAVLink 2 (HEARTBEAT, COMMAND_ACK,
 ATTITUDE_QUATERNION, HIGHRES_IMU in; COMMAND_LONG and SET_ATTITUDE_TARGET out),
-the arm bridge over CAN (arm_bridge.dbc) and the radio over MAVLink 2 (mocap
-poses, trajectory setpoints, neighbours' mass estimates in; state, mass
-estimate and loop health out).
+the arm bridge over CAN (arm_bridge.dbc) and the radio over MAVLink 2, signed
+(mocap poses, trajectory setpoints, neighbours' mass estimates and the
+groundstation's commands in; state, mass estimate, status and loop health out).
+
+The vehicle arms only when the groundstation asks (COMMAND_LONG ARM_DISARM on
+the radio): then it arms its flight controller and switches it to offboard.
+HOLD (DO_PAUSE_CONTINUE 0) holds the current position under the node's own
+control; LAND (NAV_LAND) hands the vehicle to the flight controller's landing.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from onboard.model.frames import (
 from onboard.model.params import N_DOF, Setup
 from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
+from onboard.protocol.signing import Signing
 
 COMMAND_RETRY_NS = 200_000_000
 SETPOINT_EXTRAPOLATION_MAX_NS = 200_000_000
@@ -55,6 +61,10 @@ class Phase:
     TRANSPORT = 2
     HOLD = 3
     DONE = 4
+    LANDING = 5
+
+
+FOLLOWING = (Phase.HOVER, Phase.TRANSPORT, Phase.LANDING)  # phases that follow setpoints
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,7 @@ class NodeConfig:
     arm_goal_hz: float = 200.0
     radio_report_hz: float = 25.0
     health_hz: float = 1.0
+    status_hz: float = 2.0  # AEROCARRY_VEHICLE_STATUS, for the pre-flight checks
     setpoint_max_age_s: float = 0.5  # older: hold the last setpoint at rest
     control_period_ns: int = 1_000_000  # a step later than 1.5 periods is an overrun
 
@@ -82,6 +93,10 @@ class LinkCounters:
     can_unknown: int = 0
     last_mocap_ns: int | None = None
     last_setpoint_ns: int | None = None
+    last_fc_ns: int | None = None
+    last_arm_heartbeat_ns: int | None = None
+    arm_hardware_error: int = 0
+    commands: int = 0
     neighbour_estimates: dict[int, tuple[float, int]] = field(default_factory=dict)
 
 
@@ -96,6 +111,7 @@ class VehicleNode:
         radio: ByteLink,
         arm_bus: can.BusABC,
         mocap: ByteLink | None = None,
+        signing: Signing | None = None,
     ) -> None:
         self.setup = setup
         self.config = config
@@ -104,6 +120,12 @@ class VehicleNode:
         self.dialect = mavproto.dialect()
         self.fc_mav = mavproto.new_link(config.system_id, 191)  # onboard computer component
         self.radio_mav = mavproto.new_link(config.system_id, 191)
+        self.mocap_mav = mavproto.new_link(config.system_id, 191)  # the direct mocap link
+        self.signing = signing
+        if signing is not None:
+            signing.attach(self.radio_mav)
+        self.arm_requested = False
+        self.fc_request: str | None = None  # "hold", "land" or "disarm": sent until acked
         self.max_thrust_n = max_collective_thrust_n(setup.vehicle.hexacopter)
         self.core: OnboardCore | None = None
         self.output: OnboardOutput | None = None
@@ -131,6 +153,9 @@ class VehicleNode:
         self._goal_period_ns = round(1e9 / config.arm_goal_hz)
         self._report_period_ns = round(1e9 / config.radio_report_hz)
         self._health_period_ns = round(1e9 / config.health_hz)
+        self._status_period_ns = round(1e9 / config.status_hz)
+        self._next_status_ns = 0
+        self._acks: list[tuple[int, int]] = []  # (command, result) to answer the groundstation
         self._goal_id = arm_can.frame_id(arm_can.GOAL)
 
     # -- links in ---------------------------------------------------------------
@@ -139,6 +164,7 @@ class VehicleNode:
         d = self.dialect
         for msg in mavproto.parse(self.fc_mav, self.fc.receive()):
             self.counters.fc_frames += 1
+            self.counters.last_fc_ns = t_ns
             kind = msg.get_type()
             if kind == "HIGHRES_IMU":
                 acc = mavproto.vec_to_ned(np.array([msg.xacc, msg.yacc, msg.zacc]))
@@ -153,9 +179,16 @@ class VehicleNode:
                 self.fc_mode = int(msg.custom_mode)
             elif kind == "COMMAND_ACK" and msg.result == d.MAV_RESULT_ACCEPTED:
                 if msg.command == d.MAV_CMD_COMPONENT_ARM_DISARM:
-                    self.fc_armed = True
+                    self.fc_armed = self.fc_request != "disarm"
+                    if self.fc_request == "disarm":
+                        self.fc_request = None
                 elif msg.command == d.MAV_CMD_DO_SET_MODE:
-                    self.fc_mode = px4.MODE_OFFBOARD
+                    if self.fc_request == "hold":
+                        self.fc_mode, self.fc_request = px4.MODE_HOLD, None
+                    else:
+                        self.fc_mode = px4.MODE_OFFBOARD
+                elif msg.command == d.MAV_CMD_NAV_LAND and self.fc_request == "land":
+                    self.fc_mode, self.fc_request = px4.MODE_LAND, None
 
     def _read_arm(self, t_ns: int) -> None:
         while (frame := self.arm_bus.recv(timeout=0.0)) is not None:
@@ -174,6 +207,12 @@ class VehicleNode:
                 )
                 self._last_joints = js
                 self._pending.append(js)
+            elif name == arm_can.HEARTBEAT:
+                self.counters.last_arm_heartbeat_ns = t_ns
+            elif name == arm_can.STATUS:
+                self.counters.arm_hardware_error = int(s["hardware_error_1"]) | int(
+                    s["hardware_error_2"]
+                )
             elif name == arm_can.CURRENT:
                 k_t = self.setup.vehicle.arm.servo_torque_constant_nm_per_a
                 self._servo_torque_nm = k_t * np.array(
@@ -181,12 +220,10 @@ class VehicleNode:
                 )
 
     def _read_radio(self, t_ns: int) -> None:
-        data = self.radio.receive()
-        if self.mocap is not None:
-            data += self.mocap.receive()
-        if not data:
-            return
-        for msg in mavproto.parse(self.radio_mav, data):
+        msgs = mavproto.parse(self.radio_mav, self.radio.receive())
+        if self.mocap is not None:  # a wired link of its own, not signed
+            msgs += mavproto.parse(self.mocap_mav, self.mocap.receive())
+        for msg in msgs:
             self.counters.radio_frames += 1
             kind = msg.get_type()
             if kind == "ATT_POS_MOCAP":
@@ -203,13 +240,52 @@ class VehicleNode:
                     np.array(msg.qddot, dtype=np.float64),
                 )
                 self.counters.last_setpoint_ns = t_ns
-                if self.phase in (Phase.HOVER, Phase.TRANSPORT) and msg.phase in (
-                    Phase.HOVER,
-                    Phase.TRANSPORT,
-                ):
+                if self.phase in FOLLOWING and msg.phase in FOLLOWING:
                     self.phase = int(msg.phase)
             elif kind == "AEROCARRY_MASS_ESTIMATE" and msg.vehicle_id != self.config.system_id:
                 self.counters.neighbour_estimates[int(msg.vehicle_id)] = (float(msg.mass_kg), t_ns)
+            elif kind == "COMMAND_LONG" and msg.target_system == self.config.system_id:
+                self._gcs_command(t_ns, msg)
+
+    def _gcs_command(self, t_ns: int, msg: Any) -> None:
+        """ARM_DISARM, DO_PAUSE_CONTINUE (hold) and NAV_LAND from the groundstation."""
+        d = self.dialect
+        cmd, p1 = int(msg.command), float(msg.param1)
+        self.counters.commands += 1
+        result = d.MAV_RESULT_ACCEPTED
+        if cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p1 > 0.5:
+                self.arm_requested = True
+            elif self.phase in (Phase.PREFLIGHT, Phase.DONE, Phase.LANDING):
+                self.arm_requested = False
+                self.fc_request = "disarm"
+            else:
+                result = d.MAV_RESULT_DENIED  # flying: hold or land first
+        elif cmd == d.MAV_CMD_DO_PAUSE_CONTINUE and p1 < 0.5:
+            self.hold(t_ns)
+        elif cmd == d.MAV_CMD_NAV_LAND:
+            self.land()
+        else:
+            result = d.MAV_RESULT_UNSUPPORTED
+        self._acks.append((cmd, result))
+
+    def hold(self, t_ns: int) -> None:  # noqa: ARG002 - the time of the request, for symmetry
+        """Hold the current position under the node's control (the groundstation's abort)."""
+        if self.phase in (Phase.HOVER, Phase.TRANSPORT):
+            self.phase = Phase.HOLD
+            self._hold = None
+            self._setpoint = None
+
+    def hand_over(self, action: str) -> None:
+        """Give the vehicle to the flight controller: "hold" (its position hold) or "land"."""
+        if action not in ("hold", "land"):
+            raise ValueError(f"action {action!r}: must be 'hold' or 'land'")
+        self.fc_request = action
+        self._next_command_ns = 0
+
+    def land(self) -> None:
+        self.phase = Phase.LANDING
+        self.hand_over("land")
 
     # -- the step ---------------------------------------------------------------
 
@@ -219,7 +295,7 @@ class VehicleNode:
             if self.counters.last_setpoint_ns is None
             else t_ns - self.counters.last_setpoint_ns
         )
-        if self._setpoint is None or age is None:
+        if self.phase == Phase.HOLD or self._setpoint is None or age is None:
             if self._hold is None:  # nothing from the groundstation yet: hold where we are
                 self._hold = Setpoint.hold(q_now)
             return self._hold
@@ -263,11 +339,14 @@ class VehicleNode:
             if period > 1.5 * self.config.control_period_ns:
                 self.overruns += 1
         self._last_step_ns = t_ns
+        if self.signing is not None:
+            self.signing.tick(t_ns)
         self._read_fc(t_ns)
         self._read_arm(t_ns)
         self._read_radio(t_ns)
         if not self._start_core():
             self._pending.clear()
+            self._command_fc_requests(t_ns)
             self._report(t_ns)
             return None
         core = self.core
@@ -312,34 +391,54 @@ class VehicleNode:
                     thrust,
                 )
             )
-        if self.phase == Phase.PREFLIGHT and t_ns >= self._next_command_ns:
-            self._next_command_ns = t_ns + COMMAND_RETRY_NS
-            if not self.fc_armed:
-                frames.append(
-                    d.MAVLink_command_long_message(
-                        sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1.0, 0, 0, 0, 0, 0, 0
-                    )
-                )
-            elif self.fc_mode != px4.MODE_OFFBOARD:
-                frames.append(
-                    d.MAVLink_command_long_message(
-                        sid,
-                        1,
-                        d.MAV_CMD_DO_SET_MODE,
-                        0,
-                        float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-                        float(px4.MAIN_OFFBOARD),
-                        0,
-                        0,
-                        0,
-                        0,
-                        0,
-                    )
-                )
+        frames += self._fc_requests(t_ns)
         if self.phase == Phase.PREFLIGHT and self.fc_armed and self.fc_mode == px4.MODE_OFFBOARD:
             self.phase = Phase.HOVER
         if frames:
             self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
+
+    def _command_fc_requests(self, t_ns: int) -> None:
+        frames = self._fc_requests(t_ns)
+        if frames:
+            self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
+
+    def _fc_requests(self, t_ns: int) -> list[Any]:
+        """Commands to the flight controller, each resent until acknowledged."""
+        if t_ns < self._next_command_ns:
+            return []
+        d, sid = self.dialect, self.config.system_id
+        if self.fc_request is not None:
+            self._next_command_ns = t_ns + COMMAND_RETRY_NS
+            if self.fc_request == "disarm":
+                return [_command(d, sid, d.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)]
+            if self.fc_request == "land":
+                return [_command(d, sid, d.MAV_CMD_NAV_LAND)]
+            return [
+                _command(
+                    d,
+                    sid,
+                    d.MAV_CMD_DO_SET_MODE,
+                    float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                    float(px4.MAIN_AUTO),
+                    float(px4.SUB_AUTO_LOITER),
+                )
+            ]
+        if self.phase != Phase.PREFLIGHT or not self.arm_requested or self.core is None:
+            return []
+        self._next_command_ns = t_ns + COMMAND_RETRY_NS
+        if not self.fc_armed:
+            return [_command(d, sid, d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)]
+        if self.fc_mode != px4.MODE_OFFBOARD:
+            return [
+                _command(
+                    d,
+                    sid,
+                    d.MAV_CMD_DO_SET_MODE,
+                    float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+                    float(px4.MAIN_OFFBOARD),
+                )
+            ]
+        return []
 
     def _command_arm(self, t_ns: int, out: OnboardOutput) -> None:
         if t_ns < self._next_goal_ns:
@@ -374,6 +473,25 @@ class VehicleNode:
                         t_us, self.config.system_id, o.mass_estimate_kg
                     )
                 )
+        if t_ns >= self._next_status_ns:
+            self._next_status_ns = t_ns + self._status_period_ns
+            c = self.counters
+            frames.append(
+                d.MAVLink_aerocarry_vehicle_status_message(
+                    t_ns // 1000,
+                    self.phase,
+                    int(self.fc_armed),
+                    self.fc_mode,
+                    _age_ms(t_ns, c.last_fc_ns),
+                    _age_ms(t_ns, c.last_arm_heartbeat_ns),
+                    c.arm_hardware_error,
+                    _age_ms(t_ns, c.last_mocap_ns),
+                    self.signing.rejected if self.signing else 0,
+                )
+            )
+        for cmd, result in self._acks:
+            frames.append(d.MAVLink_command_ack_message(cmd, result, 0, 0, GCS_SYSTEM_ID, 190))
+        self._acks.clear()
         if t_ns >= self._next_health_ns:
             self._next_health_ns = t_ns + self._health_period_ns
             frames.append(
@@ -401,6 +519,12 @@ class VehicleNode:
             )
         for f in frames:  # one radio packet per frame
             self.radio.send(mavproto.pack(self.radio_mav, f))
+
+
+def _command(d: Any, system_id: int, command: int, *params: float) -> Any:
+    """COMMAND_LONG to the flight controller (component 1), params padded with zeros."""
+    p = [*params, *([0.0] * (7 - len(params)))]
+    return d.MAVLink_command_long_message(system_id, 1, command, 0, *p)
 
 
 def _age_ms(t_ns: int, then_ns: int | None) -> int:

@@ -1,6 +1,6 @@
 """A PX4-like flight controller, emulated over MAVLink 2 frames.
 
-It answers COMMAND_LONG (arm/disarm, set mode) with COMMAND_ACK, takes
+It answers COMMAND_LONG (arm/disarm, set mode, land) with COMMAND_ACK, takes
 SET_ATTITUDE_TARGET (quaternion, normalised thrust) in offboard mode, runs its
 own attitude loop (attitude P -> rate PI, as PX4's mc_att_control and
 mc_rate_control) and the hexacopter mixer (30), and sends HEARTBEAT (1 Hz),
@@ -194,6 +194,9 @@ class FlightControllerEmulator:
                 self._ack(cmd, d.MAV_RESULT_ACCEPTED)
             else:
                 self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
+        elif cmd == d.MAV_CMD_NAV_LAND and self.armed:
+            self.custom_mode = px4.MODE_LAND
+            self._ack(cmd, d.MAV_RESULT_ACCEPTED)
         else:
             self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
 
@@ -216,9 +219,11 @@ class FlightControllerEmulator:
         else:
             if self.offboard:
                 R_sp, thrust = self._R_sp, self._thrust
-            else:  # hold: level at the current heading and the last thrust
+            else:  # hold or land: level at the current heading, the last thrust
                 yaw = math.atan2(truth.R_WB[1, 0], truth.R_WB[0, 0])
                 R_sp = rotation_zyx(0.0, 0.0, yaw)
+                if self.custom_mode == px4.MODE_LAND:  # descend: thrust down 2 %/s
+                    self._thrust = max(0.0, self._thrust - 0.02 * dt)
                 thrust = self._thrust
             a = self.allocator
             speed, saturated = fc_kernel(

@@ -17,6 +17,7 @@
       <entry value="2" name="AEROCARRY_PHASE_TRANSPORT"><description>Flying the object trajectory.</description></entry>
       <entry value="3" name="AEROCARRY_PHASE_HOLD"><description>Holding position (failsafe or abort).</description></entry>
       <entry value="4" name="AEROCARRY_PHASE_DONE"><description>Mission finished.</description></entry>
+      <entry value="5" name="AEROCARRY_PHASE_LANDING"><description>Descending to land, then landing.</description></entry>
     </enum>
   </enums>
   <messages>
@@ -65,6 +66,18 @@
       <field type="float" name="period_max_us" units="us">Longest loop period.</field>
       <field type="uint16_t" name="mocap_age_ms" units="ms">Age of the newest mocap pose.</field>
       <field type="uint16_t" name="setpoint_age_ms" units="ms">Age of the newest trajectory setpoint.</field>
+    </message>
+    <message id="43005" name="AEROCARRY_VEHICLE_STATUS">
+      <description>Vehicle to groundstation (2 Hz): what the pre-flight checks need.</description>
+      <field type="uint64_t" name="time_usec" units="us">Vehicle time.</field>
+      <field type="uint8_t" name="phase" enum="AEROCARRY_PHASE">Vehicle phase.</field>
+      <field type="uint8_t" name="fc_armed">1 when the flight controller reports armed.</field>
+      <field type="uint32_t" name="fc_custom_mode">The flight controller's PX4 custom mode.</field>
+      <field type="uint16_t" name="fc_age_ms" units="ms">Age of the newest flight-controller frame.</field>
+      <field type="uint16_t" name="arm_age_ms" units="ms">Age of the newest arm-bridge heartbeat.</field>
+      <field type="uint8_t" name="arm_hardware_error">Dynamixel hardware-error bits of both servos (OR).</field>
+      <field type="uint16_t" name="mocap_age_ms" units="ms">Age of the newest mocap pose.</field>
+      <field type="uint32_t" name="signing_rejected">Radio frames refused by signing so far.</field>
     </message>
   </messages>
 </mavlink>

@@ -7,6 +7,7 @@ MAIN_MANUAL = 1
 MAIN_AUTO = 4
 MAIN_OFFBOARD = 6
 SUB_AUTO_LOITER = 3
+SUB_AUTO_LAND = 6
 
 
 def custom_mode(main: int, sub: int = 0) -> int:
@@ -17,3 +18,11 @@ def custom_mode(main: int, sub: int = 0) -> int:
 MODE_MANUAL = custom_mode(MAIN_MANUAL)
 MODE_OFFBOARD = custom_mode(MAIN_OFFBOARD)
 MODE_HOLD = custom_mode(MAIN_AUTO, SUB_AUTO_LOITER)  # AUTO.LOITER
+MODE_LAND = custom_mode(MAIN_AUTO, SUB_AUTO_LAND)  # AUTO.LAND
+
+_NAMES = {MODE_MANUAL: "MANUAL", MODE_OFFBOARD: "OFFBOARD", MODE_HOLD: "HOLD", MODE_LAND: "LAND"}
+
+
+def mode_name(custom: int) -> str:
+    """A HEARTBEAT custom_mode as PX4 names it (hex when unknown)."""
+    return _NAMES.get(custom, f"0x{custom:08x}")

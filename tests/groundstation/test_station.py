@@ -40,22 +40,150 @@ def _received(radio: Pipe) -> list[Any]:
     return out
 
 
-def test_the_mission_starts_when_every_vehicle_hovers(station) -> None:
+def _status(radio: Pipe, mav, phase: int, **fields: int) -> None:
+    d = mavproto.dialect()
+    f = {"fc_armed": 0, "fc_age_ms": 4, "arm_age_ms": 50, "arm_error": 0, "mocap_age_ms": 40}
+    f.update(fields)
+    radio.inbox += mavproto.pack(
+        mav,
+        d.MAVLink_aerocarry_vehicle_status_message(
+            0,
+            phase,
+            f["fc_armed"],
+            0,
+            f["fc_age_ms"],
+            f["arm_age_ms"],
+            f["arm_error"],
+            f["mocap_age_ms"],
+            0,
+        ),
+    )
+
+
+def _see(gs: GroundStation, t_ns: int) -> None:
+    bridge = MocapBridge()
+    gs.on_mocap(
+        b"".join(
+            bridge.frame(MocapFrame(t_ns, f"v{i}", np.array([0.0, 0.0, 0.5]), np.eye(3)), i + 1)
+            for i in range(2)
+        ),
+        t_ns,
+    )
+
+
+def _commands(radio: Pipe) -> list[Any]:
+    return [m for m in _received(radio) if m.get_type() == "COMMAND_LONG"]
+
+
+def _ready(station, t_ns: int, phase: int = Phase.PREFLIGHT, mass_kg: float = 0.0) -> None:
     gs, radios, vehicles = station
-    _report(radios[0], vehicles[0], Phase.HOVER, 0.0, 1)
-    _report(radios[1], vehicles[1], Phase.PREFLIGHT, 0.0, 2)
+    _see(gs, t_ns)
+    for i in range(2):
+        _status(radios[i], vehicles[i], phase, fc_armed=int(phase != Phase.PREFLIGHT))
+        _report(radios[i], vehicles[i], phase, mass_kg, i + 1)
+
+
+def _fly_to_hover(station) -> int:
+    gs, radios, _ = station
+    d = mavproto.dialect()
+    _ready(station, 0)
     gs.step(0)
-    assert gs.state.mission_start_ns is None and gs.state.phase == Phase.PREFLIGHT
+    assert gs.state.stage == "checks"
+    gs.step(40 * MS)
+    assert gs.state.stage == "arming" and gs.state.problems == []
+    gs.step(80 * MS)
+    for radio in radios:
+        cmds = _commands(radio)
+        assert [(c.command, c.param1) for c in cmds] == [(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)]
+    _ready(station, 120 * MS, Phase.HOVER)
+    gs.step(120 * MS)
+    assert gs.state.stage == "hover" and gs.state.mission_start_ns == 120 * MS
+    return 120 * MS
+
+
+def test_the_mission_arms_hovers_flies_and_lands(station) -> None:
+    gs, radios, vehicles = station
+    d = mavproto.dialect()
+    gs.step(0)
     traj = [m for m in _received(radios[0]) if m.get_type() == "AEROCARRY_TRAJECTORY"]
     assert traj and traj[0].phase == Phase.PREFLIGHT and traj[0].target_system == 1
     np.testing.assert_allclose(traj[0].qdot, 0.0, atol=1e-9)  # holding the start
-    _report(radios[1], vehicles[1], Phase.HOVER, 0.0, 2)
-    gs.step(40 * MS)
-    assert gs.state.mission_start_ns == 40 * MS and gs.state.phase == Phase.HOVER
-    gs.step(40 * MS + 2_000_000_000 + MS)
-    assert gs.state.phase == Phase.TRANSPORT
-    gs.step(40 * MS + 4_000_000_000 + MS)
-    assert gs.state.phase == Phase.DONE
+    assert gs.state.stage == "connecting"
+    t0 = _fly_to_hover(station)
+    gs.step(t0 + 2_000_000_000 + MS)
+    assert gs.state.stage == "transport" and gs.state.phase == Phase.TRANSPORT
+    gs.step(t0 + 4_000_000_000 + MS)
+    assert gs.state.stage == "landing" and gs.state.phase == Phase.LANDING
+    z = [gs._object_target(t0 + 4_000_000_000 + k * 500 * MS).p_WO_m[2] for k in range(2, 5)]
+    assert z[0] == z[1] == z[2]  # the paper's trajectory stays at its height: nothing to descend
+    gs.step(t0 + 4_100_000_000)
+    assert gs.state.stage == "touchdown"
+    gs.step(t0 + 4_200_000_000)
+    for radio in radios:
+        assert [c.command for c in _commands(radio)] == [d.MAV_CMD_NAV_LAND]
+    for i, radio in enumerate(radios):
+        radio.inbox += mavproto.pack(
+            vehicles[i], d.MAVLink_command_ack_message(d.MAV_CMD_NAV_LAND, d.MAV_RESULT_ACCEPTED)
+        )
+    gs.step(t0 + 4_300_000_000)
+    assert gs.state.stage == "landed" and gs.state.phase == Phase.DONE and gs.state.finished
+
+
+def test_a_vehicle_that_never_appears_fails_the_mission_unarmed(station) -> None:
+    gs, radios, vehicles = station
+    _status(radios[0], vehicles[0], Phase.PREFLIGHT)
+    t = 0
+    while not gs.state.finished:
+        gs.step(t)
+        t += 40 * MS
+        assert t < 20_000_000_000
+    assert gs.state.stage == "failed"
+    assert "vehicle 2 never appeared" in gs.state.failure
+    assert not any(_commands(r) for r in radios)
+
+
+def test_failing_checks_refuse_with_their_reasons_and_arm_nothing(station) -> None:
+    gs, radios, vehicles = station
+    t = 0
+    while not gs.state.finished:
+        _see(gs, t)
+        _status(radios[0], vehicles[0], Phase.PREFLIGHT, arm_age_ms=65535)
+        _status(radios[1], vehicles[1], Phase.PREFLIGHT, arm_error=0x20)
+        _report(radios[0], vehicles[0], Phase.PREFLIGHT, 0.0, 1)
+        _report(radios[1], vehicles[1], Phase.PREFLIGHT, float("nan"), 2)
+        gs.step(t)
+        t += 40 * MS
+        assert not any(_commands(r) for r in radios)
+    assert "vehicle 1: arm bridge offline" in gs.state.failure
+    assert "vehicle 2: arm servo hardware error 0x20" in gs.state.failure
+    assert "vehicle 2: mass estimate nan kg not sane" in gs.state.failure
+
+
+def test_transport_is_refused_when_the_fleet_cannot_carry_the_estimate(station) -> None:
+    gs, radios, vehicles = station
+    t0 = _fly_to_hover(station)
+    heavy = gs.state.capacity_kg + 0.5
+    for i in range(2):
+        _report(radios[i], vehicles[i], Phase.HOVER, heavy, i + 1)
+    gs.step(t0 + 2_000_000_000 + MS)
+    assert gs.state.stage == "landing"
+    assert f"consensus mass {heavy:.3f} kg exceeds" in gs.state.refusal
+    assert f"{gs.state.capacity_kg:.3f} kg the fleet can carry" in gs.state.refusal
+
+
+def test_abort_holds_every_vehicle_then_lands(station) -> None:
+    gs, radios, _ = station
+    d = mavproto.dialect()
+    t0 = _fly_to_hover(station)
+    gs.step(t0 + 2_500_000_000)  # transport
+    gs.abort()
+    gs.step(t0 + 2_540_000_000)
+    assert gs.state.stage == "hold" and gs.state.phase == Phase.HOLD
+    for radio in radios:
+        cmds = _commands(radio)
+        assert [(c.command, c.param1) for c in cmds] == [(d.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)]
+    gs.step(t0 + 2_540_000_000 + round(gs.rules.hold_s * 1e9))
+    assert gs.state.stage == "landing"
 
 
 def test_estimates_are_relayed_to_the_others_and_averaged(station) -> None:

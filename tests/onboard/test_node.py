@@ -72,6 +72,17 @@ class Harness:
         self.fc.sent.clear()
         return msgs
 
+    def radio_frames(self) -> list[Any]:
+        msgs = [m for data in self.radio.sent for m in mavproto.parse(self.rx, data)]
+        self.radio.sent.clear()
+        return msgs
+
+    def gcs_command(self, command: int, *params: float) -> None:
+        p = [*params, *([0.0] * (7 - len(params)))]
+        self.radio.inbox += mavproto.pack(
+            self.gcs_mav, self.d.MAVLink_command_long_message(1, 191, command, 0, *p)
+        )
+
     def ack(self, command: int) -> None:
         self.fc.inbox += mavproto.pack(
             self.fc_mav, self.d.MAVLink_command_ack_message(command, self.d.MAV_RESULT_ACCEPTED)
@@ -99,12 +110,22 @@ def test_preflight_arms_then_switches_to_offboard(harness: Harness) -> None:
     frames = h.fc_frames()
     kinds = [m.get_type() for m in frames]
     assert "SET_ATTITUDE_TARGET" in kinds  # setpoints stream before offboard, as PX4 wants
-    cmds = [m for m in frames if m.get_type() == "COMMAND_LONG"]
+    assert "COMMAND_LONG" not in kinds  # nothing armed until the groundstation asks
+    for k in range(1, 300):
+        h.node.step(k * MS)
+    assert not [m for m in h.fc_frames() if m.get_type() == "COMMAND_LONG"]
+    h.gcs_command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    h.node.step(300 * MS)
+    cmds = [m for m in h.fc_frames() if m.get_type() == "COMMAND_LONG"]
     assert [c.command for c in cmds] == [d.MAV_CMD_COMPONENT_ARM_DISARM] and cmds[0].param1 == 1
+    acks = [m for m in h.radio_frames() if m.get_type() == "COMMAND_ACK"]
+    assert [(a.command, a.result) for a in acks] == [
+        (d.MAV_CMD_COMPONENT_ARM_DISARM, d.MAV_RESULT_ACCEPTED)
+    ]
     h.ack(d.MAV_CMD_COMPONENT_ARM_DISARM)
-    t = MS
+    t = 301 * MS
     cmds = []
-    while t < 300 * MS:
+    while t < 600 * MS:
         h.node.step(t)
         cmds += [m for m in h.fc_frames() if m.get_type() == "COMMAND_LONG"]
         t += MS
@@ -195,3 +216,85 @@ def test_phases_are_the_dialects() -> None:
     d = mavproto.dialect()
     for name in ("PREFLIGHT", "HOVER", "TRANSPORT", "HOLD", "DONE"):
         assert getattr(Phase, name) == getattr(d, f"AEROCARRY_PHASE_{name}")
+
+
+def _to_hover(h: Harness) -> int:
+    d = h.d
+    h.feed_sensors(0)
+    h.node.step(0)
+    h.gcs_command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    h.node.step(MS)
+    h.ack(d.MAV_CMD_COMPONENT_ARM_DISARM)
+    t = 2 * MS
+    while h.node.phase != Phase.HOVER:
+        h.node.step(t)
+        if any(m.get_type() == "COMMAND_LONG" for m in h.fc_frames()):
+            h.ack(d.MAV_CMD_DO_SET_MODE)
+        t += MS
+        assert t < 1000 * MS
+    h.radio_frames()
+    return t
+
+
+def test_groundstation_commands_hold_land_and_refuse_disarm_in_flight(harness: Harness) -> None:
+    h, d = harness, harness.d
+    t = _to_hover(h)
+    h.gcs_command(d.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+    h.node.step(t)
+    acks = [m for m in h.radio_frames() if m.get_type() == "COMMAND_ACK"]
+    assert [a.result for a in acks] == [d.MAV_RESULT_DENIED]
+    h.gcs_command(d.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
+    h.node.step(t + MS)
+    assert h.node.phase == Phase.HOLD
+    held = h.node._current_setpoint(t + MS, h.node.core.filter.X[:, 0]).q.copy()
+    # a trajectory setpoint elsewhere is ignored while holding
+    h.radio.inbox += mavproto.pack(
+        h.gcs_mav,
+        d.MAVLink_aerocarry_trajectory_message(
+            0, 1, Phase.TRANSPORT, (held + 0.5).tolist(), [0.0] * 8, [0.0] * 8
+        ),
+    )
+    h.node.step(t + 2 * MS)
+    np.testing.assert_allclose(
+        h.node._current_setpoint(t + 2 * MS, h.node.core.filter.X[:, 0]).q, held
+    )
+    assert h.node.phase == Phase.HOLD
+    h.fc_frames()
+    h.gcs_command(d.MAV_CMD_NAV_LAND)
+    lands = 0
+    for k in range(3, 450):
+        h.node.step(t + k * MS)
+        lands += sum(
+            m.get_type() == "COMMAND_LONG" and m.command == d.MAV_CMD_NAV_LAND
+            for m in h.fc_frames()
+        )
+    assert lands == 3  # resent every 200 ms until the flight controller acknowledges
+    h.ack(d.MAV_CMD_NAV_LAND)
+    h.node.step(t + 450 * MS)
+    assert h.node.fc_mode == px4.MODE_LAND and h.node.fc_request is None
+
+
+def test_vehicle_status_tells_the_groundstation_what_its_checks_need(harness: Harness) -> None:
+    h = harness
+    h.feed_sensors(0)
+    fid, data = arm_can.encode(arm_can.HEARTBEAT, {"counter": 1.0, "mode": 1.0})
+    h.bridge.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    fid, data = arm_can.encode(
+        arm_can.STATUS,
+        {
+            "torque_enabled": 1.0,
+            "moving": 0.0,
+            "hardware_error_1": 0.0,
+            "hardware_error_2": 4.0,
+            "temperature_max": 40.0,
+        },
+    )
+    h.bridge.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+    h.node.step(0)
+    h.node.step(500 * MS)
+    status = [m for m in h.radio_frames() if m.get_type() == "AEROCARRY_VEHICLE_STATUS"]
+    assert len(status) == 2
+    last = status[-1]
+    assert last.phase == Phase.PREFLIGHT and last.fc_armed == 0
+    assert last.fc_age_ms == 500 and last.arm_age_ms == 500 and last.mocap_age_ms == 500
+    assert last.arm_hardware_error == 4
