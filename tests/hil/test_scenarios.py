@@ -95,9 +95,9 @@ def test_links_carry_real_frames() -> None:
     mocap: list[bytes] = []
     orig_mocap = bench.gs.on_mocap
 
-    def mocap_spy(data: bytes) -> None:
+    def mocap_spy(data: bytes, t_ns: int | None = None) -> None:
         mocap.append(data)
-        orig_mocap(data)
+        orig_mocap(data, t_ns)
 
     bench.gs.on_mocap = mocap_spy  # type: ignore[method-assign]
     result = bench.run()

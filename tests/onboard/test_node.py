@@ -246,7 +246,9 @@ def test_groundstation_commands_hold_land_and_refuse_disarm_in_flight(harness: H
     h.gcs_command(d.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
     h.node.step(t + MS)
     assert h.node.phase == Phase.HOLD
-    held = h.node._current_setpoint(t + MS, h.node.core.filter.X[:, 0]).q.copy()
+    core = h.node.core
+    assert core is not None
+    held = h.node._current_setpoint(t + MS, core.filter.X[:, 0]).q.copy()
     # a trajectory setpoint elsewhere is ignored while holding
     h.radio.inbox += mavproto.pack(
         h.gcs_mav,
@@ -255,9 +257,8 @@ def test_groundstation_commands_hold_land_and_refuse_disarm_in_flight(harness: H
         ),
     )
     h.node.step(t + 2 * MS)
-    np.testing.assert_allclose(
-        h.node._current_setpoint(t + 2 * MS, h.node.core.filter.X[:, 0]).q, held
-    )
+    now = h.node._current_setpoint(t + 2 * MS, core.filter.X[:, 0]).q
+    assert np.allclose(now, held)
     assert h.node.phase == Phase.HOLD
     h.fc_frames()
     h.gcs_command(d.MAV_CMD_NAV_LAND)
