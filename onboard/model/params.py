@@ -25,7 +25,7 @@ PAYLOAD_SHAPES = ("i_rod", "l_rod", "cylinder", "box")
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
-class _Table:
+class TomlTable:
     """Reads one TOML table, checking types and ranges, and remembers what it read."""
 
     def __init__(self, data: Mapping[str, Any], file: Path, prefix: str) -> None:
@@ -83,19 +83,40 @@ class _Table:
             raise self.fail(key, f"must be a string, got {v!r}")
         return v
 
-    def table(self, key: str) -> _Table:
+    def integer(self, key: str, lo: int, hi: int, default: int | None = None) -> int:
+        v = self._raw(key, default, f"an integer in [{lo}, {hi}]")
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(key, f"must be an integer in [{lo}, {hi}], got {v!r}")
+        if not lo <= v <= hi:
+            raise self.fail(key, f"must be in [{lo}, {hi}], got {v}")
+        return v
+
+    def boolean(self, key: str, default: bool | None = None) -> bool:
+        v = self._raw(key, default, "true or false")
+        if not isinstance(v, bool):
+            raise self.fail(key, f"must be true or false, got {v!r}")
+        return v
+
+    def optional_table(self, key: str) -> TomlTable:
+        """The table at key, or an empty one (every field then takes its default)."""
+        if key not in self._data:
+            self._seen.add(key)
+            return TomlTable({}, self._file, self._name(key))
+        return self.table(key)
+
+    def table(self, key: str) -> TomlTable:
         v = self._raw(key, None, f"a table [{self._name(key)}]")
         if not isinstance(v, dict):
             raise self.fail(key, "must be a table")
-        return _Table(v, self._file, self._name(key))
+        return TomlTable(v, self._file, self._name(key))
 
-    def tables(self, key: str, min_count: int, max_count: int) -> list[_Table]:
+    def tables(self, key: str, min_count: int, max_count: int) -> list[TomlTable]:
         v = self._raw(key, None, f"{min_count} to {max_count} tables [[{self._name(key)}]]")
         if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
             raise self.fail(key, f"must be an array of tables ([[{self._name(key)}]])")
         if not min_count <= len(v) <= max_count:
             raise self.fail(key, f"must have {min_count} to {max_count} entries, got {len(v)}")
-        return [_Table(t, self._file, f"{self._name(key)}[{i}]") for i, t in enumerate(v)]
+        return [TomlTable(t, self._file, f"{self._name(key)}[{i}]") for i, t in enumerate(v)]
 
     def done(self) -> None:
         unknown = sorted(set(self._data) - self._seen)
@@ -290,7 +311,7 @@ def read_toml(path: Path) -> dict[str, Any]:
 def load_vehicle(path: str | Path) -> VehicleParams:
     """Load and validate a vehicle TOML file."""
     p = Path(path)
-    root = _Table(read_toml(p), p, "")
+    root = TomlTable(read_toml(p), p, "")
     name = root.text("name")
 
     t = root.table("hexacopter")
@@ -378,7 +399,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
     return VehicleParams(name, hexa, arm, ctrl, est, env, plan, p)
 
 
-def _load_payload(t: _Table) -> Payload:
+def _load_payload(t: TomlTable) -> Payload:
     shape = t.choice("shape", PAYLOAD_SHAPES)
     mass = t.real("mass_kg", 1e-3, 100.0)
     if shape == "box":
@@ -397,7 +418,7 @@ def _load_payload(t: _Table) -> Payload:
 def load_setup(path: str | Path) -> Setup:
     """Load and validate a setup TOML file (it names its vehicle file, relative to itself)."""
     p = Path(path)
-    root = _Table(read_toml(p), p, "")
+    root = TomlTable(read_toml(p), p, "")
     name = root.text("name")
     description = root.text("description", "")
     vehicle_file = root.text("vehicle")
