@@ -3,25 +3,16 @@ envelope limits and link statistics, written from the recorded series."""
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.rosbag2 import StoragePlugin, Writer
 
 from hil.recorder import Series
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
 from onboard.protocol import rosmsg
 
-
-def _stamp(ts: Any, t_ns: int) -> Any:
-    Time = ts.types["builtin_interfaces/msg/Time"]
-    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
-
-
-def _header(ts: Any, t_ns: int, frame: str) -> Any:
-    return ts.types["std_msgs/msg/Header"](stamp=_stamp(ts, t_ns), frame_id=frame)
+_header = rosmsg.header
 
 
 def _pose(ts: Any, t_ns: int, p: Array, R: Array) -> Any:
@@ -67,18 +58,10 @@ def write_bag(
     payload_mass_kg: float,
 ) -> None:
     """Write the series as a rosbag2 directory at path (replaced if it exists)."""
-    if path.exists():
-        shutil.rmtree(path)
-    ts = rosmsg.typestore()
-    T = ts.types
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        conns: dict[str, Any] = {}
-
-        def put(topic: str, msgtype: str, t_ns: int, msg: Any) -> None:
-            c = conns.get(topic)
-            if c is None:
-                c = conns[topic] = w.add_connection(topic, msgtype, typestore=ts)
-            w.write(c, t_ns, ts.serialize_cdr(msg, msgtype))
+    with rosmsg.BagWriter(path) as w:
+        ts = w.ts
+        T = ts.types
+        put = w.put
 
         for k, t_s in enumerate(series.t_s):
             t_ns = round(t_s * 1e9)

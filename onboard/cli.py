@@ -1,9 +1,13 @@
-"""onboard: the vehicle daemon's command line (the daemon itself arrives with flight ops)."""
+"""onboard: the vehicle daemon's command line: `onboard run --config FILE` runs the
+daemon; `onboard check FILE` validates a vehicle, setup or daemon TOML."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import logging
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -11,6 +15,7 @@ import numpy as np
 
 from onboard.core.allocation import Allocator
 from onboard.errors import ConfigError
+from onboard.links.uri import LinkError
 from onboard.model.params import (
     GRAVITY_M_S2,
     VehicleParams,
@@ -49,6 +54,42 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from onboard.daemon import Daemon, install_signal_handlers, load_daemon_config
+    from onboard.runtime import MonotonicClock
+
+    logging.basicConfig(
+        level=logging.WARNING if args.quiet else logging.INFO,
+        format="onboard[%(process)d] %(levelname)s %(message)s",
+    )
+    cfg = load_daemon_config(args.config)
+    try:
+        daemon = Daemon(cfg, MonotonicClock(), time.time_ns)  # UTC only seeds signing's clock
+    except LinkError as exc:
+        print(f"onboard: error: {exc} (nothing armed)", file=sys.stderr)
+        return 3
+    install_signal_handlers(daemon)
+    logging.getLogger("onboard").info(
+        "vehicle %d: fc %s, radio %s, can %s:%s, %.0f Hz",
+        cfg.system_id,
+        cfg.fc_uri,
+        cfg.radio_uri,
+        cfg.can_interface,
+        cfg.can_channel,
+        cfg.rate_hz,
+    )
+    try:
+        daemon.run(args.duration)
+    except LinkError as exc:
+        print(f"onboard: error: {exc}", file=sys.stderr)
+        return 3
+    finally:
+        daemon.close()
+    daemon.write_log()
+    print(json.dumps(daemon.summary()))
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="onboard",
@@ -64,6 +105,19 @@ def parser() -> argparse.ArgumentParser:
     )
     c.add_argument("config", metavar="FILE", help="vehicle or setup TOML")
     c.set_defaults(func=cmd_check)
+    r = sub.add_parser(
+        "run",
+        help="run the vehicle daemon",
+        description="Run one vehicle's daemon: open the flight-controller, radio and CAN links "
+        "named in the daemon TOML, then run the estimator and controller at its rate on a "
+        "monotonic clock (SCHED_FIFO when permitted). The vehicle arms only when the "
+        "groundstation asks. SIGTERM or SIGINT: hold, then the configured action (land), then "
+        "exit. Exit 2: bad config; 3: a link does not open.",
+    )
+    r.add_argument("--config", required=True, metavar="FILE", help="daemon TOML")
+    r.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    r.add_argument("--quiet", action="store_true", help="warnings only")
+    r.set_defaults(func=cmd_run)
     return p
 
 

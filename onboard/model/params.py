@@ -71,8 +71,8 @@ class TomlTable:
             out.append(float(x))
         return tuple(out)
 
-    def choice(self, key: str, choices: tuple[str, ...]) -> str:
-        v = self._raw(key, None, f"one of {', '.join(choices)}")
+    def choice(self, key: str, choices: tuple[str, ...], default: str | None = None) -> str:
+        v = self._raw(key, default, f"one of {', '.join(choices)}")
         if v not in choices:
             raise self.fail(key, f"must be one of {', '.join(choices)}; got {v!r}")
         return str(v)

@@ -4,7 +4,9 @@ one rosbags typestore. The definitions are stored in every bag written."""
 
 from __future__ import annotations
 
+import shutil
 from functools import cache
+from pathlib import Path
 from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -18,6 +20,7 @@ ENVELOPE = "aerocarry_msgs/msg/Envelope"
 ROTORS = "aerocarry_msgs/msg/RotorSpeeds"
 LINK = "aerocarry_msgs/msg/LinkStats"
 MISSION = "aerocarry_msgs/msg/MissionState"
+LOOP = "aerocarry_msgs/msg/LoopHealth"
 
 DEFINITIONS = {
     MASS: """
@@ -54,6 +57,13 @@ uint64 overflow
 uint64 bytes_sent
 float64 mean_latency_s
 """,
+    LOOP: """
+std_msgs/Header header
+uint8 vehicle_id
+uint64 steps
+uint64 deadline_misses
+float64 period_error_p99_us  # |period - nominal| over the run so far
+""",
     MISSION: """
 std_msgs/Header header
 uint8 phase              # AEROCARRY_PHASE
@@ -71,3 +81,36 @@ def typestore() -> Any:
         types.update(get_types_from_msg(text, name))
     store.register(types)
     return store
+
+
+def header(ts: Any, t_ns: int, frame: str) -> Any:
+    """A std_msgs/Header stamped t_ns."""
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    stamp = Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+    return ts.types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+
+class BagWriter:
+    """A rosbag2 (MCAP) writer over the typestore: put(topic, type, t_ns, msg)."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        if path.exists():
+            shutil.rmtree(path)
+        self.ts = typestore()
+        self._w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._conns: dict[str, Any] = {}
+
+    def __enter__(self) -> BagWriter:
+        self._w.open()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._w.close()
+
+    def put(self, topic: str, msgtype: str, t_ns: int, msg: Any) -> None:
+        c = self._conns.get(topic)
+        if c is None:
+            c = self._conns[topic] = self._w.add_connection(topic, msgtype, typestore=self.ts)
+        self._w.write(c, t_ns, self.ts.serialize_cdr(msg, msgtype))
