@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -179,6 +180,117 @@ def cmd_setups(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse hand
     return 0
 
 
+def cmd_fly(args: argparse.Namespace) -> int:
+    import time
+
+    from groundstation.fly import Flight, install_abort_handlers, pid_file
+    from groundstation.mission import load_mission
+    from onboard.links.uri import LinkError
+    from onboard.runtime import MonotonicClock
+
+    mission = load_mission(args.mission)
+    try:
+        flight = Flight(mission, MonotonicClock(), time.time_ns())
+    except LinkError as exc:
+        print(f"groundstation: error: {exc} (nothing armed)", file=sys.stderr)
+        return 3
+    install_abort_handlers(flight)
+    pid = pid_file()
+    pid.write_text(f"{os.getpid()}\n")
+    try:
+        result = flight.run(None if args.quiet else sys.stdout, args.status_every)
+    finally:
+        flight.close()
+        pid.unlink(missing_ok=True)
+    st = result.status
+    for key in ("failure", "refusal", "abort_reason"):
+        if st[key]:
+            print(f"groundstation: {key.replace('_', ' ')}: {st[key]}", file=sys.stderr)
+    if st["failure"] and not st["armed_any"]:
+        print("groundstation: nothing was armed", file=sys.stderr)
+    print(
+        f"groundstation: {st['stage']}; consensus m-hat {st['consensus_mass_kg']:.4f} kg; "
+        f"loop period error p99 {st['loop']['period_error_p99_us']:.0f} us"
+    )
+    return result.exit_code
+
+
+def cmd_abort(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
+    import signal
+
+    from groundstation.fly import pid_file
+
+    path = pid_file()
+    try:
+        pid = int(path.read_text())
+    except (FileNotFoundError, ValueError):
+        print(f"groundstation: error: no running `groundstation fly` ({path})", file=sys.stderr)
+        return 1
+    try:
+        os.kill(pid, signal.SIGUSR1)
+    except ProcessLookupError:
+        print(f"groundstation: error: fly (pid {pid}) is gone", file=sys.stderr)
+        path.unlink(missing_ok=True)
+        return 1
+    print(f"groundstation: abort sent to fly (pid {pid}): hold, then land")
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from groundstation.fc_status import read_fc_status
+
+    try:
+        rows = asyncio.run(read_fc_status(args.fc, args.timeout))
+    except TimeoutError as exc:
+        print(f"groundstation: error: {exc}", file=sys.stderr)
+        return 1
+    for k, v in rows.items():
+        print(f"{k:14s} {v}")
+    return 0
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    from onboard.protocol import signing
+
+    path = Path(args.file)
+    if args.action == "generate":
+        key = signing.generate_key()
+        signing.write_key(path, key, overwrite=args.force)
+        print(f"wrote {path} (mode 0600), fingerprint {signing.fingerprint(key)}")
+        return 0
+    key = signing.read_key(path)
+    if args.action == "show":
+        print(f"{path}: fingerprint {signing.fingerprint(key)}")
+        return 0
+    # provision: a standard SETUP_SIGNING frame over a link (a vehicle's USB port, say)
+    from onboard.links.uri import LinkError, open_link
+    from onboard.protocol import mavlink as mavproto
+
+    if not args.uri:
+        raise ConfigError("keys provision: --uri is required (the vehicle's link)")
+    try:
+        link = open_link(args.uri, "--uri")
+    except LinkError as exc:
+        print(f"groundstation: error: {exc}", file=sys.stderr)
+        return 3
+    d = mavproto.dialect()
+    mav = mavproto.new_link(255, 190)
+    import time
+
+    ts = signing.timestamp_from_unix_ns(time.time_ns())
+    frame = d.MAVLink_setup_signing_message(args.system_id, 0, list(key), ts)
+    for _ in range(3):
+        link.send(mavproto.pack(mav, frame))
+    link.close()
+    print(
+        f"sent SETUP_SIGNING (key {signing.fingerprint(key)}) to system {args.system_id} "
+        f"over {args.uri}"
+    )
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="groundstation",
@@ -260,6 +372,66 @@ def parser() -> argparse.ArgumentParser:
         help="a second run's log whose mass estimates are drawn dashed",
     )
     pl.set_defaults(func=cmd_plot)
+
+    f = sub.add_parser(
+        "fly",
+        help="fly a mission: checks, arm, hover, transport, land",
+        description="Connect to every vehicle of MISSION.toml over its radio, run the pre-flight "
+        "checks (links, mocap, flight controller ready to arm, arm bridge online, estimates "
+        "sane) and refuse with the reasons when one fails; arm; hover estimating the payload; "
+        "check the consensus mass against what the fleet can carry; fly the object trajectory; "
+        "descend and land. Ctrl-C or `groundstation abort`: a coordinated hold, then a landing "
+        "(twice: stop at once). Exit 0: landed as planned; 1: refused, failed or aborted; 2: bad "
+        "mission file; 3: a link does not open.",
+    )
+    f.add_argument("mission", metavar="MISSION.toml", help="the mission file")
+    f.add_argument("--quiet", action="store_true", help="no live table, only the outcome")
+    f.add_argument(
+        "--status-every",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="live table period, s (default: %(default)s)",
+    )
+    f.set_defaults(func=cmd_fly)
+
+    ab = sub.add_parser(
+        "abort",
+        help="abort the running `fly`: hold, then land",
+        description="Tell the running `groundstation fly` to hold every vehicle where it is, "
+        "then land (as Ctrl-C in its terminal does).",
+    )
+    ab.set_defaults(func=cmd_abort)
+
+    st = sub.add_parser(
+        "status",
+        help="a flight controller's state, through MAVSDK",
+        description="Connect to a flight controller (or the bench's emulator, UDP 14540 + i) "
+        "with MAVSDK and print its armed state, flight mode, landed state, health, position "
+        "and attitude.",
+    )
+    st.add_argument(
+        "--fc",
+        default="udpin://127.0.0.1:14540",
+        metavar="URI",
+        help="MAVSDK connection URL (default: %(default)s)",
+    )
+    st.add_argument("--timeout", type=float, default=10.0, metavar="S", help="discovery timeout")
+    st.set_defaults(func=cmd_status)
+
+    k = sub.add_parser(
+        "keys",
+        help="MAVLink 2 signing keys: generate, show, provision",
+        description="generate: a new 32-byte fleet key in FILE (mode 0600); show: its "
+        "fingerprint (never the key); provision: send it to a vehicle or flight controller as "
+        "MAVLink SETUP_SIGNING over --uri (a USB link: never over the air).",
+    )
+    k.add_argument("action", choices=("generate", "show", "provision"))
+    k.add_argument("file", metavar="FILE", help="the key file")
+    k.add_argument("--force", action="store_true", help="generate: overwrite an existing key")
+    k.add_argument("--uri", metavar="URI", help="provision: the vehicle's link")
+    k.add_argument("--system-id", type=int, default=1, help="provision: target system id")
+    k.set_defaults(func=cmd_keys)
     return p
 
 

@@ -137,7 +137,7 @@ class GroundStation:
         trajectory: PaperTrajectory,
         forward_mocap: bool = True,
         rules: MissionRules | None = None,
-        signing: Sequence[Signing] | None = None,
+        signing: Signing | None = None,
     ) -> None:
         self.setup = setup
         self.trajectory = trajectory
@@ -148,10 +148,10 @@ class GroundStation:
             VehicleLink(sid, radio, mavproto.new_link(GCS_SYSTEM_ID, 190))
             for sid, radio in zip(system_ids, radios, strict=True)
         ]
-        self.signing = list(signing or [])
-        if self.signing:
-            for sign, v in zip(self.signing, self.vehicles, strict=True):
-                sign.attach(v.mav)
+        self.signing = signing  # one key and state for every vehicle's radio
+        if signing is not None:
+            for v in self.vehicles:
+                signing.attach(v.mav)
         obj0 = trajectory.sample(0.0)
         self.planners = [
             VehiclePlanner.starting_at(
@@ -385,8 +385,8 @@ class GroundStation:
         """One planning period at t_ns."""
         d, st = self.dialect, self.state
         self._t_ns = t_ns
-        for sign in self.signing:
-            sign.tick(t_ns)
+        if self.signing is not None:
+            self.signing.tick(t_ns)
         relays = self._read_radio(t_ns)
         estimates = [  # a vehicle's non-finite estimate fails its checks, never the planner
             m for v in self.vehicles if (m := v.mass_estimate_kg) is not None and math.isfinite(m)

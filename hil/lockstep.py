@@ -132,7 +132,7 @@ class Lockstep:
             [i + 1 for i in range(setup.n_vehicles)],
             self.trajectory,
             forward_mocap=scenario.mocap_path == "radio",
-            signing=[Signing(fleet_key, link_id=0) for _ in range(setup.n_vehicles)],
+            signing=Signing(fleet_key, link_id=0),
         )
         self.mocap_out: DelayLine[list[MocapFrame]] = DelayLine(clock.now_ns)
         self.mocap = MocapSimulator(imp.mocap, rngs[0], self.mocap_out)

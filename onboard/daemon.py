@@ -80,7 +80,7 @@ def load_daemon_config(path: str | Path) -> DaemonConfig:
     links.done()
     for name, uri in (("flight_controller", fc), ("radio", radio), ("mocap", mocap)):
         if uri:
-            parse_uri(uri, f"{path}: field 'links.{name}'")
+            parse_uri(uri, links.where(name))
     c = root.table("can")
     can_interface = c.text("interface")
     can_channel = c.text("channel")

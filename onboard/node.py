@@ -155,6 +155,7 @@ class VehicleNode:
         self._health_period_ns = round(1e9 / config.health_hz)
         self._status_period_ns = round(1e9 / config.status_hz)
         self._next_status_ns = 0
+        self._next_fc_heartbeat_ns = 0
         self._acks: list[tuple[int, int]] = []  # (command, result) to answer the groundstation
         self._goal_id = arm_can.frame_id(arm_can.GOAL)
 
@@ -344,6 +345,7 @@ class VehicleNode:
         self._read_fc(t_ns)
         self._read_arm(t_ns)
         self._read_radio(t_ns)
+        self._fc_heartbeat(t_ns)
         if not self._start_core():
             self._pending.clear()
             self._command_fc_requests(t_ns)
@@ -396,6 +398,18 @@ class VehicleNode:
             self.phase = Phase.HOVER
         if frames:
             self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
+
+    def _fc_heartbeat(self, t_ns: int) -> None:
+        """1 Hz HEARTBEAT to the flight controller, as a companion computer sends: it also
+        tells a UDP flight-controller link where we are before any setpoint flows."""
+        if t_ns < self._next_fc_heartbeat_ns:
+            return
+        self._next_fc_heartbeat_ns = t_ns + self._health_period_ns
+        d = self.dialect
+        hb = d.MAVLink_heartbeat_message(
+            d.MAV_TYPE_ONBOARD_CONTROLLER, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3
+        )
+        self.fc.send(mavproto.pack(self.fc_mav, hb))
 
     def _command_fc_requests(self, t_ns: int) -> None:
         frames = self._fc_requests(t_ns)

@@ -97,6 +97,14 @@ class TomlTable:
             raise self.fail(key, f"must be true or false, got {v!r}")
         return v
 
+    def has(self, key: str) -> bool:
+        self._seen.add(key)
+        return key in self._data
+
+    def where(self, key: str) -> str:
+        """How an error names this field: "FILE: field 'a.b'"."""
+        return f"{self._file}: field '{self._name(key)}'"
+
     def optional_table(self, key: str) -> TomlTable:
         """The table at key, or an empty one (every field then takes its default)."""
         if key not in self._data:

@@ -139,6 +139,7 @@ class Signing:
         self._base_timestamp = self.state.tx_timestamp
         self._mavs: list[Any] = []
         self._next_save_ns: int | None = None
+        self._t0_ns: int | None = None
         self.rejected = 0  # every frame refused: unsigned, badly signed or replayed
         self.rejected_bad_signature = 0
         self.rejected_replay = 0
@@ -163,9 +164,11 @@ class Signing:
         return False
 
     def tick(self, t_ns: int) -> None:
-        """Advance the send timestamp with the runner's clock (t_ns since start) and
-        persist the state once a PERSIST_PERIOD_S."""
-        now = self._base_timestamp + t_ns // 10_000
+        """Advance the send timestamp with the runner's clock (any origin: time counts from
+        the first tick) and persist the state once a PERSIST_PERIOD_S."""
+        if self._t0_ns is None:
+            self._t0_ns = t_ns
+        now = self._base_timestamp + (t_ns - self._t0_ns) // 10_000
         tx = max([now, *(m.signing.timestamp for m in self._mavs)])
         self.state.tx_timestamp = tx
         for m in self._mavs:

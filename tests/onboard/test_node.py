@@ -99,7 +99,8 @@ def harness(i_rod: Setup):
 def test_no_commands_before_every_sensor_has_spoken(harness: Harness) -> None:
     for k in range(20):
         assert harness.node.step(k * MS) is None
-    assert harness.fc_frames() == []
+    # only the companion's 1 Hz heartbeat, which tells a UDP flight controller where we are
+    assert [m.get_type() for m in harness.fc_frames()] == ["HEARTBEAT"]
     assert harness.node.core is None
 
 

@@ -1,0 +1,187 @@
+"""`groundstation fly`: the groundstation's runner. Opens every vehicle's radio and
+the mocap input, runs the station at the planner's rate on a monotonic clock,
+shows the fleet's status, and turns Ctrl-C (or `groundstation abort`) into a
+coordinated hold, then a landing."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from groundstation.mission import Mission
+from groundstation.station import GroundStation
+from onboard.links.uri import LinkError, open_link
+from onboard.node import Phase
+from onboard.protocol.signing import Signing, read_key, timestamp_from_unix_ns
+from onboard.runtime import Clock, RealtimeLoop
+
+PHASE_NAMES = {
+    Phase.PREFLIGHT: "preflight",
+    Phase.HOVER: "hover",
+    Phase.TRANSPORT: "transport",
+    Phase.HOLD: "hold",
+    Phase.DONE: "done",
+    Phase.LANDING: "landing",
+}
+
+
+def pid_file() -> Path:
+    """Where a running `fly` leaves its pid for `groundstation abort`."""
+    root = os.environ.get("XDG_RUNTIME_DIR") or "/tmp"
+    return Path(root) / f"aerocarry-fly-{os.getuid()}.pid"
+
+
+@dataclass
+class FlyResult:
+    exit_code: int
+    status: dict[str, Any]
+
+
+def status_table(gs: GroundStation) -> str:
+    """The live table: one row per vehicle."""
+    head = (
+        f"{'veh':>3} {'phase':9} {'mode':8} {'arm':3} {'pos err m':>9} {'m-hat kg':>8} "
+        f"{'margin m':>8} {'frames':>7} {'rejected':>8} {'loop p99 us':>11}"
+    )
+    lines = [head]
+    for r in gs.vehicle_rows():
+
+        def num(x: Any, fmt: str) -> str:
+            return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+        lines.append(
+            f"{r['vehicle']:>3} {PHASE_NAMES.get(r['phase'], '?'):9} {r['mode']:8} "
+            f"{'yes' if r['armed'] else 'no':3} {num(r['pos_err_m'], '.3f'):>9} "
+            f"{num(r['mass_kg'], '.4f'):>8} {num(r['margin_m'], '.3f'):>8} {r['frames_in']:>7} "
+            f"{r['signing_rejected']:>8} {num(r['loop_p99_us'], '.0f'):>11}"
+        )
+    return "\n".join(lines)
+
+
+def _progress(gs: GroundStation, t_ns: int, width: int = 30) -> str:
+    total = gs.trajectory.duration_s
+    t_m = min(gs.mission_time_s(t_ns), total) if gs.state.mission_start_ns else 0.0
+    filled = round(width * t_m / total) if total > 0 else width
+    return (
+        f"[{'#' * filled}{'.' * (width - filled)}] {t_m:5.1f}/{total:.1f} s  "
+        f"{gs.state.stage}  consensus m-hat {gs.state.consensus_mass_kg:.4f} kg"
+    )
+
+
+class Flight:
+    """One mission's links, station and loop."""
+
+    def __init__(self, mission: Mission, clock: Clock, unix_now_ns: int) -> None:
+        self.mission = mission
+        self.clock = clock
+        self.links: list[Any] = []
+        try:
+            radios = [
+                self._open(v.radio_uri, f"{mission.path}: vehicle {v.system_id} radio")
+                for v in mission.vehicles
+            ]
+            self.mocap = self._open(mission.mocap_uri, f"{mission.path}: mocap.uri")
+        except LinkError:
+            self.close()
+            raise
+        self.signing = None
+        if mission.key_path is not None:
+            self.signing = Signing(
+                read_key(mission.key_path),
+                link_id=0,
+                state_path=mission.signing_state_path,
+                initial_timestamp=timestamp_from_unix_ns(unix_now_ns),
+            )
+        self.gs = GroundStation(
+            mission.setup,
+            radios,
+            [v.system_id for v in mission.vehicles],
+            mission.trajectory,
+            forward_mocap=mission.forward_mocap,
+            rules=mission.rules,
+            signing=self.signing,
+        )
+        self.loop = RealtimeLoop(clock, round(1e9 / mission.setup.vehicle.planner.rate_hz), 0)
+        self.abort_reason = ""
+        self.interrupts = 0
+
+    def _open(self, uri: str, where: str) -> Any:
+        link = open_link(uri, where)
+        self.links.append(link)
+        return link
+
+    def interrupt(self, reason: str) -> None:
+        self.interrupts += 1
+        self.abort_reason = reason
+
+    def run(self, out: TextIO | None, status_every_s: float = 1.0) -> FlyResult:
+        gs = self.gs
+        next_print = [0]
+        last_stage = [""]
+        start_ns = [0]
+
+        def step(t_ns: int) -> None:
+            now = start_ns[0] + t_ns
+            gs.on_mocap(self.mocap.receive(), now)
+            if self.abort_reason and not gs.state.abort_reason:
+                gs.abort(self.abort_reason)
+            gs.step(now)
+            if out is None:
+                return
+            if gs.state.stage != last_stage[0]:
+                last_stage[0] = gs.state.stage
+                print(f"groundstation: {gs.state.stage}", file=out, flush=True)
+            if t_ns >= next_print[0]:
+                next_print[0] = t_ns + round(status_every_s * 1e9)
+                print(status_table(gs), file=out)
+                print(_progress(gs, now), file=out, flush=True)
+
+        start_ns[0] = self.clock.now_ns()
+        self.loop.run(step, lambda: gs.state.finished or self.interrupts > 1)
+        if self.signing is not None:
+            self.signing.save()
+        st = gs.state
+        ok = st.stage == "landed" and not (st.failure or st.refusal or st.abort_reason)
+        status = {
+            "stage": st.stage,
+            "failure": st.failure,
+            "refusal": st.refusal,
+            "abort_reason": st.abort_reason,
+            "mission_start_monotonic_ns": st.mission_start_ns,
+            "consensus_mass_kg": st.consensus_mass_kg,
+            "capacity_kg": st.capacity_kg,
+            "armed_any": st.armed_any,
+            "vehicles": gs.vehicle_rows(),
+            "loop": self.loop.stats.summary(),
+        }
+        if self.mission.out_dir is not None:
+            self.mission.out_dir.mkdir(parents=True, exist_ok=True)
+            (self.mission.out_dir / "status.json").write_text(
+                json.dumps(status, indent=2, default=float) + "\n"
+            )
+        return FlyResult(0 if ok else 1, status)
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+
+def install_abort_handlers(flight: Flight) -> None:
+    """Ctrl-C, SIGTERM and `groundstation abort` (SIGUSR1): a coordinated hold, then a
+    landing; a second one stops the groundstation at once."""
+
+    def handler(signum: int, _frame: Any) -> None:
+        sig = signal.Signals(signum)
+        name = "groundstation abort" if sig == signal.SIGUSR1 else sig.name
+        flight.interrupt(name)
+        if flight.interrupts > 1:
+            print("groundstation: second interrupt: stopping now", file=sys.stderr)
+
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+        signal.signal(s, handler)
