@@ -137,7 +137,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
-    result = run_scenario(scenario, options, out, progress, write_log=not args.no_log)
+    if args.realtime:
+        from hil.run import run_realtime
+
+        result = run_realtime(scenario, options, out, progress, not args.no_log, args.rt_priority)
+    else:
+        result = run_scenario(scenario, options, out, progress, write_log=not args.no_log)
     if progress is not None:
         progress.done()
     print(summary_table(result.metrics))
@@ -196,6 +201,20 @@ def parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--no-log", action="store_true", help="skip the rosbag2 log (metrics only)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run in real time: each vehicle's `onboard run` daemon and `groundstation fly` in "
+        "processes of their own over loopback UDP and slcan on ptys (flight controllers also on "
+        "UDP 14540 + i for MAVSDK); metrics.json adds each daemon's loop statistics",
+    )
+    r.add_argument(
+        "--rt-priority",
+        type=int,
+        default=10,
+        metavar="P",
+        help="--realtime: the daemons' SCHED_FIFO priority, 0 for none (default %(default)s)",
+    )
     r.set_defaults(func=cmd_run)
     return p
 

@@ -17,6 +17,7 @@ from hil.rosbag_log import write_bag
 from hil.scenarios import Scenario
 
 WALL_CLOCK_KEYS = ("wall_s", "realtime_factor", "log_write_s")
+REALTIME_WORK_DIR = "realtime"  # under the run's output directory: configs, keys, process logs
 
 
 @dataclass(frozen=True)
@@ -113,3 +114,74 @@ def run_scenario(
 def without_wall_clock(m: dict[str, Any]) -> dict[str, Any]:
     """The metrics a rerun with the same seed reproduces exactly."""
     return {k: v for k, v in m.items() if k not in WALL_CLOCK_KEYS}
+
+
+def run_realtime(
+    scenario: Scenario,
+    options: RunOptions,
+    out_dir: Path,
+    progress: Callable[[float, float], None] | None = None,
+    write_log: bool = True,
+    fifo_priority: int = 10,
+) -> RunOutput:
+    """The real-time, multi-process run: metrics.json as run_scenario's, plus each
+    daemon's loop statistics, the groundstation's outcome and the plant loop's lag."""
+    from hil.realtime import RealtimeBench
+
+    bench = RealtimeBench(
+        scenario, options, out_dir / REALTIME_WORK_DIR, fifo_priority=fifo_priority
+    )
+    t0 = time.perf_counter()
+    result = bench.run(progress)
+    wall_s = time.perf_counter() - t0
+    sc = bench.scenario
+    series = result.recorder.series
+    series.mission_t_s = [  # the mission's window: the landing that follows is not scored
+        t if t <= sc.duration_s + 1e-9 else float("nan") for t in series.mission_t_s
+    ]
+    m = metrics.compute(series, bench.setup.payload.mass_kg, sc.hover_s, RECORD_PERIOD_NS * 1e-9)
+    links = {
+        ch.name: ch.stats.as_dict() for pair in (bench.radio_up, bench.radio_down) for ch in pair
+    }
+    sent = sum(v["sent"] for v in links.values())
+    lost = sum(v["lost"] + v["overflow"] for v in links.values())
+    rec = result.recorder
+    m.update(
+        {
+            "scenario": sc.name,
+            "plant": options.plant,
+            "mode": "realtime",
+            "seed": options.seed,
+            "consensus": options.consensus,
+            "hover_s": sc.hover_s,
+            "transport_s": sc.transport_s,
+            "rotor_rpm_min": rec.rotor_rpm_min,
+            "rotor_rpm_max": rec.rotor_rpm_max,
+            "rotor_saturated_s": sum(fc.saturated_steps for fc in bench.fcs) * bench.dt_ns * 1e-9,
+            "sim_s": result.sim_s,
+            "outcome": result.outcome,
+            "radio_loss_pct": 100.0 * lost / sent if sent else 0.0,
+            "mocap_frames_dropped": bench.mocap.dropped,
+            "daemons": result.daemons,
+            "loop_period_error_p99_us": [
+                d.get("loop", {}).get("period_error_p99_us") for d in result.daemons
+            ],
+            "loop_deadline_miss_pct": [
+                d.get("loop", {}).get("deadline_miss_pct") for d in result.daemons
+            ],
+            "groundstation": result.groundstation,
+            "plant_loop": result.plant_loop,
+            "can_dropped": [dev.dropped for dev in bench.slcan],
+            "wall_s": wall_s,
+            "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
+        }
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bag_path = None
+    if write_log:
+        bag_path = out_dir / "log"
+        write_bag(bag_path, series, options.consensus, links, bench.setup.payload.mass_kg)
+    m = metrics.rounded(m)
+    metrics_path = out_dir / "metrics.json"
+    metrics_path.write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")
+    return RunOutput(m, metrics_path, bag_path)

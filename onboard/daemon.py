@@ -15,10 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from onboard.errors import ConfigError
 from onboard.links.can_bus import open_can
 from onboard.links.uri import LinkError, open_link, parse_uri
-from onboard.model.params import Setup, TomlTable, read_toml, resolve_setup
+from onboard.model.params import N_DOF, Setup, TomlTable, read_toml, resolve_setup
 from onboard.node import NodeConfig, Phase, VehicleNode
 from onboard.protocol import px4
 from onboard.protocol.signing import Signing, read_key, timestamp_from_unix_ns
@@ -178,6 +180,9 @@ class Daemon:
             mocap=mocap,
             signing=signing,
         )
+        q0 = np.zeros(N_DOF)
+        q0[2], q0[6:8] = 1.0, np.radians(self.setup.grasps[cfg.vehicle_index].initial_arm_deg)
+        self.node.warm_up(q0)
         self.loop = RealtimeLoop(clock, round(1e9 / cfg.rate_hz), cfg.spin_us * 1000)
         self.log_rows: list[dict[str, Any]] = []
         self._next_log_ns = 0
@@ -243,7 +248,8 @@ class Daemon:
             return False
         if self._shutdown_stage == "exit":
             return True
-        assert self._shutdown_started_ns is not None
+        if self._shutdown_started_ns is None:  # the next step begins the shutdown
+            return False
         elapsed = self.clock.now_ns() - (self.loop.start_ns or 0) - self._shutdown_started_ns
         if elapsed > self.cfg.shutdown_timeout_s * 1e9:
             log.warning(

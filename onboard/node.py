@@ -331,6 +331,15 @@ class VehicleNode:
         self._pending.clear()
         return True
 
+    def warm_up(self, q0: Array, steps: int = 20) -> None:
+        """Run a throwaway core so that compiled code is loaded before the real-time loop
+        (the first steps otherwise take hundreds of ms)."""
+        core = OnboardCore(self.setup, self.config.vehicle_index, q0, realised_forces=True)
+        hold = Setpoint.hold(q0)
+        for k in range(steps):
+            core.step(k * self.config.control_period_ns, [], hold, [])
+        self.dialect.MAVLink_set_attitude_target_message(0, 0, 0, 0, [1.0, 0, 0, 0], 0, 0, 0, 0)
+
     def step(self, t_ns: int) -> OnboardOutput | None:
         """One control period at t_ns (integer ns from the injected clock)."""
         self.loops += 1

@@ -123,6 +123,7 @@ class FlightControllerEmulator:
         setpoint_timeout_s: float = 0.5,
         gains: AttitudeGains | None = None,
         noise: FcNoise | None = None,
+        ground_station_hz: float = 0.0,
     ) -> None:
         self.system_id = system_id
         self.vehicle = vehicle
@@ -150,6 +151,10 @@ class FlightControllerEmulator:
         self._out: list[bytes] = []
         self.rotor_speed_cmd_rpm = np.zeros(6)
         self.saturated_steps = 0
+        # what a ground station (MAVSDK, QGroundControl) reads, at ground_station_hz (0: off)
+        self.gcs_period_ns = round(1e9 / ground_station_hz) if ground_station_hz > 0 else 0
+        self._next_gcs_ns = 0
+        self._home: VehicleTruth | None = None
 
     @property
     def offboard(self) -> bool:
@@ -194,6 +199,18 @@ class FlightControllerEmulator:
                 self._ack(cmd, d.MAV_RESULT_ACCEPTED)
             else:
                 self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
+        elif cmd in (d.MAV_CMD_REQUEST_MESSAGE, d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            wanted = int(p1) if cmd == d.MAV_CMD_REQUEST_MESSAGE else 148
+            if wanted == d.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                self._ack(cmd, d.MAV_RESULT_ACCEPTED)
+                self._send_autopilot_version()
+            elif wanted == d.MAVLINK_MSG_ID_HOME_POSITION and self._home is not None:
+                self._ack(cmd, d.MAV_RESULT_ACCEPTED)
+                self._send_home()
+            else:
+                self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
+        elif cmd == d.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._ack(cmd, d.MAV_RESULT_ACCEPTED)  # rates are fixed here; accepted as PX4 does
         elif cmd == d.MAV_CMD_NAV_LAND and self.armed:
             self.custom_mode = px4.MODE_LAND
             self._ack(cmd, d.MAV_RESULT_ACCEPTED)
@@ -249,6 +266,9 @@ class FlightControllerEmulator:
         if t_ns >= self._next_telemetry_ns:
             self._next_telemetry_ns += self.telemetry_period_ns
             self._send_telemetry(t_ns, truth)
+        if self.gcs_period_ns and t_ns >= self._next_gcs_ns:
+            self._next_gcs_ns += self.gcs_period_ns
+            self._send_ground_station(t_ns, truth)
         out = b"".join(self._out)
         self._out.clear()
         return out, self.rotor_speed_cmd_rpm
@@ -264,7 +284,8 @@ class FlightControllerEmulator:
                 d.MAV_TYPE_HEXAROTOR, d.MAV_AUTOPILOT_PX4, base, self.custom_mode, state, 3
             )
         )
-        sensors = 0b1111111  # gyro, accel, mag, baro, ... present, enabled, healthy
+        # gyro, accel, mag, baro, diff. pressure, GPS, flow, vision position, AHRS, pre-arm
+        sensors = 0b11111111 | (1 << 21) | (1 << 28)
         self._send(
             d.MAVLink_sys_status_message(
                 sensors, sensors, sensors, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0
@@ -304,6 +325,68 @@ class FlightControllerEmulator:
                 0,
             )
         )
+
+    # -- what ground stations read (PX4's estimator output: position from mocap) ----
+
+    HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0  # PX4 SITL's home
+
+    def _global(self, p_W: Array) -> tuple[int, int, int]:
+        ned = mavproto.vec_to_ned(p_W)
+        lat = self.HOME_LAT_DEG + math.degrees(ned[0] / 6_378_137.0)
+        lon = self.HOME_LON_DEG + math.degrees(
+            ned[1] / (6_378_137.0 * math.cos(math.radians(self.HOME_LAT_DEG)))
+        )
+        return round(lat * 1e7), round(lon * 1e7), round((self.HOME_ALT_M - ned[2]) * 1000)
+
+    def _send_home(self) -> None:
+        d = self.dialect
+        assert self._home is not None
+        lat, lon, alt = self._global(self._home.p_WB_m)
+        ned = mavproto.vec_to_ned(self._home.p_WB_m)
+        self._send(
+            d.MAVLink_home_position_message(
+                lat, lon, alt, *ned.tolist(), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0
+            )
+        )
+
+    def _send_autopilot_version(self) -> None:
+        d = self.dialect
+        caps = (
+            d.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | d.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | d.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        )
+        self._send(
+            d.MAVLink_autopilot_version_message(
+                caps, 0x010F0000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
+            )
+        )
+
+    def _send_ground_station(self, t_ns: int, truth: VehicleTruth) -> None:
+        d = self.dialect
+        if self._home is None:
+            self._home = truth
+            self._send_home()
+        t_ms = (t_ns // 1_000_000) & 0xFFFFFFFF
+        p = mavproto.vec_to_ned(truth.p_WB_m)
+        v = mavproto.vec_to_ned(truth.v_WB_m_s)
+        lat, lon, alt = self._global(truth.p_WB_m)
+        rel_mm = round((truth.p_WB_m[2] - self._home.p_WB_m[2]) * 1000)  # above home
+        self._send(d.MAVLink_local_position_ned_message(t_ms, *p.tolist(), *v.tolist()))
+        self._send(
+            d.MAVLink_global_position_int_message(
+                t_ms, lat, lon, alt, rel_mm, *(round(x * 100) for x in v), 65535
+            )
+        )
+        q = mavproto.quat_to_ned(quat_wxyz_from_rotation(truth.R_WB))
+        w, x, y, z = (float(c) for c in q)
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        rates = mavproto.vec_to_ned(truth.omega_B_rad_s)
+        self._send(d.MAVLink_attitude_message(t_ms, roll, pitch, yaw, *rates.tolist()))
+        landed = d.MAV_LANDED_STATE_IN_AIR if self.armed else d.MAV_LANDED_STATE_ON_GROUND
+        self._send(d.MAVLink_extended_sys_state_message(d.MAV_VTOL_STATE_UNDEFINED, landed))
 
 
 def _small_quat(v: Array) -> Array:

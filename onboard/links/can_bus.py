@@ -1,14 +1,46 @@
 """The arm bridge's CAN bus through python-can, chosen by name in the config:
-socketcan on a vehicle; slcan, virtual and python-can's others by name."""
+socketcan on a vehicle; slcan, virtual and python-can's others by name.
+
+python-can 4.6's slcan reader takes one byte per pyserial read, each behind a
+select(): about 0.5 ms a poll with a frame in flight, half the 1 kHz budget.
+`BulkSlcanBus` reads whatever has arrived in one call; the protocol and the
+rest of the interface are python-can's."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import can
+from can.interfaces.slcan import slcanBus
 
 from onboard.errors import ConfigError
 from onboard.links.uri import LinkError
+
+
+class BulkSlcanBus(slcanBus):
+    """python-can's slcan bus, reading every waiting byte at once."""
+
+    def _read(self, timeout: float | None) -> str | None:
+        port = self.serialPortOrig
+        while True:
+            end = max(self._buffer.find(self._OK), -1)
+            err = self._buffer.find(self._ERROR)
+            if err >= 0 and (end < 0 or err < end):
+                end = err
+            if end >= 0:
+                line = self._buffer[: end + 1].decode()
+                del self._buffer[: end + 1]
+                return line
+            waiting = port.in_waiting
+            if waiting:
+                self._buffer.extend(port.read(waiting))
+                continue
+            if not timeout:
+                return None
+            chunk = port.read(1)  # blocks up to the port's timeout
+            if not chunk:
+                return None
+            self._buffer.extend(chunk)
 
 
 def open_can(
@@ -32,6 +64,9 @@ def open_can(
     if interface == "virtual":
         kwargs.pop("bitrate", None)
     try:
+        if interface == "slcan":
+            kwargs.setdefault("sleep_after_open", 0.1)
+            return BulkSlcanBus(channel=channel, **kwargs)
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise LinkError(f"{where}: {interface} on {channel!r}: {exc}") from None
