@@ -12,6 +12,7 @@ plant and the frames crossing the radio relay (what the programs said).
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -391,6 +392,7 @@ dir = "groundstation"
             plant.command_rotors(i, rpm)
             bridge = self.bridges[i]
             bridge.tick(t, truths[i])
+            self.slcan[i].flush()
             if bridge.receive() and bridge.goal_rad is not None and bridge.torque_enabled:
                 plant.command_servos(i, bridge.goal_rad, bridge.goal_rate_rad_s)
         if self.mocap.due(t):
@@ -448,6 +450,8 @@ dir = "groundstation"
         next_progress = 0
         shutdown_ns: int | None = None
         sleeper = MonotonicClock()
+        gc.collect()
+        gc.freeze()  # no full collections over MuJoCo's and numba's objects mid-run
         clock.t0_ns = time.monotonic_ns()  # plant time 0: now
         try:
             while True:

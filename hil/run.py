@@ -131,7 +131,7 @@ def run_realtime(
     bench = RealtimeBench(
         scenario, options, out_dir / REALTIME_WORK_DIR, fifo_priority=fifo_priority
     )
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     result = bench.run(progress)
     wall_s = time.perf_counter() - t0
     sc = bench.scenario
@@ -170,7 +170,7 @@ def run_realtime(
                 d.get("loop", {}).get("deadline_miss_pct") for d in result.daemons
             ],
             "groundstation": result.groundstation,
-            "plant_loop": result.plant_loop,
+            "plant_loop": {**result.plant_loop, "cpu_s": time.process_time() - cpu0},
             "can_dropped": [dev.dropped for dev in bench.slcan],
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,

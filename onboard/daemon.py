@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import signal
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -284,6 +285,7 @@ class Daemon:
                 "can": n.counters.can_frames,
             },
             "signing_rejected": self.signing.rejected if self.signing else 0,
+            "cpu_s": round(time.process_time(), 3),
             "loop": self.loop.stats.summary(),
         }
 

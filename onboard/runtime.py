@@ -6,6 +6,7 @@ daemon gives it `MonotonicClock`, tests give it a fake.
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 from collections.abc import Callable
@@ -47,21 +48,27 @@ class LoopStats:
     max_work_ns: int = 0
     hist: Any = field(default=None)
 
+    work_hist: Any = field(default=None)
+
     def __post_init__(self) -> None:
         if self.hist is None:
             self.hist = np.zeros(HIST_MAX_US + 1, dtype=np.int64)
+        if self.work_hist is None:
+            self.work_hist = np.zeros(HIST_MAX_US + 1, dtype=np.int64)
 
     def record(self, period_error_ns: int, work_ns: int, missed: bool) -> None:
         self.steps += 1
         self.hist[min(abs(period_error_ns) // 1000, HIST_MAX_US)] += 1
+        self.work_hist[min(work_ns // 1000, HIST_MAX_US)] += 1
         self.max_work_ns = max(self.max_work_ns, work_ns)
         self.misses += int(missed)
 
-    def percentile_us(self, q: float) -> float:
-        n = int(self.hist.sum())
+    def percentile_us(self, q: float, hist: Any = None) -> float:
+        h = self.hist if hist is None else hist
+        n = int(h.sum())
         if n == 0:
             return 0.0
-        return float(np.searchsorted(np.cumsum(self.hist), q / 100.0 * n))
+        return float(np.searchsorted(np.cumsum(h), q / 100.0 * n))
 
     def max_us(self) -> float:
         nz = np.nonzero(self.hist)[0]
@@ -77,6 +84,8 @@ class LoopStats:
             "deadline_misses": self.misses,
             "deadline_miss_pct": 100.0 * self.misses / self.steps if self.steps else 0.0,
             "skipped_periods": self.skipped,
+            "work_p50_us": self.percentile_us(50, self.work_hist),
+            "work_p99_us": self.percentile_us(99, self.work_hist),
             "max_work_us": self.max_work_ns / 1000,
         }
 
@@ -114,7 +123,11 @@ class RealtimeLoop:
         self.start_ns: int | None = None
 
     def run(self, step: Callable[[int], None], stop: Callable[[], bool]) -> LoopStats:
-        """Until stop() is true (checked each period)."""
+        """Until stop() is true (checked each period). Everything allocated before the loop
+        is frozen out of the garbage collector: a full collection over numba's and the
+        dialect's objects would otherwise stall a step by tens of ms."""
+        gc.collect()
+        gc.freeze()
         clock, period = self.clock, self.period_ns
         start = clock.now_ns()
         self.start_ns = start

@@ -33,6 +33,8 @@ class SlcanDevice(can.BusABC):
         self.bad_lines = 0
         self._buf = bytearray()
         self._rx: deque[can.Message] = deque()
+        self._tx = bytearray()
+        self._tx_frames = 0
         super().__init__(channel=self.tty_path, **kwargs)
 
     def _write(self, data: bytes) -> bool:
@@ -93,13 +95,21 @@ class SlcanDevice(can.BusABC):
         return (self._rx.popleft() if self._rx else None), False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:  # noqa: ARG002
-        self._poll()
+        """Queue a frame; flush() writes the queue to the pty in one call (a write to a
+        pty costs tens of us: one per step, not one per frame)."""
         if not self.opened:
             self.dropped += 1
             return
-        line = f"t{msg.arbitration_id:03X}{msg.dlc:d}{bytes(msg.data).hex().upper()}\r"
-        if not self._write(line.encode()):
-            self.dropped += 1
+        self._tx += (
+            f"t{msg.arbitration_id:03X}{msg.dlc:d}{bytes(msg.data).hex().upper()}\r".encode()
+        )
+        self._tx_frames += 1
+
+    def flush(self) -> None:
+        if self._tx and not self._write(bytes(self._tx)):
+            self.dropped += self._tx_frames
+        self._tx.clear()
+        self._tx_frames = 0
 
     def shutdown(self) -> None:
         super().shutdown()
