@@ -281,6 +281,7 @@ key = "keys/fleet.key"
 rate_hz = 1000
 spin_us = 50
 fifo_priority = {self.fifo_priority}
+cpu = {i % (os.cpu_count() or 1)}
 
 [log]
 dir = "vehicle{sid}"
