@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
 from onboard.errors import ConfigError
@@ -85,7 +86,7 @@ def load_daemon_config(path: str | Path) -> DaemonConfig:
         if uri:
             parse_uri(uri, links.where(name))
     c = root.table("can")
-    can_interface = c.text("interface")
+    can_interface = c.choice("interface", tuple(sorted(can.VALID_INTERFACES)))
     can_channel = c.text("channel")
     bitrate = c.integer("bitrate", 0, 8_000_000, 1_000_000)
     c.done()

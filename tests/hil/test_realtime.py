@@ -1,0 +1,122 @@
+"""The real-time, multi-process bench: daemons and groundstation in processes of
+their own over loopback UDP and slcan, and MAVSDK against the emulated FC."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+from pathlib import Path
+
+import pytest
+
+from groundstation.fc_status import first
+from hil.cli import TARGETS, main
+from hil.lockstep import RunOptions
+from hil.realtime import MAVSDK_PORT_BASE, RealtimeBench
+from hil.scenarios import get_scenario
+
+# the lockstep thresholds, every one (TARGETS less the realtime factor, which is 1 here)
+THRESHOLDS = {name: check for name, _, _, check in TARGETS if check and name != "realtime_factor"}
+
+
+def test_realtime_short_scenario_meets_the_lockstep_thresholds(tmp_path: Path) -> None:
+    out = tmp_path / "rt"
+    code = main(["run", "--realtime", "--scenario", "paper-i-rod-short", "--out", str(out)])
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["outcome"] == "completed", m["outcome"]
+    assert code == 0
+    assert m["mode"] == "realtime" and m["groundstation"]["stage"] == "landed"
+    for name, check in THRESHOLDS.items():
+        assert check(m[name]), f"{name} = {m[name]}"
+    assert 3.0 < m["radio_loss_pct"] < 8.0  # the 5 % radio loss is really on
+    # each daemon ran its own 1 kHz loop and reports its jitter
+    assert len(m["daemons"]) == 2
+    mission_s = m["hover_s"] + m["transport_s"]
+    for d in m["daemons"]:
+        loop = d["loop"]
+        assert loop["steps"] > 0.9 * 1000 * mission_s
+        for key in ("period_error_p50_us", "period_error_p99_us", "period_error_max_us"):
+            assert loop[key] >= 0.0
+        assert loop["period_error_p50_us"] <= loop["period_error_p99_us"]
+        assert d["exit_code"] == 0 and d["signing_rejected"] == 0
+        assert d["frames"]["flight_controller"] > 200 * mission_s  # 250 Hz telemetry
+        assert d["frames"]["can"] > 300 * mission_s  # 200 Hz state + current
+        assert d["frames"]["radio"] > 50 * mission_s  # 25 Hz x (trajectory, envelope, ...)
+    assert m["loop_period_error_p99_us"] == [d["loop"]["period_error_p99_us"] for d in m["daemons"]]
+    # the daemons wrote their logs, the groundstation its status
+    work = out / "realtime"
+    for sid in (1, 2):
+        assert (work / f"vehicle{sid}" / "loop.json").exists()
+        assert (work / f"vehicle{sid}" / "bag" / "metadata.yaml").exists()
+    assert (out / "log" / "metadata.yaml").exists()
+    keys = work / "keys" / "fleet.key"
+    assert keys.stat().st_mode & 0o777 == 0o600
+
+
+def test_mavsdk_discovers_reads_arms_disarms_and_starts_offboard(tmp_path: Path) -> None:
+    """MAVSDK 4.x on UDP 14540 + i, as against PX4's SITL: here vehicle index 1."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from mavsdk.plugins.offboard import Attitude
+    from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+    bench = RealtimeBench(get_scenario("paper-i-rod-short"), RunOptions(), tmp_path, spawn=False)
+    fc = bench.fcs[1]
+    done = threading.Event()
+    runner = threading.Thread(target=lambda: bench.run(stop=done.is_set), daemon=True)
+    seen: dict[str, object] = {}
+
+    async def client() -> None:
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as m:
+            await m.add_any_connection(f"udpin://127.0.0.1:{MAVSDK_PORT_BASE + 1}")
+            system = await m.first_autopilot(timeout_s=15.0)
+            assert system is not None
+            tel = TelemetryAsync(system)
+            seen["position"] = await first(tel.subscribe_position(), 10.0)
+            seen["attitude"] = await first(tel.subscribe_attitude_euler(), 10.0)
+            seen["armed0"] = await first(tel.subscribe_armed(), 10.0)
+            seen["mode0"] = await first(tel.subscribe_flight_mode(), 10.0)
+            seen["landed"] = await first(tel.subscribe_landed_state(), 10.0)
+            seen["health"] = await first(tel.subscribe_health(), 10.0)
+            action = ActionAsync(system)
+            await action.arm()
+            seen["fc_armed"] = fc.armed
+            offboard = OffboardAsync(system)
+            await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.3))
+            await offboard.start()
+            await asyncio.sleep(1.5)  # the next 1 Hz heartbeat carries the mode
+            seen["mode1"] = await first(tel.subscribe_flight_mode(), 10.0)
+            seen["fc_offboard"] = fc.offboard
+            await offboard.stop()
+            await action.disarm()
+            seen["fc_disarmed"] = not fc.armed
+
+    runner.start()
+    try:
+        asyncio.run(client())
+    finally:
+        done.set()
+        runner.join(10.0)
+    pos, att, health = seen["position"], seen["attitude"], seen["health"]
+    home = fc.HOME_LAT_DEG
+    assert abs(pos.latitude_deg - home) < 1e-4  # type: ignore[attr-defined]
+    assert abs(att.roll_deg) < 2.0 and abs(att.pitch_deg) < 2.0  # type: ignore[attr-defined]
+    assert seen["armed0"] is False and seen["mode0"] == FlightMode.MANUAL
+    assert seen["landed"] == LandedState.ON_GROUND
+    assert health.is_armable and health.is_local_position_ok  # type: ignore[attr-defined]
+    assert seen["fc_armed"] is True
+    assert seen["mode1"] == FlightMode.OFFBOARD and seen["fc_offboard"] is True
+    assert seen["fc_disarmed"] is True
+
+
+@pytest.mark.parametrize("index", [0, 1])
+def test_each_flight_controller_is_on_14540_plus_its_index(tmp_path: Path, index: int) -> None:
+    bench = RealtimeBench(get_scenario("paper-i-rod-short"), RunOptions(), tmp_path, spawn=False)
+    try:
+        assert bench.gcs_links[index].peer == ("127.0.0.1", 14540 + index)
+    finally:
+        bench.close()

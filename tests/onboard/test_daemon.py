@@ -1,0 +1,139 @@
+"""The vehicle daemon: its config, its links by URI and its real-time loop."""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+
+import pytest
+
+from onboard.cli import main
+from onboard.daemon import load_daemon_config
+from onboard.errors import ConfigError
+from onboard.runtime import LoopStats, RealtimeLoop
+
+GOOD = """
+[vehicle]
+setup = "paper-i-rod"
+system_id = 1
+index = 0
+
+[links]
+flight_controller = "{fc}"
+radio = "udpout://127.0.0.1:{radio_port}"
+
+[can]
+interface = "virtual"
+channel = "daemon-test"
+"""
+
+
+def _closed_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "vehicle1.toml"
+    p.write_text(text)
+    return p
+
+
+def test_a_good_config_loads_with_defaults(tmp_path: Path) -> None:
+    cfg = load_daemon_config(
+        _write(tmp_path, GOOD.format(fc="serial:///dev/ttyACM0?baud=921600", radio_port=14700))
+    )
+    assert cfg.system_id == 1 and cfg.rate_hz == 1000.0 and cfg.shutdown_action == "land"
+    assert cfg.fifo_priority == 50 and cfg.cpu is None and cfg.key_path is None
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("system_id = 1", "system_id = 0"), "field 'vehicle.system_id': must be in [1, 250]"),
+        (("index = 0", "index = 5"), "field 'vehicle.index': must be in [0, 1]"),
+        (('interface = "virtual"', 'interface = "vcan"'), "field 'can.interface'"),
+        (("[links]", "[links]\nextra = 1"), "field 'links.extra': unknown field"),
+        (('radio = "udpout', 'radio = "udp'), "field 'links.radio'"),
+        (("[can]", "[shutdown]\naction = 'fly'\n[can]"), "field 'shutdown.action'"),
+    ],
+)
+def test_a_malformed_config_is_refused_with_file_and_field(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], change: tuple[str, str], message: str
+) -> None:
+    text = GOOD.format(fc="udpout://127.0.0.1:14600", radio_port=14700).replace(*change)
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError, match="field"):
+        load_daemon_config(path)
+    assert main(["run", "--config", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and message in err
+
+
+def test_a_config_that_is_not_toml_is_refused(tmp_path: Path, capsys) -> None:
+    path = _write(tmp_path, "[vehicle\nsetup=")
+    assert main(["run", "--config", str(path)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("fc", "message"),
+    [
+        (f"tcp://127.0.0.1:{_closed_port()}", "refused"),
+        ("serial:///dev/aerocarry-no-such-port?baud=921600", "aerocarry-no-such-port"),
+    ],
+)
+def test_an_unreachable_link_exits_3_with_nothing_armed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], fc: str, message: str
+) -> None:
+    path = _write(tmp_path, GOOD.format(fc=fc, radio_port=_closed_port(socket.SOCK_DGRAM)))
+    assert main(["run", "--config", str(path), "--duration", "1"]) == 3
+    err = capsys.readouterr().err
+    assert message in err and "nothing armed" in err
+
+
+class FakeClock:
+    """Time moves only when the loop sleeps or a step works."""
+
+    def __init__(self, work_ns: list[int]) -> None:
+        self.t = 1_000_000_000
+        self.work = work_ns
+        self.k = 0
+
+    def now_ns(self) -> int:
+        self.t += 1_000  # every read costs 1 us
+        return self.t
+
+    def sleep_ns(self, ns: int) -> None:
+        self.t += ns + 20_000  # 20 us late wake-up
+
+
+def test_the_loop_keeps_its_period_and_counts_misses() -> None:
+    work = [200_000] * 50 + [2_500_000] + [200_000] * 49  # one step of 2.5 ms
+    clock = FakeClock(work)
+    starts: list[int] = []
+
+    def step(t_ns: int) -> None:
+        starts.append(t_ns)
+        clock.t += work[len(starts) - 1]
+
+    loop = RealtimeLoop(clock, 1_000_000, spin_ns=100_000)
+    stats = loop.run(step, lambda: len(starts) >= 100)
+    periods = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    assert all(abs(p - 1_000_000) <= 5_000 for p in periods[:49])  # sleep, spin, on time
+    assert stats.misses == 1 and stats.skipped == 2  # the long step and the two periods it ate
+    assert periods[50] == pytest.approx(3_000_000, abs=5_000)  # restarted on a period boundary
+    s = stats.summary()
+    assert s["steps"] == 100 and s["deadline_misses"] == 1
+    assert s["period_error_p50_us"] <= 5 and s["period_error_max_us"] == pytest.approx(2000, abs=6)
+    assert s["max_work_us"] >= 2500
+
+
+def test_loop_stats_percentiles() -> None:
+    st = LoopStats(1_000_000)
+    for e in range(100):
+        st.record(e * 1000, 0, False)  # 0..99 us
+    assert st.percentile_us(50) == pytest.approx(49, abs=1)
+    assert st.percentile_us(99) == pytest.approx(98, abs=1)
+    assert st.max_us() == 99
