@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import socket
 from pathlib import Path
 
@@ -120,7 +121,7 @@ def test_the_loop_keeps_its_period_and_counts_misses() -> None:
 
     loop = RealtimeLoop(clock, 1_000_000, spin_ns=100_000)
     stats = loop.run(step, lambda: len(starts) >= 100)
-    periods = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    periods = [b - a for a, b in itertools.pairwise(starts)]
     assert all(abs(p - 1_000_000) <= 5_000 for p in periods[:49])  # sleep, spin, on time
     assert stats.misses == 1 and stats.skipped == 2  # the long step and the two periods it ate
     assert periods[50] == pytest.approx(3_000_000, abs=5_000)  # restarted on a period boundary
