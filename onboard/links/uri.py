@@ -72,8 +72,9 @@ def parse_uri(text: str, where: str = "link") -> LinkUri:
 class UdpLink:
     """One UDP socket: udpin binds and answers the last sender; udpout sends to its peer."""
 
-    def __init__(self, uri: LinkUri) -> None:
+    def __init__(self, uri: LinkUri, where: str = "") -> None:
         self.uri = uri
+        self.where = f"{where}: " if where else ""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.peer: tuple[str, int] | None = None
@@ -86,7 +87,7 @@ class UdpLink:
                 self.sock.bind(("127.0.0.1" if uri.host.startswith("127.") else "0.0.0.0", 0))
         except OSError as exc:
             self.sock.close()
-            raise LinkError(f"{uri}: {exc.strerror or exc}") from None
+            raise LinkError(f"{self.where}{uri}: {exc.strerror or exc}") from None
         self.sent = self.received = 0
 
     @property
@@ -123,8 +124,9 @@ class UdpLink:
 class TcpLink:
     """A TCP stream: tcp connects at once (refused: LinkError); tcpin waits for a client."""
 
-    def __init__(self, uri: LinkUri, connect_timeout_s: float = 2.0) -> None:
+    def __init__(self, uri: LinkUri, where: str = "", connect_timeout_s: float = 2.0) -> None:
         self.uri = uri
+        self.where = f"{where}: " if where else ""
         self.server: socket.socket | None = None
         self.conn: socket.socket | None = None
         try:
@@ -139,7 +141,7 @@ class TcpLink:
                 self.server.listen(1)
                 self.server.setblocking(False)
         except OSError as exc:
-            raise LinkError(f"{uri}: {exc.strerror or exc}") from None
+            raise LinkError(f"{self.where}{uri}: {exc.strerror or exc}") from None
 
     def _accept(self) -> None:
         if self.server is None or self.conn is not None:
@@ -193,14 +195,15 @@ class TcpLink:
 class SerialLink:
     """A serial port through pyserial, non-blocking."""
 
-    def __init__(self, uri: LinkUri) -> None:
+    def __init__(self, uri: LinkUri, where: str = "") -> None:
         import serial  # pyserial: only a vehicle needs it
 
         self.uri = uri
+        self.where = f"{where}: " if where else ""
         try:
             self.port = serial.Serial(uri.path, uri.baud, timeout=0, write_timeout=0)
         except (serial.SerialException, OSError) as exc:
-            raise LinkError(f"{uri}: {exc}") from None
+            raise LinkError(f"{self.where}{uri}: {exc}") from None
 
     def send(self, data: bytes) -> None:
         if data:
@@ -221,7 +224,7 @@ def open_link(text: str, where: str = "link") -> Link:
     """Open the byte link a URI names (ConfigError: malformed; LinkError: cannot open)."""
     uri = parse_uri(text, where)
     if uri.scheme in ("udpin", "udpout"):
-        return UdpLink(uri)
+        return UdpLink(uri, where)
     if uri.scheme in ("tcp", "tcpin"):
-        return TcpLink(uri)
-    return SerialLink(uri)
+        return TcpLink(uri, where)
+    return SerialLink(uri, where)
