@@ -44,7 +44,7 @@ def _wait(link, n: int = 200) -> bytes:
 
 def test_udp_in_answers_whoever_spoke_last() -> None:
     srv = UdpLink(LinkUri("udpin", "127.0.0.1", 0, "", 0))  # port 0: the kernel picks
-    cli = open_link(f"udpout://127.0.0.1:{srv.local_port}")
+    cli = UdpLink(parse_uri(f"udpout://127.0.0.1:{srv.local_port}"))
     try:
         srv.send(b"nobody yet")  # no peer: dropped, no error
         cli.send(b"hello")
