@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import socket
+import time
 from pathlib import Path
 
 import pytest
@@ -138,3 +139,75 @@ def test_loop_stats_percentiles() -> None:
     assert st.percentile_us(50) == pytest.approx(49, abs=1)
     assert st.percentile_us(99) == pytest.approx(98, abs=1)
     assert st.max_us() == 99
+
+
+def test_sigterm_holds_then_lands_then_exits_cleanly(tmp_path: Path) -> None:
+    """A daemon process with a flight controller that reports armed: on SIGTERM it asks
+    for hold (AUTO.LOITER), then for landing, then exits 0 with its loop statistics."""
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    from onboard.protocol import mavlink as mavproto
+    from onboard.protocol import px4
+
+    d = mavproto.dialect()
+    fc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    fc.bind(("127.0.0.1", 0))
+    fc.settimeout(0.05)
+    fc_mav = mavproto.new_link(1, 1)
+    path = _write(
+        tmp_path,
+        GOOD.format(
+            fc=f"udpout://127.0.0.1:{fc.getsockname()[1]}",
+            radio_port=_closed_port(socket.SOCK_DGRAM),
+        ).replace("[can]", '[realtime]\nfifo_priority = 0\n\n[log]\ndir = "log"\n\n[can]'),
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "onboard.cli", "run", "--config", str(path), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    rx = mavproto.new_link(0, 0)
+    commands: list[tuple[int, float, float]] = []
+    mode = px4.MODE_OFFBOARD
+    peer = None
+    signalled = False
+    t_end = time.monotonic() + 60.0
+    try:
+        while proc.poll() is None and time.monotonic() < t_end:
+            try:
+                data, peer = fc.recvfrom(65535)
+            except TimeoutError:
+                data = b""
+            for msg in mavproto.parse(rx, data):
+                if msg.get_type() == "COMMAND_LONG":
+                    commands.append((int(msg.command), float(msg.param2), float(msg.param3)))
+                    if msg.command == d.MAV_CMD_DO_SET_MODE:
+                        mode = px4.custom_mode(int(msg.param2), int(msg.param3))
+                    ack = d.MAVLink_command_ack_message(msg.command, d.MAV_RESULT_ACCEPTED)
+                    fc.sendto(mavproto.pack(fc_mav, ack), peer)
+            if peer is not None:
+                armed = d.MAV_MODE_FLAG_SAFETY_ARMED | d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                hb = d.MAVLink_heartbeat_message(
+                    d.MAV_TYPE_HEXAROTOR, d.MAV_AUTOPILOT_PX4, armed, mode, d.MAV_STATE_ACTIVE, 3
+                )
+                fc.sendto(mavproto.pack(fc_mav, hb), peer)
+                if not signalled:
+                    time.sleep(0.3)  # a few heartbeats: the daemon knows its FC is armed
+                    proc.send_signal(signal.SIGTERM)
+                    signalled = True
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        fc.close()
+    assert proc.returncode == 0, err.decode()
+    kinds = [c[0] for c in commands]
+    assert kinds[0] == d.MAV_CMD_DO_SET_MODE and commands[0][1:] == (px4.MAIN_AUTO, 3.0)  # hold
+    assert d.MAV_CMD_NAV_LAND in kinds and kinds.index(d.MAV_CMD_NAV_LAND) > 0
+    summary = json.loads(out.decode().strip().splitlines()[-1])
+    assert summary["stop_reason"] == "SIGTERM" and summary["loop"]["steps"] > 100
+    assert (tmp_path / "log" / "loop.json").exists()
+    assert (tmp_path / "log" / "bag" / "metadata.yaml").exists()
