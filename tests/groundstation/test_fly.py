@@ -128,3 +128,9 @@ def test_abort_without_a_running_fly_says_so(capsys, monkeypatch, tmp_path: Path
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
     assert main(["abort"]) == 1
     assert "no running `groundstation fly`" in capsys.readouterr().err
+
+
+def test_the_shipped_mission_example_loads() -> None:
+    m = load_mission(Path("groundstation/configs/paper-i-rod-mission.toml"))
+    assert len(m.vehicles) == 2 and m.trajectory.duration_s == 62.0
+    assert m.rules.max_thrust_fraction == 0.8

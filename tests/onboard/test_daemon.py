@@ -172,7 +172,7 @@ def test_sigterm_holds_then_lands_then_exits_cleanly(tmp_path: Path) -> None:
     rx = mavproto.new_link(0, 0)
     commands: list[tuple[int, float, float]] = []
     mode = px4.MODE_OFFBOARD
-    peer = None
+    peer: tuple[str, int] | None = None
     signalled = False
     t_end = time.monotonic() + 60.0
     try:
@@ -182,6 +182,7 @@ def test_sigterm_holds_then_lands_then_exits_cleanly(tmp_path: Path) -> None:
             except TimeoutError:
                 data = b""
             for msg in mavproto.parse(rx, data):
+                assert peer is not None
                 if msg.get_type() == "COMMAND_LONG":
                     commands.append((int(msg.command), float(msg.param2), float(msg.param3)))
                     if msg.command == d.MAV_CMD_DO_SET_MODE:
@@ -211,3 +212,9 @@ def test_sigterm_holds_then_lands_then_exits_cleanly(tmp_path: Path) -> None:
     assert summary["stop_reason"] == "SIGTERM" and summary["loop"]["steps"] > 100
     assert (tmp_path / "log" / "loop.json").exists()
     assert (tmp_path / "log" / "bag" / "metadata.yaml").exists()
+
+
+def test_the_shipped_daemon_example_loads() -> None:
+    cfg = load_daemon_config(Path("onboard/configs/daemon-vehicle1.toml"))
+    assert cfg.can_interface == "socketcan" and cfg.cpu == 1 and cfg.fifo_priority == 50
+    assert cfg.fc_uri.startswith("serial://") and cfg.key_path == Path("/etc/aerocarry/fleet.key")
