@@ -109,6 +109,11 @@ def main() -> int:
     ap.add_argument(
         "--no-hil", action="store_true", help="skip the 62 s lockstep scenario (about a minute)"
     )
+    ap.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="skip the 60 s real-time daemon-loop run (about 70 s)",
+    )
     args = ap.parse_args()
     results: dict[str, object] = {}
     print(
@@ -152,6 +157,22 @@ def main() -> int:
             f"  {'(loop, channels, mocap: not wrapped)':40s} {prof['unaccounted_us_per_tick']:8.1f}"
         )
         results["hil_paper_i_rod"] = {**rtf, "target_rtf": TARGET_RTF, "profile": prof}
+    if not args.no_realtime:
+        from bench.realtime_loop import TARGET_MISS_PCT, TARGET_P99_US, daemon_loops
+
+        print("real-time paper-i-rod, 60 s, two daemons in processes: ...", file=sys.stderr)
+        rt = daemon_loops()
+        print(f"real-time daemon loops ({rt['outcome']}): period error in us")
+        for i, loop in enumerate(rt["daemons"]):
+            p99, miss = loop["period_error_p99_us"], loop["deadline_miss_pct"]
+            ok = "ok" if p99 <= TARGET_P99_US and miss <= TARGET_MISS_PCT else "OVER"
+            print(
+                f"  vehicle {i + 1}: p50 {loop['period_error_p50_us']:.0f}  p99 {p99:.0f}  "
+                f"max {loop['period_error_max_us']:.0f}  misses {miss:.2f} %  "
+                f"(work p50 {loop['work_p50_us']:.0f}, p99 {loop['work_p99_us']:.0f})  "
+                f"target p99 <= {TARGET_P99_US:.0f}, misses <= {TARGET_MISS_PCT} %  {ok}"
+            )
+        results["realtime_daemon_loops"] = rt
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
