@@ -42,7 +42,7 @@ from hil.sensors import MocapSimulator
 from onboard.links.uri import LinkUri, UdpLink
 from onboard.node import Phase
 from onboard.protocol import mavlink as mavproto
-from onboard.protocol import signing
+from onboard.protocol import px4, signing
 from onboard.runtime import MonotonicClock
 
 MAVSDK_PORT_BASE = 14540
@@ -191,6 +191,7 @@ class RealtimeBench:
         spawn: bool = True,
         mavsdk_port_base: int = MAVSDK_PORT_BASE,
         fifo_priority: int = 10,
+        spin_us: int = 0,
         python: str = sys.executable,
     ) -> None:
         if options.duration_s is not None:
@@ -240,6 +241,9 @@ class RealtimeBench:
         self.recorder = Recorder(self)  # type: ignore[arg-type]
         self.processes: list[Process] = []
         self.fifo_priority = fifo_priority
+        self.spin_us = spin_us  # SCHED_FIFO wakes on time: no need to spin
+        self.plant_cpu: int | None = None
+        self._next_gcs_beacon_ns = [0] * n
         self.key = rngs[1].bytes(32)
 
     # -- the processes' files ---------------------------------------------------------
@@ -279,7 +283,7 @@ key = "keys/fleet.key"
 
 [realtime]
 rate_hz = 1000
-spin_us = 50
+spin_us = {self.spin_us}
 fifo_priority = {self.fifo_priority}
 cpu = {i % (os.cpu_count() or 1)}
 
@@ -366,6 +370,14 @@ dir = "groundstation"
 
     # -- the loop ---------------------------------------------------------------------
 
+    def warm_up(self) -> None:
+        """Load (or compile) the emulators' compiled code before the clock starts: a first
+        compile takes seconds, which in real time would stall the plant."""
+        fc = FlightControllerEmulator(250, self.setup.vehicle, np.random.default_rng(0))
+        fc.armed, fc.custom_mode = True, px4.MODE_HOLD
+        for k in range(3):
+            fc.tick(k * self.dt_ns, self.dt_ns, self.plant.vehicle(0))
+
     def _relay(self) -> None:
         """Radio packets across the impaired channels, both ways (one datagram a batch)."""
         for i in range(self.setup.n_vehicles):
@@ -385,11 +397,17 @@ dir = "groundstation"
         truths = [plant.vehicle(i) for i in range(n)]
         for i in range(n):
             fc = self.fcs[i]
-            fc.receive(t, self.fc_links[i].receive() + self.gcs_links[i].receive())
+            gcs = self.gcs_links[i]
+            gcs_in = gcs.receive()
+            fc.receive(t, self.fc_links[i].receive() + gcs_in)
+            fc.gcs_connected = fc.gcs_connected or bool(gcs_in)
             frames, rpm = fc.tick(t, self.dt_ns, truths[i])
             if frames:
                 self.fc_links[i].send(frames)
-                self.gcs_links[i].send(frames)
+                if fc.gcs_connected or t >= self._next_gcs_beacon_ns[i]:
+                    # until a ground station answers, a 1 Hz beacon (its frames) only
+                    self._next_gcs_beacon_ns[i] = t + 1_000_000_000
+                    gcs.send(frames)
             plant.command_rotors(i, rpm)
             bridge = self.bridges[i]
             bridge.tick(t, truths[i])
@@ -440,6 +458,7 @@ dir = "groundstation"
     ) -> RealtimeResult:
         """Start the processes, step the plant in real time until the groundstation is done
         (or stop() is true), then stop the daemons and collect what they report."""
+        self.warm_up()
         if self.spawn:
             self.start_processes()
         clock, dt = self.clock, self.dt_ns
@@ -451,6 +470,8 @@ dir = "groundstation"
         next_progress = 0
         shutdown_ns: int | None = None
         sleeper = MonotonicClock()
+        if self.plant_cpu is not None:
+            os.sched_setaffinity(0, {self.plant_cpu})
         gc.collect()
         gc.freeze()  # no full collections over MuJoCo's and numba's objects mid-run
         clock.t0_ns = time.monotonic_ns()  # plant time 0: now

@@ -155,6 +155,7 @@ class FlightControllerEmulator:
         self.gcs_period_ns = round(1e9 / ground_station_hz) if ground_station_hz > 0 else 0
         self._next_gcs_ns = 0
         self._home: VehicleTruth | None = None
+        self.gcs_connected = False  # set by the runner once a ground station has spoken
 
     @property
     def offboard(self) -> bool:
@@ -266,8 +267,8 @@ class FlightControllerEmulator:
         if t_ns >= self._next_telemetry_ns:
             self._next_telemetry_ns += self.telemetry_period_ns
             self._send_telemetry(t_ns, truth)
-        if self.gcs_period_ns and t_ns >= self._next_gcs_ns:
-            self._next_gcs_ns += self.gcs_period_ns
+        if self.gcs_period_ns and self.gcs_connected and t_ns >= self._next_gcs_ns:
+            self._next_gcs_ns = t_ns + self.gcs_period_ns
             self._send_ground_station(t_ns, truth)
         out = b"".join(self._out)
         self._out.clear()

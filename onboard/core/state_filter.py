@@ -99,15 +99,26 @@ def ca_matrices(dt: float, jerk: float) -> tuple[Array, Array]:
 
 
 @jit
-def predict_kernel(X: Array, P: Array, F: Array, Q: Array) -> None:
-    """x = F x, P = F P F^T + Q for every coordinate, in place. X (n, 3), P, Q (n, 3, 3)."""
+def predict_kernel(X: Array, P: Array, dt: float, jerk: Array) -> None:
+    """x = F x, P = F P F^T + Q for every coordinate, in place, with F and Q of
+    ca_matrices(dt, jerk[j]) built here (dt varies step to step on a real clock).
+    X (n, 3), P (n, 3, 3), jerk (n,)."""
+    F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    d2, d3 = dt * dt, dt * dt * dt
+    Q1 = np.array(
+        [
+            [d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
+            [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
+            [d3 / 6.0, d2 / 2.0, dt],
+        ]
+    )
     for j in range(X.shape[0]):
         x0, x1, x2 = X[j, 0], X[j, 1], X[j, 2]
         X[j, 0] = F[0, 0] * x0 + F[0, 1] * x1 + F[0, 2] * x2
         X[j, 1] = F[1, 1] * x1 + F[1, 2] * x2
         X[j, 2] = F[2, 2] * x2
         FP = F @ P[j]
-        P[j] = FP @ F.T + Q[j]
+        P[j] = FP @ F.T + jerk[j] * Q1
 
 
 @jit
@@ -151,18 +162,10 @@ class StateFilter:
         self.X[:, 0] = q0
         self.P = np.tile(np.eye(3), (N_DOF, 1, 1))  # filterpy's default P = I
         self.jerk = np.array([n.jerk_pos] * 3 + [n.jerk_att] * 3 + [n.jerk_joint] * 2)
-        self._cache: dict[int, tuple[Array, Array]] = {}
 
     def predict(self, dt_ns: int) -> None:
-        """Advance the filter by dt_ns."""
-        mats = self._cache.get(dt_ns)
-        if mats is None:
-            dt = dt_ns * 1e-9
-            F = ca_matrices(dt, 1.0)[0]
-            Q = np.stack([ca_matrices(dt, float(j))[1] for j in self.jerk])
-            mats = (F, Q)
-            self._cache[dt_ns] = mats
-        predict_kernel(self.X, self.P, mats[0], mats[1])
+        """Advance the filter by dt_ns (any value: a real-time loop's periods vary)."""
+        predict_kernel(self.X, self.P, dt_ns * 1e-9, self.jerk)
 
     def _euler_near(self, R: Array) -> Array:
         """Euler angles of R with yaw unwrapped next to the current estimate."""

@@ -124,3 +124,20 @@ def test_compiled_filter_equals_filterpy_on_the_same_data() -> None:
             for b in range(3):
                 P[8 * a + j, 8 * b + j] = f.P[j, a, b]
     np.testing.assert_allclose(P, kf.P, rtol=1e-6, atol=1e-12)
+
+
+def test_predict_takes_any_period_and_keeps_no_cache() -> None:
+    """A real-time loop's periods vary: each dt gives ca_matrices' F and Q."""
+    rng = np.random.default_rng(5)
+    f = StateFilter(rng.normal(0, 0.3, 8))
+    f.X[:, 1:] = rng.normal(0, 0.5, (8, 2))
+    for dt_ns in (987_000, 1_013_000, 1_000_000, 2_000_000):
+        X0, P0 = f.X.copy(), f.P.copy()
+        f.predict(dt_ns)
+        dt = dt_ns * 1e-9
+        F, _ = ca_matrices(dt, 1.0)
+        for j, jerk in enumerate(f.jerk):
+            Q = ca_matrices(dt, float(jerk))[1]
+            np.testing.assert_allclose(f.X[j], F @ X0[j], rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(f.P[j], F @ P0[j] @ F.T + Q, rtol=1e-12, atol=1e-18)
+    assert not hasattr(f, "_cache")
