@@ -187,7 +187,9 @@ class Daemon:
         self.node.warm_up(q0)
         self.loop = RealtimeLoop(clock, round(1e9 / cfg.rate_hz), cfg.spin_us * 1000)
         self.log_rows: list[dict[str, Any]] = []
-        self._next_log_ns = 0
+        self._next_log_ns = 23_000_000
+        self._next_p99_ns = 0
+        self._p99_us = 0.0
         self._shutdown_started_ns: int | None = None
         self._shutdown_stage = ""
         self._duration_ns: int | None = None
@@ -223,10 +225,13 @@ class Daemon:
             self._shutdown_stage = "exit"
         node.step(t_ns)
         if t_ns >= self._next_log_ns:
-            self._next_log_ns = t_ns + 40_000_000  # 25 Hz
+            self._next_log_ns = t_ns + 40_000_000  # 25 Hz, between the node's periodic tasks
             self._record(t_ns)
 
     def _record(self, t_ns: int) -> None:
+        if t_ns >= self._next_p99_ns:  # a histogram percentile costs tens of us: 1 Hz
+            self._next_p99_ns = t_ns + 1_000_000_000
+            self._p99_us = self.loop.stats.percentile_us(99)
         out = self.node.output
         self.log_rows.append(
             {
@@ -238,7 +243,7 @@ class Daemon:
                 "q": out.q.tolist() if out is not None else None,
                 "loops": self.node.loops,
                 "misses": self.loop.stats.misses,
-                "period_error_p99_us": self.loop.stats.percentile_us(99),
+                "period_error_p99_us": self._p99_us,
             }
         )
 

@@ -18,7 +18,6 @@ control; LAND (NAV_LAND) hands the vehicle to the flight controller's landing.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +63,15 @@ class Phase:
     LANDING = 5
 
 
+PERIOD_WINDOW = 1000
+# first times (ns) of the periodic tasks, apart from the 250 Hz attitude setpoints at 0 mod 4 ms
+STAGGER_NS = {
+    "arm_goal": 1_000_000,
+    "report": 2_000_000,
+    "health": 7_000_000,
+    "status": 13_000_000,
+    "fc_heartbeat": 19_000_000,
+}
 FOLLOWING = (Phase.HOVER, Phase.TRANSPORT, Phase.LANDING)  # phases that follow setpoints
 
 
@@ -135,7 +143,8 @@ class VehicleNode:
         self.fc_mode = 0
         self.loops = 0
         self.overruns = 0
-        self._periods_us: deque[float] = deque(maxlen=1000)
+        self._periods_us = np.zeros(PERIOD_WINDOW)  # a ring of the last step periods (us)
+        self._n_periods = 0
         self._last_step_ns: int | None = None
         self._pending: list[Measurement] = []
         self._last_pose: MocapPose | None = None
@@ -147,15 +156,17 @@ class VehicleNode:
         self._next_command_ns = 0
         self._next_attitude_ns = 0
         self._attitude_period_ns = round(1e9 / config.attitude_setpoint_hz)
-        self._next_goal_ns = 0
-        self._next_report_ns = 0
-        self._next_health_ns = 0
+        # periodic work is staggered so that no two slow tasks share a step (measured: a
+        # step with the radio report, the health and the status together took 0.8 ms)
+        self._next_goal_ns = STAGGER_NS["arm_goal"]
+        self._next_report_ns = STAGGER_NS["report"]
+        self._next_health_ns = STAGGER_NS["health"]
         self._goal_period_ns = round(1e9 / config.arm_goal_hz)
         self._report_period_ns = round(1e9 / config.radio_report_hz)
         self._health_period_ns = round(1e9 / config.health_hz)
         self._status_period_ns = round(1e9 / config.status_hz)
-        self._next_status_ns = 0
-        self._next_fc_heartbeat_ns = 0
+        self._next_status_ns = STAGGER_NS["status"]
+        self._next_fc_heartbeat_ns = STAGGER_NS["fc_heartbeat"]
         self._acks: list[tuple[int, int]] = []  # (command, result) to answer the groundstation
         self._goal_id = arm_can.frame_id(arm_can.GOAL)
 
@@ -345,7 +356,8 @@ class VehicleNode:
         self.loops += 1
         if self._last_step_ns is not None:
             period = t_ns - self._last_step_ns
-            self._periods_us.append(period * 1e-3)
+            self._periods_us[self._n_periods % PERIOD_WINDOW] = period * 1e-3
+            self._n_periods += 1
             if period > 1.5 * self.config.control_period_ns:
                 self.overruns += 1
         self._last_step_ns = t_ns
@@ -373,9 +385,9 @@ class VehicleNode:
 
     def period_stats_us(self) -> tuple[float, float, float]:
         """Median, 99th percentile and largest of the last 1,000 step periods (us)."""
-        if not self._periods_us:
+        if not self._n_periods:
             return 0.0, 0.0, 0.0
-        p = np.fromiter(self._periods_us, dtype=np.float64)
+        p = self._periods_us[: min(self._n_periods, PERIOD_WINDOW)]
         return float(np.median(p)), float(np.percentile(p, 99)), float(p.max())
 
     # -- links out --------------------------------------------------------------

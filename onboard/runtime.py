@@ -16,6 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 
 HIST_MAX_US = 20_000  # period errors beyond 20 ms land in the last bin
+LATE_START_NS = 100_000
 
 
 class Clock(Protocol):
@@ -45,6 +46,7 @@ class LoopStats:
     steps: int = 0
     misses: int = 0  # steps that finished after their period had ended
     skipped: int = 0  # periods left out to catch up after a miss
+    late_start_misses: int = 0  # misses of steps that began more than LATE_START_NS late
     max_work_ns: int = 0
     hist: Any = field(default=None)
 
@@ -56,8 +58,12 @@ class LoopStats:
         if self.work_hist is None:
             self.work_hist = np.zeros(HIST_MAX_US + 1, dtype=np.int64)
 
-    def record(self, period_error_ns: int, work_ns: int, missed: bool) -> None:
+    def record(self, period_error_ns: int, work_ns: int, missed: bool, late_ns: int = 0) -> None:
+        """One step: its period error, its work, whether it ended past its period, and how
+        late it started (a miss from a late start is the machine's, not the step's)."""
         self.steps += 1
+        if missed and late_ns > LATE_START_NS:
+            self.late_start_misses += 1
         self.hist[min(abs(period_error_ns) // 1000, HIST_MAX_US)] += 1
         self.work_hist[min(work_ns // 1000, HIST_MAX_US)] += 1
         self.max_work_ns = max(self.max_work_ns, work_ns)
@@ -84,6 +90,7 @@ class LoopStats:
             "deadline_misses": self.misses,
             "deadline_miss_pct": 100.0 * self.misses / self.steps if self.steps else 0.0,
             "skipped_periods": self.skipped,
+            "late_start_misses": self.late_start_misses,
             "work_p50_us": self.percentile_us(50, self.work_hist),
             "work_p99_us": self.percentile_us(99, self.work_hist),
             "max_work_us": self.max_work_ns / 1000,
@@ -146,7 +153,7 @@ class RealtimeLoop:
             prev = now
             deadline += period
             missed = end > deadline
-            self.stats.record(err, end - now, missed)
+            self.stats.record(err, end - now, missed, now - (deadline - period))
             if missed:  # do not burst to catch up: start again at the next whole period
                 behind = (end - deadline) // period + 1
                 deadline += behind * period

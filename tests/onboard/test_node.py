@@ -196,7 +196,7 @@ def test_neighbour_estimates_reach_the_estimator_only_with_consensus(
 def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> None:
     h = harness
     t = 0
-    for k in range(2000):
+    for k in range(2100):
         t += 2 * MS if k == 1500 else MS  # one late step
         h.node.step(t)
     p50, p99, pmax = h.node.period_stats_us()
@@ -209,7 +209,8 @@ def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> 
         for m in mavproto.parse(h.rx, data)
         if m.get_type() == "AEROCARRY_LOOP_HEALTH"
     ]
-    assert health and health[-1].loops == 2000 and health[-1].overruns == 1
+    # health at 7 ms, then once a second (staggered from the other periodic frames)
+    assert [m.loops for m in health] == [7, 1007, 2006] and health[-1].overruns == 1
     assert health[-1].period_max_us == pytest.approx(2000.0)
 
 
@@ -292,11 +293,11 @@ def test_vehicle_status_tells_the_groundstation_what_its_checks_need(harness: Ha
         },
     )
     h.bridge.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
-    h.node.step(0)
-    h.node.step(500 * MS)
+    for t in (0, 500 * MS, 1000 * MS):
+        h.node.step(t)
     status = [m for m in h.radio_frames() if m.get_type() == "AEROCARRY_VEHICLE_STATUS"]
-    assert len(status) == 2
+    assert len(status) == 2  # 2 Hz, the first 13 ms in
     last = status[-1]
     assert last.phase == Phase.PREFLIGHT and last.fc_armed == 0
-    assert last.fc_age_ms == 500 and last.arm_age_ms == 500 and last.mocap_age_ms == 500
+    assert last.fc_age_ms == 1000 and last.arm_age_ms == 1000 and last.mocap_age_ms == 1000
     assert last.arm_hardware_error == 4
