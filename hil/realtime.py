@@ -192,6 +192,7 @@ class RealtimeBench:
         mavsdk_port_base: int = MAVSDK_PORT_BASE,
         fifo_priority: int = 10,
         spin_us: int = 0,
+        abort_at_s: float | None = None,
         python: str = sys.executable,
     ) -> None:
         if options.duration_s is not None:
@@ -242,6 +243,8 @@ class RealtimeBench:
         self.processes: list[Process] = []
         self.fifo_priority = fifo_priority
         self.spin_us = spin_us  # SCHED_FIFO wakes on time: no need to spin
+        self.abort_at_s = abort_at_s  # Ctrl-C to the groundstation at this mission time
+        self.phases_seen: set[int] = set()
         self.plant_cpu: int | None = None
         self._next_gcs_beacon_ns = [0] * n
         self.key = rngs[1].bytes(32)
@@ -495,8 +498,16 @@ dir = "groundstation"
                     self.stop_processes()
                 if stop is not None and stop():
                     break
+                self.phases_seen.add(self.tap.state.phase)
                 if self.spawn:
                     gs = next(p for p in self.processes if p.name == "groundstation")
+                    if (
+                        self.abort_at_s is not None
+                        and self.tap.state.mission_start_ns is not None
+                        and self.tap.mission_time_s(now) >= self.abort_at_s
+                    ):
+                        self.abort_at_s = None
+                        gs.popen.send_signal(signal.SIGINT)  # the operator's Ctrl-C
                     if shutdown_ns is None and gs.popen.poll() is not None:
                         shutdown_ns = now
                         self.stop_processes()

@@ -123,13 +123,18 @@ def run_realtime(
     progress: Callable[[float, float], None] | None = None,
     write_log: bool = True,
     fifo_priority: int = 10,
+    abort_at_s: float | None = None,
 ) -> RunOutput:
     """The real-time, multi-process run: metrics.json as run_scenario's, plus each
     daemon's loop statistics, the groundstation's outcome and the plant loop's lag."""
     from hil.realtime import RealtimeBench
 
     bench = RealtimeBench(
-        scenario, options, out_dir / REALTIME_WORK_DIR, fifo_priority=fifo_priority
+        scenario,
+        options,
+        out_dir / REALTIME_WORK_DIR,
+        fifo_priority=fifo_priority,
+        abort_at_s=abort_at_s,
     )
     t0, cpu0 = time.perf_counter(), time.process_time()
     result = bench.run(progress)
@@ -170,6 +175,7 @@ def run_realtime(
                 d.get("loop", {}).get("deadline_miss_pct") for d in result.daemons
             ],
             "groundstation": result.groundstation,
+            "phases_seen": sorted(bench.phases_seen),
             "plant_loop": {**result.plant_loop, "cpu_s": time.process_time() - cpu0},
             "can_dropped": [dev.dropped for dev in bench.slcan],
             "wall_s": wall_s,

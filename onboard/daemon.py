@@ -209,7 +209,7 @@ class Daemon:
         node = self.node
         if self.stop_requested and self._shutdown_started_ns is None:
             self._shutdown_started_ns = t_ns
-            if node.fc_armed:
+            if node.fc_armed and node.fc_mode != px4.MODE_LAND:  # landing already: let it
                 self._shutdown_stage = "hold"
                 node.phase = Phase.HOLD
                 node.hand_over("hold")

@@ -120,3 +120,21 @@ def test_each_flight_controller_is_on_14540_plus_its_index(tmp_path: Path, index
         assert bench.gcs_links[index].peer == ("127.0.0.1", 14540 + index)
     finally:
         bench.close()
+
+
+def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Path) -> None:
+    from hil.run import run_realtime
+    from onboard.node import Phase
+
+    out = run_realtime(
+        get_scenario("paper-i-rod-short"),
+        RunOptions(),
+        tmp_path,
+        write_log=False,
+        abort_at_s=6.0,  # in the hover
+    ).metrics
+    gs = out["groundstation"]
+    assert gs["abort_reason"] == "SIGINT" and gs["stage"] == "landed" and gs["exit_code"] == 1
+    assert Phase.HOLD in out["phases_seen"] and Phase.TRANSPORT not in out["phases_seen"]
+    assert out["outcome"].startswith("groundstation: landed")  # not a loss of control
+    assert all(d["fc_mode"] == "LAND" and d["exit_code"] == 0 for d in out["daemons"])
