@@ -12,6 +12,7 @@ from groundstation.trajectory import PaperTrajectory
 from onboard.errors import ConfigError
 from onboard.links.uri import parse_uri
 from onboard.model.params import Setup, TomlTable, read_toml, resolve_setup
+from onboard.protocol.signing import read_signing_table
 
 RULE_RANGES: dict[str, tuple[float, float]] = {
     "connect_timeout_s": (0.5, 600.0),
@@ -77,10 +78,7 @@ def load_mission(path: str | Path) -> Mission:
     parse_uri(mocap, f"{path}: field 'mocap.uri'")
     forward = mc.boolean("forward", True)
     mc.done()
-    s = root.optional_table("signing")
-    key = s.text("key", "")
-    state = s.text("state", "")
-    s.done()
+    key_path, state_path = read_signing_table(root, base, "groundstation")
     r = root.optional_table("rules")
     values: dict[str, float | int | None] = {}
     for f in fields(MissionRules):
@@ -96,10 +94,6 @@ def load_mission(path: str | Path) -> Mission:
     out = o.text("dir", "")
     o.done()
     root.done()
-    key_path = base / key if key else None
-    state_path = base / state if state else None
-    if state_path is None and key_path is not None:
-        state_path = key_path.with_name(f"{key_path.stem}.groundstation.state.json")
     return Mission(
         path=path,
         setup=setup,

@@ -35,6 +35,16 @@ _bus_ids = itertools.count()
 LOST_TILT_RAD = math.radians(60.0)
 
 
+def lost_control(truths: list[VehicleTruth]) -> str:
+    """Why the flight is lost (a vehicle tilted beyond 60 deg or fell), or ""."""
+    for i, tr in enumerate(truths):
+        if tr.R_WB[2, 2] < math.cos(LOST_TILT_RAD):
+            return f"lost control: vehicle {i + 1} tilted beyond 60 deg"
+        if tr.p_WB_m[2] < -1.0:
+            return f"lost control: vehicle {i + 1} fell below z = -1 m"
+    return ""
+
+
 class SimClock:
     """The bench's clock: integer ns, advanced only by the runner."""
 
@@ -230,11 +240,4 @@ class Lockstep:
         for fc in self.fcs:
             if fc.failsafe_reason:
                 return f"failsafe: {fc.failsafe_reason}"
-        if release_ns is None:
-            return ""
-        for i, tr in enumerate(truths):
-            if tr.R_WB[2, 2] < math.cos(LOST_TILT_RAD):
-                return f"lost control: vehicle {i + 1} tilted beyond 60 deg"
-            if tr.p_WB_m[2] < -1.0:
-                return f"lost control: vehicle {i + 1} fell below z = -1 m"
-        return ""
+        return "" if release_ns is None else lost_control(truths)

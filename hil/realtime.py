@@ -33,7 +33,7 @@ from hil.channels import Channel, DelayLine
 from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.emulators.slcan import SlcanDevice
-from hil.lockstep import LOST_TILT_RAD, RunOptions
+from hil.lockstep import RunOptions, lost_control
 from hil.plants.base import VehicleTruth
 from hil.plants.mujoco_plant import MujocoPlant
 from hil.recorder import Recorder
@@ -446,12 +446,7 @@ dir = "groundstation"
         for fc in self.fcs:
             if fc.failsafe_reason:
                 return f"failsafe: {fc.failsafe_reason}"
-        for i, tr in enumerate(truths):
-            if tr.R_WB[2, 2] < math.cos(LOST_TILT_RAD):
-                return f"lost control: vehicle {i + 1} tilted beyond 60 deg"
-            if tr.p_WB_m[2] < -1.0:
-                return f"lost control: vehicle {i + 1} fell below z = -1 m"
-        return ""
+        return lost_control(truths)
 
     def run(
         self,

@@ -39,6 +39,26 @@ def link_stats(bench: Lockstep) -> dict[str, dict[str, float]]:
     return out
 
 
+def run_fields(
+    sc: Scenario, options: RunOptions, rec: Any, bench: Any, sim_s: float, outcome: str
+) -> dict[str, Any]:
+    """The fields every metrics.json has, lockstep or real time."""
+    return {
+        "scenario": sc.name,
+        "plant": options.plant,
+        "seed": options.seed,
+        "consensus": options.consensus,
+        "hover_s": sc.hover_s,
+        "transport_s": sc.transport_s,
+        "rotor_rpm_min": rec.rotor_rpm_min,
+        "rotor_rpm_max": rec.rotor_rpm_max,
+        "rotor_saturated_s": sum(fc.saturated_steps for fc in bench.fcs) * bench.dt_ns * 1e-9,
+        "sim_s": sim_s,
+        "outcome": outcome,
+        "mocap_frames_dropped": bench.mocap.dropped,
+    }
+
+
 def run_scenario(
     scenario: Scenario,
     options: RunOptions,
@@ -62,22 +82,11 @@ def run_scenario(
     links = link_stats(bench)
     radio_sent = sum(v["sent"] for k, v in links.items() if k.startswith("radio"))
     radio_lost = sum(v["lost"] + v["overflow"] for k, v in links.items() if k.startswith("radio"))
+    m.update(run_fields(sc, options, rec, bench, result.sim_s, result.outcome))
     m.update(
         {
-            "scenario": sc.name,
-            "plant": options.plant,
-            "seed": options.seed,
-            "consensus": options.consensus,
-            "hover_s": sc.hover_s,
-            "transport_s": sc.transport_s,
-            "rotor_rpm_min": rec.rotor_rpm_min,
-            "rotor_rpm_max": rec.rotor_rpm_max,
-            "rotor_saturated_s": sum(fc.saturated_steps for fc in bench.fcs) * bench.dt_ns * 1e-9,
-            "sim_s": result.sim_s,
             "mission_s": result.sim_s - (result.mission_start_s or result.sim_s),
-            "outcome": result.outcome,
             "radio_loss_pct": 100.0 * radio_lost / radio_sent if radio_sent else 0.0,
-            "mocap_frames_dropped": bench.mocap.dropped,
             "frames_received": {
                 "onboard": [
                     {
@@ -151,22 +160,11 @@ def run_realtime(
     sent = sum(v["sent"] for v in links.values())
     lost = sum(v["lost"] + v["overflow"] for v in links.values())
     rec = result.recorder
+    m.update(run_fields(sc, options, rec, bench, result.sim_s, result.outcome))
     m.update(
         {
-            "scenario": sc.name,
-            "plant": options.plant,
             "mode": "realtime",
-            "seed": options.seed,
-            "consensus": options.consensus,
-            "hover_s": sc.hover_s,
-            "transport_s": sc.transport_s,
-            "rotor_rpm_min": rec.rotor_rpm_min,
-            "rotor_rpm_max": rec.rotor_rpm_max,
-            "rotor_saturated_s": sum(fc.saturated_steps for fc in bench.fcs) * bench.dt_ns * 1e-9,
-            "sim_s": result.sim_s,
-            "outcome": result.outcome,
             "radio_loss_pct": 100.0 * lost / sent if sent else 0.0,
-            "mocap_frames_dropped": bench.mocap.dropped,
             "daemons": result.daemons,
             "loop_period_error_p99_us": [
                 d.get("loop", {}).get("period_error_p99_us") for d in result.daemons

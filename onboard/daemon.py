@@ -25,7 +25,12 @@ from onboard.links.uri import LinkError, open_link, parse_uri
 from onboard.model.params import N_DOF, Setup, TomlTable, read_toml, resolve_setup
 from onboard.node import NodeConfig, Phase, VehicleNode
 from onboard.protocol import px4
-from onboard.protocol.signing import Signing, read_key, timestamp_from_unix_ns
+from onboard.protocol.signing import (
+    Signing,
+    read_key,
+    read_signing_table,
+    timestamp_from_unix_ns,
+)
 from onboard.runtime import Clock, LoopStats, RealtimeLoop, request_realtime
 
 log = logging.getLogger("onboard")
@@ -90,10 +95,7 @@ def load_daemon_config(path: str | Path) -> DaemonConfig:
     can_channel = c.text("channel")
     bitrate = c.integer("bitrate", 0, 8_000_000, 1_000_000)
     c.done()
-    s = root.optional_table("signing")
-    key = s.text("key", "")
-    state = s.text("state", "")
-    s.done()
+    key_path, state_path = read_signing_table(root, base, f"vehicle{system_id}")
     rt = root.optional_table("realtime")
     rate_hz = rt.real("rate_hz", 50.0, 2000.0, 1000.0)
     spin_us = rt.integer("spin_us", 0, 1000, 150)
@@ -108,10 +110,6 @@ def load_daemon_config(path: str | Path) -> DaemonConfig:
     timeout = sh.real("timeout_s", 0.1, 30.0, 2.0)
     sh.done()
     root.done()
-    key_path = rel(key)
-    state_path = rel(state)
-    if state_path is None and key_path is not None:
-        state_path = key_path.with_name(f"{key_path.stem}.vehicle{system_id}.state.json")
     cfg = DaemonConfig(
         path=path,
         setup=setup if not setup.endswith(".toml") else str(base / setup),

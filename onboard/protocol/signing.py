@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.errors import ConfigError
+from onboard.model.params import TomlTable
 
 KEY_BYTES = 32
 MAVLINK_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01 00:00 UTC
@@ -217,3 +218,18 @@ def _make_check(signing: Signing) -> Any:
         return True
 
     return check_signature
+
+
+def read_signing_table(
+    root: TomlTable, base: Path, state_name: str
+) -> tuple[Path | None, Path | None]:
+    """The optional [signing] table of a daemon or mission file: (key, state) paths,
+    relative to base; the state defaults to KEY_STEM.STATE_NAME.state.json beside the key."""
+    t = root.optional_table("signing")
+    key, state = t.text("key", ""), t.text("state", "")
+    t.done()
+    key_path = base / key if key else None
+    state_path = base / state if state else None
+    if state_path is None and key_path is not None:
+        state_path = key_path.with_name(f"{key_path.stem}.{state_name}.state.json")
+    return key_path, state_path
