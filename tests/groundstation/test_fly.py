@@ -134,3 +134,16 @@ def test_the_shipped_mission_example_loads() -> None:
     m = load_mission(Path("groundstation/configs/paper-i-rod-mission.toml"))
     assert len(m.vehicles) == 2 and m.trajectory.duration_s == 62.0
     assert m.rules.max_thrust_fraction == 0.8
+
+
+def test_the_live_table_has_a_row_per_vehicle(i_rod) -> None:
+    from groundstation.fly import status_table
+    from groundstation.station import GroundStation
+    from groundstation.trajectory import PaperTrajectory
+    from tests.links import Pipe
+
+    gs = GroundStation(i_rod, [Pipe(), Pipe()], [1, 2], PaperTrajectory(2.0, 2.0))
+    gs.step(0)
+    lines = status_table(gs).splitlines()
+    assert "m-hat kg" in lines[0] and "margin m" in lines[0] and "loop p99 us" in lines[0]
+    assert [ln.split()[:2] for ln in lines[1:]] == [["1", "preflight"], ["2", "preflight"]]

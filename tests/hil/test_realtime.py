@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.fc_status import first
+from groundstation.fc_status import first, read_fc_status
 from hil.cli import TARGETS, main
 from hil.lockstep import RunOptions
 from hil.realtime import MAVSDK_PORT_BASE, RealtimeBench
@@ -98,6 +98,8 @@ def test_mavsdk_discovers_reads_arms_disarms_and_starts_offboard(tmp_path: Path)
     runner.start()
     try:
         asyncio.run(client())
+        # `groundstation status` reads the same through MAVSDK
+        status = asyncio.run(read_fc_status(f"udpin://127.0.0.1:{MAVSDK_PORT_BASE + 1}", 15.0))
     finally:
         done.set()
         runner.join(10.0)
@@ -111,6 +113,8 @@ def test_mavsdk_discovers_reads_arms_disarms_and_starts_offboard(tmp_path: Path)
     assert seen["fc_armed"] is True
     assert seen["mode1"] == FlightMode.OFFBOARD and seen["fc_offboard"] is True
     assert seen["fc_disarmed"] is True
+    assert status["armed"] == "False" and status["landed_state"] == "ON_GROUND"
+    assert "lat 47.39774" in status["position"] and "armable True" in status["health"]
 
 
 @pytest.mark.parametrize("index", [0, 1])
