@@ -8,6 +8,11 @@ from collections.abc import AsyncGenerator
 from typing import Any
 
 
+def _name(value: Any) -> str:
+    """An enum member's name (MAVSDK 4's enums print as numbers)."""
+    return str(getattr(value, "name", value))
+
+
 async def first(gen: AsyncGenerator[Any, None], timeout_s: float) -> Any:
     """The first item a MAVSDK subscription yields (TimeoutError after timeout_s)."""
     try:
@@ -37,8 +42,8 @@ async def read_fc_status(url: str, timeout_s: float) -> dict[str, str]:
         return {
             "connection": url,
             "armed": str(armed),
-            "flight_mode": str(mode).split(".")[-1],
-            "landed_state": str(landed).split(".")[-1],
+            "flight_mode": _name(mode),
+            "landed_state": _name(landed),
             "health": (
                 f"gyro {health.is_gyrometer_calibration_ok}, "
                 f"accel {health.is_accelerometer_calibration_ok}, "
