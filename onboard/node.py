@@ -349,7 +349,6 @@ class VehicleNode:
         hold = Setpoint.hold(q0)
         for k in range(steps):
             core.step(k * self.config.control_period_ns, [], hold, [])
-        self.dialect.MAVLink_set_attitude_target_message(0, 0, 0, 0, [1.0, 0, 0, 0], 0, 0, 0, 0)
 
     def step(self, t_ns: int) -> OnboardOutput | None:
         """One control period at t_ns (integer ns from the injected clock)."""
