@@ -110,6 +110,10 @@ class Flight:
         self.loop = RealtimeLoop(clock, round(1e9 / mission.setup.vehicle.planner.rate_hz), 0)
         self.abort_reason = ""
         self.interrupts = 0
+        self._out: TextIO | None = None
+        self._status_every_ns = 1_000_000_000
+        self._next_print_ns = 0
+        self._last_stage = ""
 
     def _open(self, uri: str, where: str) -> Any:
         link = open_link(uri, where)
@@ -121,29 +125,12 @@ class Flight:
         self.abort_reason = reason
 
     def run(self, out: TextIO | None, status_every_s: float = 1.0) -> FlyResult:
+        """Fly until the mission has landed or failed (or a second interrupt); the live
+        table to out every status_every_s (None: quiet)."""
+        self._out, self._status_every_ns = out, round(status_every_s * 1e9)
+        self._next_print_ns, self._last_stage = 0, ""
         gs = self.gs
-        next_print = [0]
-        last_stage = [""]
-        start_ns = [0]
-
-        def step(t_ns: int) -> None:
-            now = start_ns[0] + t_ns
-            gs.on_mocap(self.mocap.receive(), now)
-            if self.abort_reason and not gs.state.abort_reason:
-                gs.abort(self.abort_reason)
-            gs.step(now)
-            if out is None:
-                return
-            if gs.state.stage != last_stage[0]:
-                last_stage[0] = gs.state.stage
-                print(f"groundstation: {gs.state.stage}", file=out, flush=True)
-            if t_ns >= next_print[0]:
-                next_print[0] = t_ns + round(status_every_s * 1e9)
-                print(status_table(gs), file=out)
-                print(_progress(gs, now), file=out, flush=True)
-
-        start_ns[0] = self.clock.now_ns()
-        self.loop.run(step, lambda: gs.state.finished or self.interrupts > 1)
+        self.loop.run(self._step, lambda: gs.state.finished or self.interrupts > 1)
         if self.signing is not None:
             self.signing.save()
         st = gs.state
@@ -166,6 +153,24 @@ class Flight:
                 json.dumps(status, indent=2, default=float) + "\n"
             )
         return FlyResult(0 if ok else 1, status)
+
+    def _step(self, t_ns: int) -> None:
+        """One planning period; the groundstation's time is CLOCK_MONOTONIC itself."""
+        gs, out = self.gs, self._out
+        now = (self.loop.start_ns or 0) + t_ns
+        gs.on_mocap(self.mocap.receive(), now)
+        if self.abort_reason and not gs.state.abort_reason:
+            gs.abort(self.abort_reason)
+        gs.step(now)
+        if out is None:
+            return
+        if gs.state.stage != self._last_stage:
+            self._last_stage = gs.state.stage
+            print(f"groundstation: {gs.state.stage}", file=out, flush=True)
+        if t_ns >= self._next_print_ns:
+            self._next_print_ns = t_ns + self._status_every_ns
+            print(status_table(gs), file=out)
+            print(_progress(gs, now), file=out, flush=True)
 
     def close(self) -> None:
         for link in self.links:
