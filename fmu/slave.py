@@ -1,0 +1,116 @@
+"""One FMU in a co-simulation, through fmpy: instantiate, set and get reals by
+name, and doStep with FMI 2.0's statuses handled as the standard prescribes:
+OK and Warning go on (a warning is kept), Discard ends the step without a
+result (the master may not go on from it), Error ends the instance (it may only
+be freed), Fatal ends everything (not even freed)."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class FmuStopped(RuntimeError):
+    """The FMU cannot go on: status, the time and the FMU's own message."""
+
+    def __init__(self, name: str, status: str, t_s: float, message: str) -> None:
+        super().__init__(f"{name}: doStep at t = {t_s:.6f} s returned {status}: {message}")
+        self.status, self.t_s, self.message = status, t_s, message
+
+
+@dataclass
+class Slave:
+    """A co-simulation FMU, stepped at a fixed communication step."""
+
+    path: Path
+    name: str = "fmu"
+    warnings: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.md = read_model_description(str(self.path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self._dir = extract(str(self.path))
+        self._messages: list[str] = []
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self._dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=self.name,
+        )
+        self.fmu.instantiate(loggingOn=False, callbacks=self._callbacks())
+        self.t_s = 0.0
+        self.alive = True  # False after Error or Fatal
+        self._freeable = True
+
+    def _callbacks(self) -> Any:
+        """fmpy's callbacks with our logger: the FMU's messages are kept, not printed."""
+        from ctypes import byref
+
+        from fmpy import fmi2
+
+        def logger(_env: Any, _inst: Any, _status: int, _cat: Any, message: bytes) -> None:
+            self._messages.append(message.decode(errors="replace") if message else "")
+
+        cb = fmi2.fmi2CallbackFunctions()
+        cb.logger = fmi2.fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
+        cb.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(byref(cb))  # formats the FMU's printf-style message in C
+        except Exception:
+            pass
+        self._cb = cb  # keep the ctypes objects alive as long as the instance
+        return cb
+
+    def refs(self, names: Sequence[str]) -> list[int]:
+        return [self.vr[n] for n in names]
+
+    def initialize(self, parameters: dict[str, float], start_s: float = 0.0) -> None:
+        if parameters:
+            self.fmu.setReal(self.refs(list(parameters)), list(parameters.values()))
+        self.fmu.setupExperiment(startTime=start_s)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        self.t_s = start_s
+
+    def set(self, refs: Sequence[int], values: Sequence[float]) -> None:
+        self.fmu.setReal(list(refs), list(values))
+
+    def get(self, refs: Sequence[int]) -> list[float]:
+        return list(self.fmu.getReal(list(refs)))
+
+    def step(self, h_s: float) -> None:
+        """One communication step of h_s; FmuStopped on Discard, Error or Fatal."""
+        self._messages.clear()
+        try:
+            self.fmu.doStep(currentCommunicationPoint=self.t_s, communicationStepSize=h_s)
+        except FMICallException as exc:
+            status = STATUS.get(int(exc.status), str(exc.status))
+            message = "; ".join(m for m in self._messages if m) or "(no message)"
+            if status in ("Error", "Fatal"):
+                self.alive = False
+                self._freeable = status == "Error"
+            raise FmuStopped(self.name, status, self.t_s, message) from None
+        if self._messages:  # a Warning (OK steps log nothing)
+            self.warnings.append(f"t = {self.t_s:.6f} s: " + "; ".join(self._messages))
+        self.t_s += h_s
+
+    def close(self) -> None:
+        """Terminate and free, as far as the last status allows."""
+        if self.alive:
+            with contextlib.suppress(FMICallException):
+                self.fmu.terminate()
+        if self._freeable:
+            self.fmu.freeInstance()
+        self._freeable = False

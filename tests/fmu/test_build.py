@@ -1,0 +1,122 @@
+"""The project's FMUs: built from source, valid, and behaving as their model says;
+the co-simulation slave's handling of FMI statuses; the interface check."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy import read_model_description
+
+from fmu.__main__ import main
+from fmu.build import build, fmu_path, validate
+from fmu.interface import check
+from fmu.models import SPECS
+from fmu.slave import FmuStopped, Slave
+
+ROTORS = "aerocarry_rotors"
+
+
+@pytest.fixture(scope="module")
+def rotors(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return build(SPECS[ROTORS], tmp_path_factory.mktemp("fmu"))
+
+
+def test_built_from_source_valid_and_without_committed_binaries(rotors: Path) -> None:
+    assert validate(rotors) == []
+    with zipfile.ZipFile(rotors) as z:
+        names = set(z.namelist())
+    assert {"modelDescription.xml", "binaries/linux64/aerocarry_rotors.so"} <= names
+    assert "sources/rotors.c" in names and "sources/vars.h" in names
+    md = read_model_description(str(rotors))
+    spec = SPECS[ROTORS]
+    assert [(v.name, v.causality) for v in md.modelVariables] == [
+        (v.name, v.causality) for v in spec.variables
+    ]
+    assert not list(Path("fmu").rglob("*.so")) and not list(Path("fmu").rglob("*.fmu"))
+
+
+def _rotor_slave(path: Path, **params: float) -> Slave:
+    s = Slave(path, "rotors")
+    s.initialize(params)
+    return s
+
+
+def test_the_motor_lag_is_exact_and_held_to_the_limits(rotors: Path) -> None:
+    s = _rotor_slave(rotors)
+    cmd = s.refs([f"rpm_cmd[{i + 1}]" for i in range(6)])
+    rpm = s.refs([f"rpm[{i + 1}]" for i in range(6)])
+    thrust = s.refs(["thrust[1]"])
+    s.set(cmd, [5000.0, 20000.0, 500.0, 0.0, 5000.0, 5000.0])
+    for _ in range(100):
+        s.step(0.001)
+    got = s.get(rpm)
+    tau = SPECS[ROTORS].variables[SPECS[ROTORS].vr("tau")].start
+    lag = 1.0 - math.exp(-0.1 / tau)
+    assert got[0] == pytest.approx(5000.0 * lag, rel=1e-12)
+    assert got[1] == pytest.approx(9200.0 * lag, rel=1e-12)  # held to rpm_max
+    assert got[2] == pytest.approx(1200.0 * lag, rel=1e-12)  # a running motor: rpm_min
+    assert got[3] == 0.0  # stopped stays stopped
+    w = got[0] * math.pi / 30.0
+    assert s.get(thrust)[0] == pytest.approx(8.54858e-6 * w * w, rel=1e-12)
+    s.close()
+
+
+def test_discard_and_error_end_the_run_with_the_fmus_reason(rotors: Path) -> None:
+    s = _rotor_slave(rotors, discard_at=0.005)
+    for _ in range(5):
+        s.step(0.001)
+    with pytest.raises(FmuStopped, match=r"Discard: rotors: discard requested at t = 0.005") as e:
+        s.step(0.001)
+    assert e.value.status == "Discard" and s.t_s == pytest.approx(0.005)
+    s.close()
+    s = _rotor_slave(rotors)
+    s.set(s.refs(["rpm_cmd[3]"]), [float("nan")])
+    with pytest.raises(FmuStopped, match="Error: rotors: command 3 is not finite"):
+        s.step(0.001)
+    assert not s.alive
+    s.close()
+
+
+def test_a_foreign_fmu_missing_variables_is_refused_with_their_names(
+    rotors: Path, tmp_path: Path
+) -> None:
+    assert check(rotors, ROTORS) == []
+    text = zipfile.ZipFile(rotors).read("modelDescription.xml").decode()
+    start = text.index('<ScalarVariable name="thrust[2]"')
+    end = text.index("</ScalarVariable>", start) + len("</ScalarVariable>")
+    foreign = tmp_path / "foreign.fmu"
+    with zipfile.ZipFile(rotors) as src, zipfile.ZipFile(foreign, "w") as dst:
+        for item in src.namelist():
+            data = src.read(item)
+            if item == "modelDescription.xml":
+                data = (
+                    (text[:start] + text[end:])
+                    .replace(
+                        'name="rpm_cmd[1]" valueReference="0" causality="input" '
+                        'variability="continuous"',
+                        'name="rpm_cmd[1]" valueReference="0" causality="output" '
+                        'variability="continuous" initial="exact"',
+                    )
+                    .encode()
+                )
+            dst.writestr(item, data)
+    problems = check(foreign, ROTORS)
+    assert "missing variables: thrust[2]" in problems
+    assert "rpm_cmd[1]: causality output, must be input" in problems
+
+
+def test_python_m_fmu_build_writes_valid_fmus(tmp_path: Path, capsys) -> None:
+    assert main(["build", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / f"{ROTORS}.fmu").exists()
+    assert "no problems" in capsys.readouterr().out
+
+
+def test_first_use_builds_into_the_cache_once(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("AEROCARRY_CACHE", str(tmp_path))
+    p = fmu_path(ROTORS)
+    mtime = p.stat().st_mtime_ns
+    assert fmu_path(ROTORS) == p and p.stat().st_mtime_ns == mtime
+    assert p.is_relative_to(tmp_path / "fmu")
