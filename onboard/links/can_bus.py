@@ -3,8 +3,9 @@ socketcan on a vehicle; slcan, virtual and python-can's others by name.
 
 python-can 4.6's slcan reader takes one byte per pyserial read, each behind a
 select(): about 0.5 ms a poll with a frame in flight, half the 1 kHz budget.
-`BulkSlcanBus` reads whatever has arrived in one call; the protocol and the
-rest of the interface are python-can's."""
+`BulkSlcanBus` reads whatever has arrived in one call and does not drain the
+port after each frame; the protocol and the rest of the interface are
+python-can's."""
 
 from __future__ import annotations
 
@@ -18,7 +19,14 @@ from onboard.links.uri import LinkError
 
 
 class BulkSlcanBus(slcanBus):
-    """python-can's slcan bus, reading every waiting byte at once."""
+    """python-can's slcan bus, reading every waiting byte at once, and writing without
+    waiting for the port to drain (python-can flushes after every frame: a tcdrain each)."""
+
+    def _write(self, string: str) -> None:
+        try:
+            self.serialPortOrig.write(string.encode() + self.LINE_TERMINATOR)
+        except (OSError, ValueError) as exc:
+            raise can.CanOperationError(f"could not write to the serial device: {exc}") from exc
 
     def _read(self, timeout: float | None) -> str | None:
         port = self.serialPortOrig
