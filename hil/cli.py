@@ -18,7 +18,17 @@ from typing import Any
 from onboard.cli import run_command
 from onboard.errors import ConfigError
 
-PLANT_MODULES = ("mujoco", "fmpy", "pinocchio", "pymavlink", "can", "cantools", "rosbags")
+PLANT_MODULES = (
+    "mujoco",
+    "fmpy",
+    "pinocchio",
+    "pymavlink",
+    "mavsdk",
+    "can",
+    "cantools",
+    "serial",
+    "rosbags",
+)
 PLANTS = ("mujoco",)
 
 # (metric, unit, target as text, check) for the summary table: the thresholds
