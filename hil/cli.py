@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from hil.plants import PLANTS
 from onboard.cli import run_command
 from onboard.errors import ConfigError
 
@@ -29,7 +30,6 @@ PLANT_MODULES = (
     "serial",
     "rosbags",
 )
-PLANTS = ("mujoco",)
 
 # (metric, unit, target as text, check) for the summary table: the thresholds
 TARGETS: tuple[tuple[str, str, str, Any], ...] = (

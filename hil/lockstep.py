@@ -22,8 +22,8 @@ from groundstation.station import GroundStation, MocapBridge, MocapFrame
 from hil.channels import Channel, ChannelEnd, DelayLine, Impairment, LinkPair
 from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
+from hil.plants import Plant, make_plant
 from hil.plants.base import VehicleTruth
-from hil.plants.mujoco_plant import MujocoPlant
 from hil.recorder import Recorder
 from hil.scenarios import Scenario, initial_state
 from hil.sensors import MocapSimulator
@@ -78,8 +78,6 @@ class Lockstep:
     def __init__(self, scenario: Scenario, options: RunOptions) -> None:
         if options.duration_s is not None:
             scenario = scenario.with_duration(options.duration_s)
-        if options.plant != "mujoco":
-            raise ValueError(f"plant {options.plant!r}: this bench has 'mujoco'")
         self.scenario = scenario
         self.options = options
         self.setup = setup = scenario.setup()
@@ -89,7 +87,7 @@ class Lockstep:
         rngs = [np.random.default_rng(s) for s in seeds]
         imp = scenario.impairments
         fleet_key = rngs[1].bytes(32)  # the run's radio signing key (MAVLink 2 signing)
-        self.plant = MujocoPlant(setup, initial_state(setup, self.trajectory))
+        self.plant: Plant = make_plant(options.plant, setup, initial_state(setup, self.trajectory))
         self.dt_ns = self.plant.timestep_ns
         self.fcs: list[FlightControllerEmulator] = []
         self.fc_ends: list[ChannelEnd] = []

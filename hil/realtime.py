@@ -34,8 +34,8 @@ from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.emulators.slcan import SlcanDevice
 from hil.lockstep import RunOptions, lost_control
+from hil.plants import Plant, make_plant
 from hil.plants.base import VehicleTruth
-from hil.plants.mujoco_plant import MujocoPlant
 from hil.recorder import Recorder
 from hil.scenarios import Scenario, initial_state
 from hil.sensors import MocapSimulator
@@ -197,8 +197,6 @@ class RealtimeBench:
     ) -> None:
         if options.duration_s is not None:
             scenario = scenario.with_duration(options.duration_s)
-        if options.plant != "mujoco":
-            raise ValueError(f"plant {options.plant!r}: this bench has 'mujoco'")
         self.scenario, self.options, self.spawn = scenario, options, spawn
         self.work_dir = work_dir
         self.python = python
@@ -209,7 +207,7 @@ class RealtimeBench:
         seeds = np.random.SeedSequence(options.seed).spawn(4 + 4 * n)
         rngs = [np.random.default_rng(s) for s in seeds]
         imp = scenario.impairments
-        self.plant = MujocoPlant(setup, initial_state(setup, self.trajectory))
+        self.plant: Plant = make_plant(options.plant, setup, initial_state(setup, self.trajectory))
         self.dt_ns = self.plant.timestep_ns
         self.fcs = [
             FlightControllerEmulator(
