@@ -185,6 +185,11 @@ def run_realtime(
     if write_log:
         bag_path = out_dir / "log"
         write_bag(bag_path, series, options.consensus, links, bench.setup.payload.mass_kg)
+    from hil.loop_plot import plot_loops
+
+    work = out_dir / REALTIME_WORK_DIR
+    loops = [work / f"vehicle{i + 1}" / "loop.json" for i in range(bench.setup.n_vehicles)]
+    plot_loops(loops, out_dir / "plots" / "loop_jitter.png")
     m = metrics.rounded(m)
     metrics_path = out_dir / "metrics.json"
     metrics_path.write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")

@@ -294,13 +294,14 @@ class Daemon:
         }
 
     def write_log(self) -> Path | None:
-        """loop.json (the summary) and the rosbag2 log into the log folder."""
+        """loop.json (the summary and the loop's histograms) and the rosbag2 log."""
         if self.cfg.log_dir is None:
             return None
         from onboard.log import write_daemon_bag
 
         self.cfg.log_dir.mkdir(parents=True, exist_ok=True)
-        (self.cfg.log_dir / "loop.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+        full = {**self.summary(), "histograms": self.loop.stats.histograms()}
+        (self.cfg.log_dir / "loop.json").write_text(json.dumps(full) + "\n")
         return write_daemon_bag(self.cfg.log_dir / "bag", self.log_rows, self.summary())
 
     def close(self) -> None:

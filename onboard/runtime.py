@@ -76,6 +76,13 @@ class LoopStats:
             return 0.0
         return float(np.searchsorted(np.cumsum(h), q / 100.0 * n))
 
+    def histograms(self) -> dict[str, list[list[int]]]:
+        """The nonzero bins, [us, count], of the period error and the work time."""
+        return {
+            name: [[int(k), int(h[k])] for k in np.nonzero(h)[0]]
+            for name, h in (("period_error_us", self.hist), ("work_us", self.work_hist))
+        }
+
     def max_us(self) -> float:
         nz = np.nonzero(self.hist)[0]
         return float(nz[-1]) if len(nz) else 0.0

@@ -47,8 +47,11 @@ def test_realtime_short_scenario_meets_the_lockstep_thresholds(tmp_path: Path) -
     # the daemons wrote their logs, the groundstation its status
     work = out / "realtime"
     for sid in (1, 2):
-        assert (work / f"vehicle{sid}" / "loop.json").exists()
+        loop_json = json.loads((work / f"vehicle{sid}" / "loop.json").read_text())
+        hist = loop_json["histograms"]["period_error_us"]
+        assert sum(n for _, n in hist) == loop_json["loop"]["steps"]
         assert (work / f"vehicle{sid}" / "bag" / "metadata.yaml").exists()
+    assert (out / "plots" / "loop_jitter.png").stat().st_size > 10_000
     assert (out / "log" / "metadata.yaml").exists()
     keys = work / "keys" / "fleet.key"
     assert keys.stat().st_mode & 0o777 == 0o600
