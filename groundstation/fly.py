@@ -47,7 +47,7 @@ def status_table(gs: GroundStation) -> str:
     """The live table: one row per vehicle."""
     head = (
         f"{'veh':>3} {'phase':9} {'mode':8} {'arm':3} {'pos err m':>9} {'m-hat kg':>8} "
-        f"{'margin m':>8} {'frames':>7} {'rejected':>8} {'loop p99 us':>11}"
+        f"{'margin m':>8} {'frames':>7} {'loss %':>6} {'rejected':>8} {'loop p99 us':>11}"
     )
     lines = [head]
     for r in gs.vehicle_rows():
@@ -59,6 +59,7 @@ def status_table(gs: GroundStation) -> str:
             f"{r['vehicle']:>3} {PHASE_NAMES.get(r['phase'], '?'):9} {r['mode']:8} "
             f"{'yes' if r['armed'] else 'no':3} {num(r['pos_err_m'], '.3f'):>9} "
             f"{num(r['mass_kg'], '.4f'):>8} {num(r['margin_m'], '.3f'):>8} {r['frames_in']:>7} "
+            f"{r['link_loss_pct']:>6.1f} "
             f"{r['signing_rejected']:>8} {num(r['loop_p99_us'], '.0f'):>11}"
         )
     return "\n".join(lines)

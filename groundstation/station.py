@@ -71,6 +71,8 @@ class VehicleLink:
     phase: int = Phase.PREFLIGHT
     mass_estimate_kg: float | None = None
     frames_in: int = 0
+    frames_lost: int = 0  # from gaps in the vehicle's MAVLink sequence numbers
+    _last_seq: int | None = None
     pose: MocapFrame | None = None
     pose_rx_ns: int | None = None
     status: Any = None  # the newest AEROCARRY_VEHICLE_STATUS
@@ -115,6 +117,12 @@ STAGE_PHASE = {
     "touchdown": Phase.LANDING,
     "landed": Phase.DONE,
 }
+
+
+def link_loss_pct(v: VehicleLink) -> float:
+    """Radio frames lost from the vehicle (%), from its sequence numbers."""
+    total = v.frames_in + v.frames_lost
+    return 100.0 * v.frames_lost / total if total else 0.0
 
 
 def fleet_capacity_kg(setup: Setup, max_thrust_fraction: float) -> float:
@@ -206,6 +214,11 @@ class GroundStation:
         for i, v in enumerate(self.vehicles):
             for msg in mavproto.parse(v.mav, v.radio.receive()):
                 v.frames_in += 1
+                if msg.get_srcSystem() == v.system_id:  # its own frames, not relayed ones
+                    seq = msg.get_seq()
+                    if v._last_seq is not None:
+                        v.frames_lost += (seq - v._last_seq - 1) % 256
+                    v._last_seq = seq
                 v.last_frame_ns = t_ns
                 if v.first_frame_ns is None:
                     v.first_frame_ns = t_ns
@@ -435,7 +448,7 @@ class GroundStation:
 
     def vehicle_rows(self) -> list[dict[str, Any]]:
         """Per vehicle: phase, flight mode, position error (m), m-hat (kg), envelope
-        margin (m), frames in, loop period p99 (us)."""
+        margin (m), frames in, link loss (%, from sequence gaps), loop period p99 (us)."""
         rows = []
         plans: list[PlannerOutput | None] = list(self.state.last_plan) or [None] * len(
             self.vehicles
@@ -457,6 +470,7 @@ class GroundStation:
                     "mass_kg": v.mass_estimate_kg,
                     "margin_m": margin,
                     "frames_in": v.frames_in,
+                    "link_loss_pct": link_loss_pct(v),
                     "signing_rejected": int(s.signing_rejected) if s is not None else 0,
                     "loop_p99_us": float(h.period_p99_us) if h is not None else float("nan"),
                 }

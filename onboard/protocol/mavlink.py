@@ -90,8 +90,11 @@ def new_link(system_id: int, component_id: int) -> Any:
 
 
 def pack(mav: Any, msg: Any) -> bytes:
-    """The frame's bytes, with mav's sequence number and system ids."""
-    return bytes(msg.pack(mav))
+    """The frame's bytes, with mav's sequence number (then advanced, as MAVLink.send
+    does: msg.pack alone leaves it) and system ids."""
+    data = bytes(msg.pack(mav))
+    mav.seq = (mav.seq + 1) % 256
+    return data
 
 
 def parse(mav: Any, data: bytes) -> list[Any]:

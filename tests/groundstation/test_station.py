@@ -215,3 +215,18 @@ def test_mocap_from_the_bridge_is_forwarded_to_its_own_vehicle(station) -> None:
         p = mavproto.vec_to_ned(np.array([mocap[0].x, mocap[0].y, mocap[0].z]))
         np.testing.assert_allclose(p, poses[i].p_W_m, atol=1e-6)
         assert mocap[0].time_usec == 5000
+
+
+def test_link_loss_is_counted_from_the_vehicles_sequence_numbers(station) -> None:
+    gs, radios, vehicles = station
+    d = mavproto.dialect()
+    frames = [
+        mavproto.pack(vehicles[0], d.MAVLink_aerocarry_mass_estimate_message(0, 1, 0.1))
+        for _ in range(10)
+    ]
+    radios[0].inbox += b"".join(frames[:3] + frames[5:])  # two lost
+    gs.step(0)
+    v = gs.vehicles[0]
+    assert v.frames_lost == 2
+    row = gs.vehicle_rows()[0]
+    assert row["link_loss_pct"] == pytest.approx(100 * 2 / 10)

@@ -111,3 +111,11 @@ def test_dbc_holds_values_to_their_range_and_ignores_foreign_ids() -> None:
     assert decoded[1]["goal_position_1"] == pytest.approx(3.2767)  # not wrapped to negative
     assert decoded[1]["goal_position_2"] == pytest.approx(-3.2767)
     assert arm_can.decode(0x7FF, b"\x00" * 8) is None
+
+
+def test_each_packed_frame_takes_the_next_sequence_number() -> None:
+    d = mavproto.dialect()
+    tx, rx = mavproto.new_link(1, 191), mavproto.new_link(0, 0)
+    hb = d.MAVLink_heartbeat_message(d.MAV_TYPE_ONBOARD_CONTROLLER, 0, 0, 0, 0, 3)
+    data = b"".join(mavproto.pack(tx, hb) for _ in range(300))
+    assert [m.get_seq() for m in mavproto.parse(rx, data)] == [k % 256 for k in range(300)]
