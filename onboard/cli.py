@@ -41,7 +41,28 @@ def _summary(v: VehicleParams) -> list[str]:
 
 def cmd_check(args: argparse.Namespace) -> int:
     path = Path(args.config)
-    if is_setup_file(read_toml(path)):
+    data = read_toml(path)
+    if "links" in data:  # a daemon config
+        from onboard.daemon import load_daemon_config
+
+        cfg = load_daemon_config(path)
+        print(
+            "\n".join(
+                [
+                    f"daemon         vehicle {cfg.system_id} (grasp {cfg.vehicle_index}) of "
+                    f"{cfg.setup}",
+                    f"links          fc {cfg.fc_uri}, radio {cfg.radio_uri}"
+                    + (f", mocap {cfg.mocap_uri}" if cfg.mocap_uri else ""),
+                    f"can            {cfg.can_interface} {cfg.can_channel}",
+                    f"signing        {cfg.key_path or 'off (no key: the radio is unsigned)'}",
+                    f"realtime       {cfg.rate_hz:g} Hz, SCHED_FIFO {cfg.fifo_priority or 'off'}, "
+                    f"cpu {cfg.cpu if cfg.cpu is not None else 'any'}",
+                    "ok",
+                ]
+            )
+        )
+        return 0
+    if is_setup_file(data):
         s = load_setup(path)
         lines = [f"setup          {s.name}: {s.description}", *_summary(s.vehicle)]
         lines.append(
@@ -99,9 +120,9 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     c = sub.add_parser(
         "check",
-        help="validate a vehicle or setup TOML",
-        description="Load and validate a vehicle or setup TOML file and print a summary; "
-        "a bad field is named with its file and allowed range.",
+        help="validate a vehicle, setup or daemon TOML",
+        description="Load and validate a vehicle, setup or daemon TOML file and print a "
+        "summary; a bad field is named with its file and allowed range.",
     )
     c.add_argument("config", metavar="FILE", help="vehicle or setup TOML")
     c.set_defaults(func=cmd_check)

@@ -218,3 +218,10 @@ def test_the_shipped_daemon_example_loads() -> None:
     cfg = load_daemon_config(Path("onboard/configs/daemon-vehicle1.toml"))
     assert cfg.can_interface == "socketcan" and cfg.cpu == 1 and cfg.fifo_priority == 50
     assert cfg.fc_uri.startswith("serial://") and cfg.key_path == Path("/etc/aerocarry/fleet.key")
+
+
+def test_onboard_check_validates_a_daemon_config(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", "onboard/configs/daemon-vehicle1.toml"]) == 0
+    out = capsys.readouterr().out
+    assert "vehicle 1 (grasp 0) of paper-i-rod" in out and "socketcan can0" in out
+    assert out.strip().endswith("ok")
