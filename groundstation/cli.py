@@ -189,6 +189,17 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from onboard.runtime import MonotonicClock
 
     mission = load_mission(args.mission)
+    if args.check:
+        print(
+            f"mission        {mission.setup.name}: {mission.trajectory.hover_s:g} s hover, "
+            f"{mission.trajectory.transport_s:g} s of eq. (45)"
+        )
+        for v in mission.vehicles:
+            print(f"vehicle {v.system_id:<6d} radio {v.radio_uri}")
+        print(f"mocap          {mission.mocap_uri} (forwarded: {mission.forward_mocap})")
+        print(f"signing        {mission.key_path or 'off (no key: the radio is unsigned)'}")
+        print("ok")
+        return 0
     try:
         flight = Flight(mission, MonotonicClock(), time.time_ns())
     except LinkError as exc:
@@ -386,6 +397,9 @@ def parser() -> argparse.ArgumentParser:
     )
     f.add_argument("mission", metavar="MISSION.toml", help="the mission file")
     f.add_argument("--quiet", action="store_true", help="no live table, only the outcome")
+    f.add_argument(
+        "--check", action="store_true", help="validate the mission file and stop (no links)"
+    )
     f.add_argument(
         "--status-every",
         type=float,

@@ -147,3 +147,9 @@ def test_the_live_table_has_a_row_per_vehicle(i_rod) -> None:
     lines = status_table(gs).splitlines()
     assert "m-hat kg" in lines[0] and "margin m" in lines[0] and "loop p99 us" in lines[0]
     assert [ln.split()[:2] for ln in lines[1:]] == [["1", "preflight"], ["2", "preflight"]]
+
+
+def test_fly_check_validates_without_opening_links(capsys) -> None:
+    assert main(["fly", "groundstation/configs/paper-i-rod-mission.toml", "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "paper-i-rod: 22 s hover, 40 s" in out and out.strip().endswith("ok")
