@@ -156,6 +156,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if progress is not None:
         progress.done()
     print(summary_table(result.metrics))
+    if result.metrics.get("bench_fault"):
+        print(f"hil: warning: not a valid real-time run: {result.metrics['bench_fault']}")
     print(f"wrote {result.metrics_path}" + (f" and {result.bag_path}" if result.bag_path else ""))
     return 0 if result.metrics.get("outcome") == "completed" else 1
 

@@ -46,6 +46,10 @@ from onboard.protocol import px4, signing
 from onboard.runtime import MonotonicClock
 
 MAVSDK_PORT_BASE = 14540
+# A run in which the plant fell further behind the wall clock than this in flight is
+# not a real-time run: the machine stalled it (measured: 0.12 to 0.27 s in good runs on
+# this VM, 2.0 s when the host stalled every process at once).
+MAX_VALID_LAG_S = 0.5
 GCS_TELEMETRY_HZ = 20.0
 
 
@@ -178,6 +182,7 @@ class RealtimeResult:
     groundstation: dict[str, Any]
     plant_loop: dict[str, float]
     release_s: float | None
+    bench_fault: str = ""  # why the run is not a valid real-time run ("" when it is)
 
 
 class RealtimeBench:
@@ -547,6 +552,12 @@ dir = "groundstation"
                 "max_lag_in_flight_ms": max_lag_ns / 1e6,
             },
             release_s=None if release is None else release * 1e-9,
+            bench_fault=(
+                f"the plant fell {max_lag_ns * 1e-9:.2f} s behind the wall clock in flight "
+                f"(more than {MAX_VALID_LAG_S:g} s: the machine stalled it)"
+                if max_lag_ns > MAX_VALID_LAG_S * 1e9
+                else ""
+            ),
         )
 
     def close(self) -> None:

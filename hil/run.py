@@ -164,6 +164,8 @@ def run_realtime(
     m.update(
         {
             "mode": "realtime",
+            "bench_valid": not result.bench_fault,
+            "bench_fault": result.bench_fault,
             "radio_loss_pct": 100.0 * lost / sent if sent else 0.0,
             "daemons": result.daemons,
             "loop_period_error_p99_us": [

@@ -20,10 +20,19 @@ from hil.scenarios import get_scenario
 THRESHOLDS = {name: check for name, _, _, check in TARGETS if check and name != "realtime_factor"}
 
 
+ATTEMPTS = 3  # a run the machine stalled (bench_fault) is not a real-time run: run again
+
+
 def test_realtime_short_scenario_meets_the_lockstep_thresholds(tmp_path: Path) -> None:
-    out = tmp_path / "rt"
-    code = main(["run", "--realtime", "--scenario", "paper-i-rod-short", "--out", str(out)])
-    m = json.loads((out / "metrics.json").read_text())
+    faults = []
+    for attempt in range(ATTEMPTS):
+        out = tmp_path / f"rt{attempt}"
+        code = main(["run", "--realtime", "--scenario", "paper-i-rod-short", "--out", str(out)])
+        m = json.loads((out / "metrics.json").read_text())
+        if m["bench_valid"]:
+            break
+        faults.append(m["bench_fault"])
+    assert m["bench_valid"], f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
     assert m["outcome"] == "completed", m["outcome"]
     assert code == 0
     assert m["mode"] == "realtime" and m["groundstation"]["stage"] == "landed"
@@ -133,13 +142,19 @@ def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Pa
     from hil.run import run_realtime
     from onboard.node import Phase
 
-    out = run_realtime(
-        get_scenario("paper-i-rod-short"),
-        RunOptions(),
-        tmp_path,
-        write_log=False,
-        abort_at_s=6.0,  # in the hover
-    ).metrics
+    faults = []
+    for attempt in range(ATTEMPTS):
+        out = run_realtime(
+            get_scenario("paper-i-rod-short"),
+            RunOptions(),
+            tmp_path / f"rt{attempt}",
+            write_log=False,
+            abort_at_s=6.0,  # in the hover
+        ).metrics
+        if out["bench_valid"]:
+            break
+        faults.append(out["bench_fault"])
+    assert out["bench_valid"], f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
     gs = out["groundstation"]
     assert gs["abort_reason"] == "SIGINT" and gs["stage"] == "landed" and gs["exit_code"] == 1
     assert Phase.HOLD in out["phases_seen"] and Phase.TRANSPORT not in out["phases_seen"]
