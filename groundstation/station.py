@@ -77,10 +77,7 @@ class VehicleLink:
     pose_rx_ns: int | None = None
     status: Any = None  # the newest AEROCARRY_VEHICLE_STATUS
     health: Any = None  # the newest AEROCARRY_LOOP_HEALTH
-    first_frame_ns: int | None = None
-    last_frame_ns: int | None = None
     acked: set[int] = field(default_factory=set)  # commands acknowledged as accepted
-    denied: dict[int, int] = field(default_factory=dict)  # command -> MAV_RESULT
 
 
 @dataclass
@@ -208,7 +205,7 @@ class GroundStation:
         else:
             self._enter("hold")
 
-    def _read_radio(self, t_ns: int) -> list[tuple[int, bytes]]:
+    def _read_radio(self) -> list[tuple[int, bytes]]:
         relays: list[tuple[int, bytes]] = []
         d = self.dialect
         for i, v in enumerate(self.vehicles):
@@ -219,9 +216,6 @@ class GroundStation:
                     if v._last_seq is not None:
                         v.frames_lost += (seq - v._last_seq - 1) % 256
                     v._last_seq = seq
-                v.last_frame_ns = t_ns
-                if v.first_frame_ns is None:
-                    v.first_frame_ns = t_ns
                 kind = msg.get_type()
                 if kind == "AEROCARRY_STATE":
                     v.phase = int(msg.phase)
@@ -233,11 +227,8 @@ class GroundStation:
                 elif kind == "AEROCARRY_MASS_ESTIMATE":
                     v.mass_estimate_kg = float(msg.mass_kg)
                     relays.append((i, msg.get_msgbuf()))
-                elif kind == "COMMAND_ACK":
-                    if msg.result == d.MAV_RESULT_ACCEPTED:
-                        v.acked.add(int(msg.command))
-                    else:
-                        v.denied[int(msg.command)] = int(msg.result)
+                elif kind == "COMMAND_ACK" and msg.result == d.MAV_RESULT_ACCEPTED:
+                    v.acked.add(int(msg.command))
         return relays
 
     # -- the mission ------------------------------------------------------------
@@ -252,7 +243,6 @@ class GroundStation:
         self._next_command_ns = self._t_ns
         for v in self.vehicles:
             v.acked.clear()
-            v.denied.clear()
         if stage == "landing":
             land_z = self.rules.land_height_m
             if land_z is None:
@@ -303,11 +293,9 @@ class GroundStation:
         if t_ns < self._next_command_ns:
             return out
         self._next_command_ns = t_ns + COMMAND_PERIOD_NS
-        d = self.dialect
-        p = [*params, *([0.0] * (7 - len(params)))]
         for i, v in enumerate(self.vehicles):
             if command not in v.acked:
-                out[i].append(d.MAVLink_command_long_message(v.system_id, 191, command, 0, *p))
+                out[i].append(mavproto.command_long(v.system_id, 191, command, *params))
         return out
 
     def _sequence(self, t_ns: int) -> list[list[Any]]:
@@ -383,7 +371,7 @@ class GroundStation:
         d, out = self.dialect, []
         for v in self.vehicles:
             cmd = d.MAV_CMD_NAV_LAND if v.phase == Phase.HOVER else d.MAV_CMD_COMPONENT_ARM_DISARM
-            out.append([d.MAVLink_command_long_message(v.system_id, 191, cmd, 0, *[0.0] * 7)])
+            out.append([mavproto.command_long(v.system_id, 191, cmd)])
         return out
 
     def _object_target(self, t_ns: int) -> ObjectSample:
@@ -400,7 +388,7 @@ class GroundStation:
         self._t_ns = t_ns
         if self.signing is not None:
             self.signing.tick(t_ns)
-        relays = self._read_radio(t_ns)
+        relays = self._read_radio()
         estimates = [  # a vehicle's non-finite estimate fails its checks, never the planner
             m for v in self.vehicles if (m := v.mass_estimate_kg) is not None and math.isfinite(m)
         ]

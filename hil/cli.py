@@ -150,7 +150,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.realtime:
         from hil.run import run_realtime
 
-        result = run_realtime(scenario, options, out, progress, not args.no_log, args.rt_priority)
+        if not 0 <= args.rt_priority <= 99 or not 0 <= args.rt_spin_us <= 1000:
+            raise ConfigError("--rt-priority must be in [0, 99] and --rt-spin-us in [0, 1000]")
+        result = run_realtime(
+            scenario,
+            options,
+            out,
+            progress,
+            not args.no_log,
+            args.rt_priority,
+            spin_us=args.rt_spin_us,
+        )
     else:
         result = run_scenario(scenario, options, out, progress, write_log=not args.no_log)
     if progress is not None:
@@ -226,6 +236,13 @@ def parser() -> argparse.ArgumentParser:
         default=10,
         metavar="P",
         help="--realtime: the daemons' SCHED_FIFO priority, 0 for none (default %(default)s)",
+    )
+    r.add_argument(
+        "--rt-spin-us",
+        type=int,
+        default=0,
+        metavar="US",
+        help="--realtime: the daemons spin this long before each deadline (default %(default)s)",
     )
     r.set_defaults(func=cmd_run)
     return p

@@ -132,6 +132,7 @@ def run_realtime(
     progress: Callable[[float, float], None] | None = None,
     write_log: bool = True,
     fifo_priority: int = 10,
+    spin_us: int = 0,
     abort_at_s: float | None = None,
 ) -> RunOutput:
     """The real-time, multi-process run: metrics.json as run_scenario's, plus each
@@ -143,6 +144,7 @@ def run_realtime(
         options,
         out_dir / REALTIME_WORK_DIR,
         fifo_priority=fifo_priority,
+        spin_us=spin_us,
         abort_at_s=abort_at_s,
     )
     t0, cpu0 = time.perf_counter(), time.process_time()

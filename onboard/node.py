@@ -104,7 +104,6 @@ class LinkCounters:
     last_fc_ns: int | None = None
     last_arm_heartbeat_ns: int | None = None
     arm_hardware_error: int = 0
-    commands: int = 0
     neighbour_estimates: dict[int, tuple[float, int]] = field(default_factory=dict)
 
 
@@ -257,13 +256,12 @@ class VehicleNode:
             elif kind == "AEROCARRY_MASS_ESTIMATE" and msg.vehicle_id != self.config.system_id:
                 self.counters.neighbour_estimates[int(msg.vehicle_id)] = (float(msg.mass_kg), t_ns)
             elif kind == "COMMAND_LONG" and msg.target_system == self.config.system_id:
-                self._gcs_command(t_ns, msg)
+                self._gcs_command(msg)
 
-    def _gcs_command(self, t_ns: int, msg: Any) -> None:
+    def _gcs_command(self, msg: Any) -> None:
         """ARM_DISARM, DO_PAUSE_CONTINUE (hold) and NAV_LAND from the groundstation."""
         d = self.dialect
         cmd, p1 = int(msg.command), float(msg.param1)
-        self.counters.commands += 1
         result = d.MAV_RESULT_ACCEPTED
         if cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
             if p1 > 0.5:
@@ -274,14 +272,14 @@ class VehicleNode:
             else:
                 result = d.MAV_RESULT_DENIED  # flying: hold or land first
         elif cmd == d.MAV_CMD_DO_PAUSE_CONTINUE and p1 < 0.5:
-            self.hold(t_ns)
+            self.hold()
         elif cmd == d.MAV_CMD_NAV_LAND:
             self.land()
         else:
             result = d.MAV_RESULT_UNSUPPORTED
         self._acks.append((cmd, result))
 
-    def hold(self, t_ns: int) -> None:  # noqa: ARG002 - the time of the request, for symmetry
+    def hold(self) -> None:
         """Hold the current position under the node's control (the groundstation's abort)."""
         if self.phase in (Phase.HOVER, Phase.TRANSPORT):
             self.phase = Phase.HOLD
@@ -444,13 +442,13 @@ class VehicleNode:
         if self.fc_request is not None:
             self._next_command_ns = t_ns + COMMAND_RETRY_NS
             if self.fc_request == "disarm":
-                return [_command(d, sid, d.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)]
+                return [mavproto.command_long(sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)]
             if self.fc_request == "land":
-                return [_command(d, sid, d.MAV_CMD_NAV_LAND)]
+                return [mavproto.command_long(sid, 1, d.MAV_CMD_NAV_LAND)]
             return [
-                _command(
-                    d,
+                mavproto.command_long(
                     sid,
+                    1,
                     d.MAV_CMD_DO_SET_MODE,
                     float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
                     float(px4.MAIN_AUTO),
@@ -461,12 +459,12 @@ class VehicleNode:
             return []
         self._next_command_ns = t_ns + COMMAND_RETRY_NS
         if not self.fc_armed:
-            return [_command(d, sid, d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)]
+            return [mavproto.command_long(sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)]
         if self.fc_mode != px4.MODE_OFFBOARD:
             return [
-                _command(
-                    d,
+                mavproto.command_long(
                     sid,
+                    1,
                     d.MAV_CMD_DO_SET_MODE,
                     float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
                     float(px4.MAIN_OFFBOARD),
@@ -553,12 +551,6 @@ class VehicleNode:
             )
         for f in frames:  # one radio packet per frame
             self.radio.send(mavproto.pack(self.radio_mav, f))
-
-
-def _command(d: Any, system_id: int, command: int, *params: float) -> Any:
-    """COMMAND_LONG to the flight controller (component 1), params padded with zeros."""
-    p = [*params, *([0.0] * (7 - len(params)))]
-    return d.MAVLink_command_long_message(system_id, 1, command, 0, *p)
 
 
 def _age_ms(t_ns: int, then_ns: int | None) -> int:

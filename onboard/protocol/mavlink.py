@@ -97,6 +97,12 @@ def pack(mav: Any, msg: Any) -> bytes:
     return data
 
 
+def command_long(target_system: int, target_component: int, command: int, *params: float) -> Any:
+    """COMMAND_LONG (confirmation 0) with params 1.. given, the rest zero."""
+    p = [*params, *([0.0] * (7 - len(params)))]
+    return dialect().MAVLink_command_long_message(target_system, target_component, command, 0, *p)
+
+
 def parse(mav: Any, data: bytes) -> list[Any]:
     """Every whole, valid message in data; bad frames (CRC, unknown id) are dropped and
     counted in mav.bad_frames."""

@@ -78,9 +78,8 @@ class Harness:
         return msgs
 
     def gcs_command(self, command: int, *params: float) -> None:
-        p = [*params, *([0.0] * (7 - len(params)))]
         self.radio.inbox += mavproto.pack(
-            self.gcs_mav, self.d.MAVLink_command_long_message(1, 191, command, 0, *p)
+            self.gcs_mav, mavproto.command_long(1, 191, command, *params)
         )
 
     def ack(self, command: int) -> None:
