@@ -15,7 +15,7 @@ from pathlib import Path
 
 import fmpy
 
-from fmu.models import SPECS
+from fmu.models import spec_for
 from fmu.spec import FmuSpec, model_description, vars_header
 
 HERE = Path(__file__).parent
@@ -99,12 +99,10 @@ def validate(fmu_path: Path) -> list[str]:
     return [str(p) for p in validate_fmu(str(fmu_path))]
 
 
-def fmu_path(identifier: str) -> Path:
-    """The built FMU of one of the project's models, built on first use and cached."""
-    try:
-        spec = SPECS[identifier]
-    except KeyError:
-        raise KeyError(f"no FMU model {identifier!r}: one of {', '.join(SPECS)}") from None
+def fmu_path(identifier: str, n_vehicles: int = 2) -> Path:
+    """The built FMU of one of the project's models (the plant for n_vehicles), built on
+    first use and cached."""
+    spec = spec_for(identifier, n_vehicles)
     out = cache_root() / _digest(spec)
     path = out / f"{identifier}.fmu"
     if not path.exists():

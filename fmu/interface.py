@@ -7,18 +7,17 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from fmu.models import SPECS
+from fmu.spec import FmuSpec
 
 
-def required(identifier: str) -> dict[str, tuple[str, str]]:
-    """{name: (causality, unit)} of our model `identifier`'s inputs and outputs (its
-    parameters are ours to set and optional in a foreign FMU)."""
-    spec = SPECS[identifier]
+def required(spec: FmuSpec) -> dict[str, tuple[str, str]]:
+    """{name: (causality, unit)} of our model's inputs and outputs (its parameters are
+    ours to set and optional in a foreign FMU)."""
     return {v.name: (v.causality, v.unit) for v in spec.variables if v.causality != "parameter"}
 
 
-def check(fmu_path: Path, identifier: str) -> list[str]:
-    """What keeps a foreign FMU from standing in for `identifier` ([] when nothing)."""
+def check(fmu_path: Path, spec: FmuSpec) -> list[str]:
+    """What keeps a foreign FMU from standing in for our model `spec` ([] when nothing)."""
     try:
         md = read_model_description(str(fmu_path))
     except Exception as exc:
@@ -27,10 +26,10 @@ def check(fmu_path: Path, identifier: str) -> list[str]:
     if md.coSimulation is None:
         problems.append("not a co-simulation FMU (no <CoSimulation>)")
     have = {v.name: v for v in md.modelVariables}
-    missing = [n for n in required(identifier) if n not in have]
+    missing = [n for n in required(spec) if n not in have]
     if missing:
         problems.append(f"missing variables: {', '.join(missing)}")
-    for name, (causality, unit) in required(identifier).items():
+    for name, (causality, unit) in required(spec).items():
         v = have.get(name)
         if v is None:
             continue

@@ -7,11 +7,13 @@ be freed), Fatal ends everything (not even freed)."""
 from __future__ import annotations
 
 import contextlib
+import ctypes
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
@@ -22,9 +24,36 @@ STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pendi
 class FmuStopped(RuntimeError):
     """The FMU cannot go on: status, the time and the FMU's own message."""
 
-    def __init__(self, name: str, status: str, t_s: float, message: str) -> None:
-        super().__init__(f"{name}: doStep at t = {t_s:.6f} s returned {status}: {message}")
+    def __init__(
+        self, name: str, status: str, t_s: float, message: str, call: str = "doStep"
+    ) -> None:
+        super().__init__(f"{name}: {call} at t = {t_s:.6f} s returned {status}: {message}")
         self.status, self.t_s, self.message = status, t_s, message
+
+
+class Port:
+    """A fixed set of Real variables moved in one fmi2GetReal/fmi2SetReal call through
+    `values` (a numpy array the call reads or fills in place: no list conversions)."""
+
+    def __init__(self, slave: Slave, refs: Sequence[int], write: bool) -> None:
+        n = len(refs)
+        self.values = np.zeros(n)
+        self._slave = slave
+        self._fn = getattr(slave.fmu.dll, "fmi2SetReal" if write else "fmi2GetReal")
+        self._args = (
+            slave.fmu.component,
+            (ctypes.c_uint * n)(*refs),
+            ctypes.c_size_t(n),
+            self.values.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
+        )
+        self._what = "fmi2SetReal" if write else "fmi2GetReal"
+
+    def __call__(self) -> None:
+        status = int(self._fn(*self._args))
+        if status > 1:
+            raise FmuStopped(
+                self._slave.name, STATUS.get(status, str(status)), self._slave.t_s, self._what
+            )
 
 
 @dataclass
@@ -48,6 +77,8 @@ class Slave:
         )
         self.fmu.instantiate(loggingOn=False, callbacks=self._callbacks())
         self.t_s = 0.0
+        self._start_s = 0.0
+        self.steps = 0  # communication steps done since initialize
         self.alive = True  # False after Error or Fatal
         self._freeable = True
 
@@ -76,13 +107,29 @@ class Slave:
     def refs(self, names: Sequence[str]) -> list[int]:
         return [self.vr[n] for n in names]
 
+    def reader(self, names: Sequence[str]) -> Port:
+        """A port filling .values with these variables on each call."""
+        return Port(self, self.refs(names), write=False)
+
+    def writer(self, names: Sequence[str]) -> Port:
+        """A port setting these variables from .values on each call."""
+        return Port(self, self.refs(names), write=True)
+
     def initialize(self, parameters: dict[str, float], start_s: float = 0.0) -> None:
         if parameters:
             self.fmu.setReal(self.refs(list(parameters)), list(parameters.values()))
-        self.fmu.setupExperiment(startTime=start_s)
-        self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
-        self.t_s = start_s
+        self._messages.clear()
+        try:
+            self.fmu.setupExperiment(startTime=start_s)
+            self.fmu.enterInitializationMode()
+            self.fmu.exitInitializationMode()
+        except FMICallException as exc:
+            message = "; ".join(m for m in self._messages if m) or "(no message)"
+            self.alive = False
+            raise FmuStopped(self.name, STATUS.get(int(exc.status), "?"), start_s, message,
+                             "initialisation") from None
+        self.t_s = self._start_s = start_s
+        self.steps = 0
 
     def set(self, refs: Sequence[int], values: Sequence[float]) -> None:
         self.fmu.setReal(list(refs), list(values))
@@ -104,7 +151,8 @@ class Slave:
             raise FmuStopped(self.name, status, self.t_s, message) from None
         if self._messages:  # a Warning (OK steps log nothing)
             self.warnings.append(f"t = {self.t_s:.6f} s: " + "; ".join(self._messages))
-        self.t_s += h_s
+        self.steps += 1
+        self.t_s = self._start_s + self.steps * h_s  # no drift from adding h_s
 
     def close(self) -> None:
         """Terminate and free, as far as the last status allows."""

@@ -7,7 +7,7 @@ import hashlib
 from dataclasses import dataclass, field
 from xml.sax.saxutils import escape
 
-UNITS = {  # unit name -> SI base exponents (kg, m, s), for <UnitDefinitions>
+UNITS = {  # unit name -> SI base exponents (kg, m, s, rad), for <UnitDefinitions>
     "1": {},
     "rpm": {"s": -1},
     "N": {"kg": 1, "m": 1, "s": -2},
@@ -15,6 +15,16 @@ UNITS = {  # unit name -> SI base exponents (kg, m, s), for <UnitDefinitions>
     "N.s2": {"kg": 1, "m": 1},
     "m": {"m": 1},
     "s": {"s": 1},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad": {"rad": 1},
+    "rad/s": {"s": -1, "rad": 1},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
 }
 
 
@@ -41,6 +51,7 @@ class FmuSpec:
     description: str
     source: str  # the model's C file, in fmu/models/
     variables: tuple[Var, ...] = field(default_factory=tuple)
+    defines: tuple[tuple[str, int], ...] = ()  # further integer #defines of vars.h
 
     def vr(self, name: str) -> int:
         for k, v in enumerate(self.variables):
@@ -49,7 +60,8 @@ class FmuSpec:
         raise KeyError(name)
 
     def guid(self, source_text: str) -> str:
-        h = hashlib.sha256((self.identifier + repr(self.variables) + source_text).encode())
+        text = self.identifier + repr(self.variables) + repr(self.defines) + source_text
+        h = hashlib.sha256(text.encode())
         d = h.hexdigest()
         return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
 
@@ -68,6 +80,7 @@ def vars_header(spec: FmuSpec, guid: str) -> str:
         f"#define MODEL_IDENTIFIER {spec.identifier}",
         f'#define MODEL_GUID "{guid}"',
         f"#define N_REALS {len(spec.variables)}",
+        *(f"#define {name} {value}" for name, value in spec.defines),
     ]
     lines += [f"#define {c_name(v.name)} {k}" for k, v in enumerate(spec.variables)]
     lines.append("static void model_defaults(double *r) {  /* the start values */")

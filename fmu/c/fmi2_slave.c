@@ -1,10 +1,12 @@
 /* A generic FMI 2.0 co-simulation slave over an array of reals. A model's C file
  * includes its generated vars.h (MODEL_IDENTIFIER, MODEL_GUID, N_REALS, the VR_
- * defines and model_defaults(), the start values), defines
- *   int  model_init(double *r);                 after initialisation: 0 ok, 2 error
- *   int  model_step(double *r, double t, double h, char *msg, size_t n);
+ * defines and model_defaults(), the start values), defines its internal state
+ *   typedef struct {...} ModelState;            zeroed at instantiation and reset
+ *   int  model_init(double *r, ModelState *x, char *msg, size_t n);  0 ok, 2 error
+ *   int  model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n);
  *                                               0 ok, 1 warning, 2 discard, 3 error
- * then includes this file. Only Real variables; the others are refused. */
+ * then includes this file. Only Real variables; the others are refused. On an error
+ * model_init and model_step write their reason into msg (n bytes). */
 #include <stdlib.h>
 #include <string.h>
 #include <stdio.h>
@@ -12,6 +14,7 @@
 
 typedef struct {
     double r[N_REALS];
+    ModelState x;
     double time;
     fmi2CallbackFunctions cb;
     fmi2String name;
@@ -60,8 +63,9 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) { (void)c; return fmi2OK
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Slave *s = (Slave *)c;
-    if (model_init(s->r) != 0) {
-        logmsg(s, fmi2Error, "logStatusError", "initialisation failed");
+    char msg[256] = "initialisation failed";
+    if (model_init(s->r, &s->x, msg, sizeof msg) != 0) {
+        logmsg(s, fmi2Error, "logStatusError", msg);
         return fmi2Error;
     }
     return fmi2OK;
@@ -72,6 +76,7 @@ fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
 fmi2Status fmi2Reset(fmi2Component c) {
     Slave *s = (Slave *)c;
     model_defaults(s->r);
+    memset(&s->x, 0, sizeof s->x);
     s->time = 0.0;
     return fmi2OK;
 }
@@ -136,7 +141,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     (void)no_prior;
     Slave *s = (Slave *)c;
     char msg[256] = "";
-    int rc = model_step(s->r, t, h, msg, sizeof msg);
+    int rc = model_step(s->r, &s->x, t, h, msg, sizeof msg);
     static const fmi2Status map[] = {fmi2OK, fmi2Warning, fmi2Discard, fmi2Error};
     fmi2Status st = (rc >= 0 && rc <= 3) ? map[rc] : fmi2Fatal;
     if (st != fmi2OK) logmsg(s, st, st == fmi2Warning ? "logStatusWarning" : "logStatusError", msg);

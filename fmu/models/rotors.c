@@ -21,17 +21,25 @@ static void outputs(double *r) {
     }
 }
 
-int model_init(double *r);
-int model_step(double *r, double t, double h, char *msg, size_t n);
+typedef struct { int unused; } ModelState; /* the state is the rotor speeds, outputs */
 
-int model_init(double *r) {
-    if (r[VR_TAU] <= 0.0 || r[VR_RPM_MIN] < 0.0 || r[VR_RPM_MAX] <= r[VR_RPM_MIN]) return 2;
-    for (int i = 0; i < N_ROTORS; i++) r[VR_RPM_1 + i] = clamp(r[VR_RPM_1 + i], 0.0, r[VR_RPM_MAX]);
+int model_init(double *r, ModelState *x, char *msg, size_t n);
+int model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n);
+
+int model_init(double *r, ModelState *x, char *msg, size_t n) {
+    (void)x;
+    if (r[VR_TAU] <= 0.0 || r[VR_RPM_MIN] < 0.0 || r[VR_RPM_MAX] <= r[VR_RPM_MIN]) {
+        snprintf(msg, n, "rotors: tau %g s, rpm_min %g, rpm_max %g: need tau > 0 and "
+                 "0 <= rpm_min < rpm_max", r[VR_TAU], r[VR_RPM_MIN], r[VR_RPM_MAX]);
+        return 2;
+    }
+    for (int i = 0; i < N_ROTORS; i++) r[VR_RPM_1 + i] = clamp(r[VR_RPM0], 0.0, r[VR_RPM_MAX]);
     outputs(r);
     return 0;
 }
 
-int model_step(double *r, double t, double h, char *msg, size_t n) {
+int model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n) {
+    (void)x;
     if (r[VR_DISCARD_AT] >= 0.0 && t + 1e-12 >= r[VR_DISCARD_AT]) {
         snprintf(msg, n, "rotors: discard requested at t = %g s", t);
         return 2;

@@ -4,22 +4,30 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from hil.plants.base import PayloadTruth, Plant, VehicleTruth
+from hil.plants.base import PayloadTruth, Plant, PlantStopped, VehicleTruth
 
 if TYPE_CHECKING:
+    from hil.plants.fmu_plant import FmuFiles
     from hil.plants.mujoco_plant import InitialState
     from onboard.model.params import Setup
 
-PLANTS = ("mujoco",)
+PLANTS = ("mujoco", "fmu")
 
 
-def make_plant(name: str, setup: Setup, initial: InitialState) -> Plant:
-    """The plant called `name` for setup, at its initial state (ValueError: unknown name)."""
+def make_plant(
+    name: str, setup: Setup, initial: InitialState, fmu_files: FmuFiles | None = None
+) -> Plant:
+    """The plant called `name` for setup, at its initial state (ValueError: unknown name;
+    fmu_files: a lab's own FMUs for the fmu plant)."""
     if name == "mujoco":
         from hil.plants.mujoco_plant import MujocoPlant
 
         return MujocoPlant(setup, initial)
+    if name == "fmu":
+        from hil.plants.fmu_plant import FmuPlant
+
+        return FmuPlant(setup, initial, files=fmu_files)
     raise ValueError(f"plant {name!r}: one of {', '.join(PLANTS)}")
 
 
-__all__ = ["PLANTS", "PayloadTruth", "Plant", "VehicleTruth", "make_plant"]
+__all__ = ["PLANTS", "PayloadTruth", "Plant", "PlantStopped", "VehicleTruth", "make_plant"]

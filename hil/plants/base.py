@@ -8,6 +8,10 @@ from typing import NamedTuple, Protocol
 from onboard.model.frames import Array
 
 
+class PlantStopped(RuntimeError):
+    """The plant cannot go on (an FMU returned Discard, Error or Fatal): the reason."""
+
+
 class VehicleTruth(NamedTuple):
     """One vehicle's true state. W: x forward, y left, z up; B: body FLU."""
 
@@ -48,7 +52,7 @@ class Plant(Protocol):
         """Open the launch jig holding the payload (start of flight)."""
 
     def step(self) -> None:
-        """Advance the physics by timestep_ns."""
+        """Advance the physics by timestep_ns (PlantStopped: it cannot)."""
 
     def vehicle(self, vehicle: int) -> VehicleTruth: ...
 

@@ -83,7 +83,7 @@ def test_discard_and_error_end_the_run_with_the_fmus_reason(rotors: Path) -> Non
 def test_a_foreign_fmu_missing_variables_is_refused_with_their_names(
     rotors: Path, tmp_path: Path
 ) -> None:
-    assert check(rotors, ROTORS) == []
+    assert check(rotors, SPECS[ROTORS]) == []
     text = zipfile.ZipFile(rotors).read("modelDescription.xml").decode()
     start = text.index('<ScalarVariable name="thrust[2]"')
     end = text.index("</ScalarVariable>", start) + len("</ScalarVariable>")
@@ -103,7 +103,7 @@ def test_a_foreign_fmu_missing_variables_is_refused_with_their_names(
                     .encode()
                 )
             dst.writestr(item, data)
-    problems = check(foreign, ROTORS)
+    problems = check(foreign, SPECS[ROTORS])
     assert "missing variables: thrust[2]" in problems
     assert "rpm_cmd[1]: causality output, must be input" in problems
 

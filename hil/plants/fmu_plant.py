@@ -1,0 +1,294 @@
+"""The FMU plant: a co-simulation master over FMI 2.0 FMUs, behind the same `Plant`
+interface as MuJoCo.
+
+Per vehicle one rotors FMU (`aerocarry_rotors`: motor lag, speed limits, thrust and
+drag torque) and one plant FMU for the closed chain (`aerocarry_plant`: vehicles,
+arms and servos, payload, compliant grasps; see fmu/models/plant.c for why the chain
+is one FMU). Each communication step of timestep_ns, in this order (Gauss-Seidel,
+the MuJoCo plant's order): rotor commands in, the rotors step, their thrust and drag
+torque into the plant with the servo goals and the jig, the plant steps, outputs out.
+
+FMI statuses: OK goes on; Warning goes on and is kept (`warnings`); Discard, Error
+and Fatal stop the plant (`PlantStopped` with the FMU's message): after Discard or
+Error the instances are terminated and freed, after Fatal nothing more is called.
+A lab's own FMU stands in for either of ours when it has our variables (names,
+causality, units): `FmuFiles`; one that lacks some is refused, naming them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fmu.build import fmu_path
+from fmu.interface import check
+from fmu.models import N_ROTORS, PLANT, ROTORS, spec_for
+from fmu.slave import FmuStopped, Slave
+from hil.plants.base import PayloadTruth, PlantStopped, VehicleTruth
+from hil.plants.mujoco_plant import GraspModel, InitialState, ServoModel
+from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
+from onboard.model.params import GRAVITY_M_S2, Setup
+
+
+class FmuInterfaceError(ValueError):
+    """A foreign FMU lacks variables of our interface or has them of the wrong kind."""
+
+    def __init__(self, path: Path, role: str, problems: list[str]) -> None:
+        super().__init__(
+            f"{path}: cannot stand in for the {role} FMU: " + "; ".join(problems)
+        )
+        self.path, self.role, self.problems = path, role, problems
+
+
+@dataclass(frozen=True)
+class FmuFiles:
+    """Which FMUs to load (None: the project's own, built on first use)."""
+
+    plant: Path | None = None
+    rotors: Path | None = None
+
+
+VEHICLE_OUTPUTS = (  # (name, size) of each vehicle's outputs, in the order read
+    ("p_WB", 3), ("R_WB", 9), ("v_WB", 3), ("omega_B", 3), ("specific_force_B", 3),
+    ("eta", 2), ("eta_dot", 2), ("servo_torque", 2), ("p_WE", 3),
+)  # fmt: skip
+PAYLOAD_OUTPUTS = (("p_WO", 3), ("R_WO", 9), ("v_WO", 3), ("omega_W", 3))
+VEHICLE_INPUTS = (("thrust", N_ROTORS), ("drag_torque", N_ROTORS), ("servo_goal", 2),
+                  ("servo_rate", 2))  # fmt: skip
+
+
+def _names(prefix: str, fields: tuple[tuple[str, int], ...]) -> list[str]:
+    return [f"{prefix}.{name}[{k + 1}]" for name, n in fields for k in range(n)]
+
+
+def _offsets(fields: tuple[tuple[str, int], ...]) -> dict[str, slice]:
+    out, at = {}, 0
+    for name, n in fields:
+        out[name] = slice(at, at + n)
+        at += n
+    return out
+
+
+def plant_parameters(
+    setup: Setup, initial: InitialState, servo: ServoModel, grasp: GraspModel
+) -> dict[str, float]:
+    """The plant FMU's parameters for a setup and its start (names of our interface)."""
+    v = setup.vehicle
+    hexa, arm, pay = v.hexacopter, v.arm, setup.payload
+    inertia = pay.unit_inertia_O() * pay.mass_kg
+    p: dict[str, float] = {
+        "payload.mass": pay.mass_kg,
+        "hexa.mass": hexa.mass_kg,
+        "hexa.arm_length": hexa.arm_length_m,
+        "arm.base_mass": max(arm.base_mass_kg, 1e-6),
+        "servo.kp": servo.kp_nm_per_rad,
+        "servo.kd": servo.kd_nm_s_per_rad,
+        "servo.torque_max": arm.servo_torque_max_nm,
+        "servo.rate_max": servo.max_rate_rad_s,
+        "grasp.finger": grasp.finger_m,
+        "gravity": GRAVITY_M_S2,
+    }
+
+    def vec(name: str, values: Array | tuple[float, ...]) -> None:
+        for k, x in enumerate(values):
+            p[f"{name}[{k + 1}]"] = float(x)
+
+    vec("payload.p0_WO", initial.p_WO_m)
+    vec("payload.quat0_WO", quat_wxyz_from_rotation(initial.R_WO))
+    vec("payload.inertia", (inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1],
+                            inertia[0, 2], inertia[1, 2]))  # fmt: skip
+    vec("hexa.inertia", hexa.inertia_kgm2)
+    vec("arm.mount", arm.mount_offset_m)
+    vec("arm.link_length", arm.link_length_m)
+    vec("arm.link_mass", arm.link_mass_kg)
+    vec("arm.link_com", arm.link_com_m)
+    vec("arm.joint_min", np.radians(arm.joint_min_deg))
+    vec("arm.joint_max", np.radians(arm.joint_max_deg))
+    for i, q in enumerate(initial.q_vehicles):
+        vec(f"vehicle[{i + 1}].p0_WB", q[:3])
+        R = rotation_zyx(float(q[3]), float(q[4]), float(q[5]))
+        vec(f"vehicle[{i + 1}].quat0_WB", quat_wxyz_from_rotation(R))
+        vec(f"vehicle[{i + 1}].eta0", q[6:8])
+    return p
+
+
+def _load(path: Path | None, identifier: str, n_vehicles: int, role: str) -> Path:
+    if path is None:
+        return fmu_path(identifier, n_vehicles)
+    path = Path(path)
+    if not path.is_file():
+        raise FmuInterfaceError(path, role, ["no such file"])
+    problems = check(path, spec_for(identifier, n_vehicles))
+    if problems:
+        raise FmuInterfaceError(path, role, problems)
+    return path
+
+
+class FmuPlant:
+    """N aerial manipulators and their payload as FMUs, stepped by a fixed-step master."""
+
+    def __init__(
+        self,
+        setup: Setup,
+        initial: InitialState,
+        timestep_ns: int = 1_000_000,
+        files: FmuFiles | None = None,
+        servo: ServoModel | None = None,
+        grasp: GraspModel | None = None,
+        plant_overrides: dict[str, float] | None = None,
+        rotor_overrides: dict[str, float] | None = None,
+    ) -> None:
+        files = files or FmuFiles()
+        n = self.n_vehicles = setup.n_vehicles
+        self.setup = setup
+        self.timestep_ns = timestep_ns
+        self._h_s = timestep_ns * 1e-9
+        self.warnings: list[str] = []
+        self.stopped: str | None = None
+        plant_file = _load(files.plant, PLANT, n, "plant")
+        rotors_file = _load(files.rotors, ROTORS, n, "rotors")
+        self.files = FmuFiles(plant_file, rotors_file)
+        hexa = setup.vehicle.hexacopter
+        hover_rpm = (
+            math.sqrt(setup.vehicle.total_mass_kg * GRAVITY_M_S2 / N_ROTORS
+                      / hexa.thrust_coefficient_n_s2) * 30.0 / math.pi
+        )  # fmt: skip
+        rotor_params = {
+            "k_f": hexa.thrust_coefficient_n_s2,
+            "c_m": hexa.drag_ratio_m,
+            "tau": hexa.motor_time_constant_s,
+            "rpm_min": hexa.rotor_speed_min_rpm,
+            "rpm_max": hexa.rotor_speed_max_rpm,
+            "rpm0": hover_rpm,
+            **(rotor_overrides or {}),
+        }
+        params = plant_parameters(setup, initial, servo or ServoModel(), grasp or GraspModel())
+        params.update(plant_overrides or {})
+        self._slaves: list[Slave] = []
+        try:
+            self.rotors = [self._slave(rotors_file, f"rotors{i + 1}") for i in range(n)]
+            self.plant = self._slave(plant_file, "plant")
+            for s in self.rotors:
+                s.initialize(_known(s, rotor_params))
+            self.plant.initialize(_known(self.plant, params))
+        except FmuStopped as exc:
+            self.close()
+            raise PlantStopped(str(exc)) from None
+        except BaseException:
+            self.close()
+            raise
+        rpm_cmd = [f"rpm_cmd[{k + 1}]" for k in range(N_ROTORS)]
+        self._rpm_in = [s.writer(rpm_cmd) for s in self.rotors]
+        rotor_out = [f"{name}[{k + 1}]" for name in ("thrust", "drag_torque", "rpm")
+                     for k in range(N_ROTORS)]  # fmt: skip
+        self._rotor_out = [s.reader(rotor_out) for s in self.rotors]
+        inputs = [nm for i in range(n) for nm in _names(f"vehicle[{i + 1}]", VEHICLE_INPUTS)]
+        self._plant_in = self.plant.writer([*inputs, "jig"])
+        self._in = self._plant_in.values[:-1].reshape(n, -1)  # views into the port
+        outputs = [nm for i in range(n) for nm in _names(f"vehicle[{i + 1}]", VEHICLE_OUTPUTS)]
+        outputs += _names("payload", PAYLOAD_OUTPUTS)
+        self._plant_out = self.plant.reader(outputs)
+        per = sum(k for _, k in VEHICLE_OUTPUTS)
+        self._vehicle_out = [self._plant_out.values[i * per : (i + 1) * per] for i in range(n)]
+        self._payload_out = self._plant_out.values[n * per :]
+        self._vo = _offsets(VEHICLE_OUTPUTS)
+        self._po = _offsets(PAYLOAD_OUTPUTS)
+        self._io = _offsets(VEHICLE_INPUTS)
+        self._rpm = np.zeros((n, N_ROTORS))
+        for i in range(n):
+            self._rpm_in[i].values[:] = hover_rpm
+            self._rotor_out[i]()
+            self._rpm[i] = self._rotor_out[i].values[2 * N_ROTORS :]
+            self._in[i, self._io["servo_goal"]] = initial.q_vehicles[i][6:8]
+            self._in[i, self._io["servo_rate"]] = 0.0
+        self._plant_in.values[-1] = 1.0  # held by the jig
+        self._plant_out()
+
+    def _slave(self, path: Path, name: str) -> Slave:
+        s = Slave(path, name)
+        self._slaves.append(s)
+        return s
+
+    # -- the Plant interface ------------------------------------------------------------
+    def command_rotors(self, vehicle: int, speed_rpm: Array) -> None:
+        """Rotor speeds (RPM): 0 stops a motor, anything else is held to its speed range."""
+        self._rpm_in[vehicle].values[:] = speed_rpm
+
+    def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
+        """Goal position; the profile velocity is |goal rate| (0: the servo's top speed)."""
+        self._in[vehicle, self._io["servo_goal"]] = goal_rad
+        self._in[vehicle, self._io["servo_rate"]] = goal_rate_rad_s
+
+    def release(self) -> None:
+        self._plant_in.values[-1] = 0.0
+
+    @property
+    def released(self) -> bool:
+        return bool(self._plant_in.values[-1] == 0.0)
+
+    def step(self) -> None:
+        """One communication step; PlantStopped when an FMU returns Discard, Error or Fatal."""
+        if self.stopped is not None:
+            raise PlantStopped(self.stopped)
+        h = self._h_s
+        io = self._io
+        try:
+            for i, rotors in enumerate(self.rotors):
+                self._rpm_in[i]()
+                rotors.step(h)
+                out = self._rotor_out[i]
+                out()
+                v = out.values
+                self._in[i, io["thrust"]] = v[:N_ROTORS]
+                self._in[i, io["drag_torque"]] = v[N_ROTORS : 2 * N_ROTORS]
+                self._rpm[i] = v[2 * N_ROTORS :]
+            self._plant_in()
+            self.plant.step(h)
+            self._plant_out()
+        except FmuStopped as exc:
+            self.stopped = str(exc)
+            self.close()
+            raise PlantStopped(self.stopped) from None
+        finally:
+            for s in self._slaves:
+                if s.warnings:
+                    self.warnings += s.warnings
+                    s.warnings.clear()
+
+    def vehicle(self, vehicle: int) -> VehicleTruth:
+        o, v = self._vo, self._vehicle_out[vehicle]
+        return VehicleTruth(
+            p_WB_m=v[o["p_WB"]].copy(),
+            R_WB=v[o["R_WB"]].reshape(3, 3).copy(),
+            v_WB_m_s=v[o["v_WB"]].copy(),
+            omega_B_rad_s=v[o["omega_B"]].copy(),
+            specific_force_B_m_s2=v[o["specific_force_B"]].copy(),
+            eta_rad=v[o["eta"]].copy(),
+            eta_dot_rad_s=v[o["eta_dot"]].copy(),
+            servo_torque_nm=v[o["servo_torque"]].copy(),
+            rotor_speed_rpm=self._rpm[vehicle].copy(),
+            p_WE_m=v[o["p_WE"]].copy(),
+        )
+
+    def payload(self) -> PayloadTruth:
+        o, v = self._po, self._payload_out
+        return PayloadTruth(
+            p_WO_m=v[o["p_WO"]].copy(),
+            R_WO=v[o["R_WO"]].reshape(3, 3).copy(),
+            v_WO_m_s=v[o["v_WO"]].copy(),
+            omega_W_rad_s=v[o["omega_W"]].copy(),
+        )
+
+    def close(self) -> None:
+        """Terminate and free every instance, as far as its last status allows."""
+        for s in self._slaves:
+            s.close()
+        self._slaves = []
+
+
+def _known(slave: Slave, params: dict[str, float]) -> dict[str, float]:
+    """The parameters this FMU has (a foreign one need not have all of ours)."""
+    return {k: v for k, v in params.items() if k in slave.vr}
