@@ -126,8 +126,9 @@ class Slave:
         except FMICallException as exc:
             message = "; ".join(m for m in self._messages if m) or "(no message)"
             self.alive = False
-            raise FmuStopped(self.name, STATUS.get(int(exc.status), "?"), start_s, message,
-                             "initialisation") from None
+            raise FmuStopped(
+                self.name, STATUS.get(int(exc.status), "?"), start_s, message, "initialisation"
+            ) from None
         self.t_s = self._start_s = start_s
         self.steps = 0
 

@@ -14,6 +14,7 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import can
 import numpy as np
@@ -22,7 +23,7 @@ from groundstation.station import GroundStation, MocapBridge, MocapFrame
 from hil.channels import Channel, ChannelEnd, DelayLine, Impairment, LinkPair
 from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
-from hil.plants import Plant, make_plant
+from hil.plants import Plant, PlantStopped, make_plant
 from hil.plants.base import VehicleTruth
 from hil.recorder import Recorder
 from hil.scenarios import Scenario, initial_state
@@ -30,6 +31,9 @@ from hil.sensors import MocapSimulator
 from onboard.links.transport import ByteLink
 from onboard.node import NodeConfig, VehicleNode
 from onboard.protocol.signing import Signing
+
+if TYPE_CHECKING:
+    from hil.plants.fmu_plant import FmuOptions
 
 _bus_ids = itertools.count()
 LOST_TILT_RAD = math.radians(60.0)
@@ -61,6 +65,7 @@ class RunOptions:
     consensus: bool = True
     plant: str = "mujoco"
     duration_s: float | None = None  # None: the scenario's
+    fmu: FmuOptions | None = None  # the fmu plant's FMUs and parameters (None: ours)
 
 
 @dataclass
@@ -87,7 +92,9 @@ class Lockstep:
         rngs = [np.random.default_rng(s) for s in seeds]
         imp = scenario.impairments
         fleet_key = rngs[1].bytes(32)  # the run's radio signing key (MAVLink 2 signing)
-        self.plant: Plant = make_plant(options.plant, setup, initial_state(setup, self.trajectory))
+        self.plant: Plant = make_plant(
+            options.plant, setup, initial_state(setup, self.trajectory), options.fmu
+        )
         self.dt_ns = self.plant.timestep_ns
         self.fcs: list[FlightControllerEmulator] = []
         self.fc_ends: list[ChannelEnd] = []
@@ -151,6 +158,7 @@ class Lockstep:
     def close(self) -> None:
         for bus in self.buses:
             bus.shutdown()
+        self.plant.close()
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> RunResult:
         """Run to the scenario's end or the first failsafe; progress(sim_s, total_s) each second."""
@@ -221,7 +229,11 @@ class Lockstep:
                 if progress is not None and t >= next_progress:
                     next_progress += 1_000_000_000
                     progress(self.gs.mission_time_s(t), total_s)
-                plant.step()
+                try:
+                    plant.step()
+                except PlantStopped as exc:
+                    outcome = f"plant stopped: {exc}"
+                    break
                 k += 1
         finally:
             self.close()

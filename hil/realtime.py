@@ -34,7 +34,7 @@ from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.emulators.slcan import SlcanDevice
 from hil.lockstep import RunOptions, lost_control
-from hil.plants import Plant, make_plant
+from hil.plants import Plant, PlantStopped, make_plant
 from hil.plants.base import VehicleTruth
 from hil.recorder import Recorder
 from hil.scenarios import Scenario, initial_state
@@ -212,7 +212,9 @@ class RealtimeBench:
         seeds = np.random.SeedSequence(options.seed).spawn(4 + 4 * n)
         rngs = [np.random.default_rng(s) for s in seeds]
         imp = scenario.impairments
-        self.plant: Plant = make_plant(options.plant, setup, initial_state(setup, self.trajectory))
+        self.plant: Plant = make_plant(
+            options.plant, setup, initial_state(setup, self.trajectory), options.fmu
+        )
         self.dt_ns = self.plant.timestep_ns
         self.fcs = [
             FlightControllerEmulator(
@@ -433,7 +435,10 @@ dir = "groundstation"
                 plant.release()
                 state["release_ns"] = t
         self.recorder.tick(t, truths, state["release_ns"])
-        plant.step()
+        try:
+            plant.step()
+        except PlantStopped as exc:
+            return f"plant stopped: {exc}"
         return self._failsafe(truths, state["release_ns"])
 
     def _mission_over(self) -> bool:
@@ -566,3 +571,4 @@ dir = "groundstation"
         self.mocap_link.close()
         for dev in self.slcan:
             dev.shutdown()
+        self.plant.close()

@@ -44,8 +44,14 @@ def _rotors() -> FmuSpec:
     )
 
 
-def _vector(name: str, n: int, causality: str, unit: str, description: str,
-            start: tuple[float, ...] | None = None) -> list[Var]:
+def _vector(
+    name: str,
+    n: int,
+    causality: str,
+    unit: str,
+    description: str,
+    start: tuple[float, ...] | None = None,
+) -> list[Var]:
     values = start or (0.0,) * n
     return [Var(f"{name}[{k + 1}]", causality, unit, values[k], description) for k in range(n)]
 
@@ -55,22 +61,45 @@ def _vehicle(i: int) -> list[Var]:
     v = f"vehicle[{i}]"
     out: list[Var] = []
     out += _vector(f"{v}.thrust", N_ROTORS, "input", "N", "rotor thrust along body z")
-    out += _vector(f"{v}.drag_torque", N_ROTORS, "input", "N.m",
-                   "rotor drag torque magnitude (rotor 1 turns ccw: its torque is clockwise)")
+    out += _vector(
+        f"{v}.drag_torque",
+        N_ROTORS,
+        "input",
+        "N.m",
+        "rotor drag torque magnitude (rotor 1 turns ccw: its torque is clockwise)",
+    )
     out += _vector(f"{v}.servo_goal", 2, "input", "rad", "arm servo goal position")
-    out += _vector(f"{v}.servo_rate", 2, "input", "rad/s",
-                   "arm servo profile velocity (0: the servo's top speed)")
+    out += _vector(
+        f"{v}.servo_rate",
+        2,
+        "input",
+        "rad/s",
+        "arm servo profile velocity (0: the servo's top speed)",
+    )
     out += _vector(f"{v}.p0_WB", 3, "parameter", "m", "start position, W (x fwd, y left, z up)")
-    out += _vector(f"{v}.quat0_WB", 4, "parameter", "1", "start attitude, quaternion w x y z",
-                   (1.0, 0.0, 0.0, 0.0))
+    out += _vector(
+        f"{v}.quat0_WB",
+        4,
+        "parameter",
+        "1",
+        "start attitude, quaternion w x y z",
+        (1.0, 0.0, 0.0, 0.0),
+    )
     out += _vector(f"{v}.eta0", 2, "parameter", "rad", "start arm joint angles")
     out += _vector(f"{v}.p_WB", 3, "output", "m", "position of the body's CoM in W")
-    out += _vector(f"{v}.R_WB", 9, "output", "1", "attitude, row-major",
-                   (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0))
+    out += _vector(
+        f"{v}.R_WB",
+        9,
+        "output",
+        "1",
+        "attitude, row-major",
+        (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+    )
     out += _vector(f"{v}.v_WB", 3, "output", "m/s", "velocity in W")
     out += _vector(f"{v}.omega_B", 3, "output", "rad/s", "angular velocity in B (FLU)")
-    out += _vector(f"{v}.specific_force_B", 3, "output", "m/s2",
-                   "what an accelerometer at the CoM reads, in B")
+    out += _vector(
+        f"{v}.specific_force_B", 3, "output", "m/s2", "what an accelerometer at the CoM reads, in B"
+    )
     out += _vector(f"{v}.eta", 2, "output", "rad", "arm joint angles")
     out += _vector(f"{v}.eta_dot", 2, "output", "rad/s", "arm joint rates")
     out += _vector(f"{v}.servo_torque", 2, "output", "N.m", "arm servo torques")
@@ -82,15 +111,32 @@ def _plant_parameters() -> list[Var]:
     p = [
         Var("jig", "input", "1", 1.0, "1: the launch jig holds vehicles and payload; 0: released"),
         *_vector("payload.p0_WO", 3, "parameter", "m", "payload start position (its CoM)"),
-        *_vector("payload.quat0_WO", 4, "parameter", "1", "payload start attitude, w x y z",
-                 (1.0, 0.0, 0.0, 0.0)),
+        *_vector(
+            "payload.quat0_WO",
+            4,
+            "parameter",
+            "1",
+            "payload start attitude, w x y z",
+            (1.0, 0.0, 0.0, 0.0),
+        ),
         Var("payload.mass", "parameter", "kg", 0.28, "payload mass"),
-        *_vector("payload.inertia", 6, "parameter", "kg.m2",
-                 "payload inertia about its CoM in O: xx yy zz xy xz yz",
-                 (0.0756, 3.15e-5, 0.0756, 0.0, 0.0, 0.0)),
+        *_vector(
+            "payload.inertia",
+            6,
+            "parameter",
+            "kg.m2",
+            "payload inertia about its CoM in O: xx yy zz xy xz yz",
+            (0.0756, 3.15e-5, 0.0756, 0.0, 0.0, 0.0),
+        ),
         Var("hexa.mass", "parameter", "kg", 1.5, "hexacopter body mass"),
-        *_vector("hexa.inertia", 3, "parameter", "kg.m2", "body inertia, diagonal in B",
-                 (0.0347563, 0.0458929, 0.0806492)),
+        *_vector(
+            "hexa.inertia",
+            3,
+            "parameter",
+            "kg.m2",
+            "body inertia, diagonal in B",
+            (0.0347563, 0.0458929, 0.0806492),
+        ),
         Var("hexa.arm_length", "parameter", "m", 0.2, "rotor distance from the CoM"),
         *_vector("arm.mount", 3, "parameter", "m", "first joint in B", (0.0, 0.0, -0.05)),
         Var("arm.base_mass", "parameter", "kg", 0.13, "first servo and bracket at the mount"),
@@ -104,10 +150,15 @@ def _plant_parameters() -> list[Var]:
         Var("servo.kd", "parameter", "N.m.s/rad", 0.8, "servo velocity gain"),
         Var("servo.torque_max", "parameter", "N.m", 6.0, "servo torque limit"),
         Var("servo.rate_max", "parameter", "rad/s", 6.0, "servo top speed (profile limit)"),
-        Var("grasp.finger", "parameter", "m", 0.1,
-            "second grasp point, this far beyond the end effector along the last link"),
-        Var("grasp.stiffness", "parameter", "N/m", 2.0e4, "grasp spring per point"),
-        Var("grasp.damping", "parameter", "N.s/m", 40.0, "grasp damper per point"),
+        Var(
+            "grasp.finger",
+            "parameter",
+            "m",
+            0.1,
+            "second grasp point, this far beyond the end effector along the last link",
+        ),
+        Var("grasp.stiffness", "parameter", "N/m", 1.0e6, "grasp spring, each point"),
+        Var("grasp.damping", "parameter", "N.s/m", 1000.0, "grasp damper, each point"),
         Var("limit.stiffness", "parameter", "N.m/rad", 100.0, "joint limit spring"),
         Var("limit.damping", "parameter", "N.m.s/rad", 1.0, "joint limit damper"),
         Var("gravity", "parameter", "m/s2", 9.80665, "gravity, along -z of W"),
@@ -115,8 +166,14 @@ def _plant_parameters() -> list[Var]:
         Var("error_at", "parameter", "s", -1.0, "doStep returns Error from this time (< 0: never)"),
     ]
     p += _vector("payload.p_WO", 3, "output", "m", "payload position (CoM) in W")
-    p += _vector("payload.R_WO", 9, "output", "1", "payload attitude, row-major",
-                 (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0))
+    p += _vector(
+        "payload.R_WO",
+        9,
+        "output",
+        "1",
+        "payload attitude, row-major",
+        (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+    )
     p += _vector("payload.v_WO", 3, "output", "m/s", "payload velocity in W")
     p += _vector("payload.omega_W", 3, "output", "rad/s", "payload angular velocity in W")
     return p

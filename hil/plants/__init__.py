@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 from hil.plants.base import PayloadTruth, Plant, PlantStopped, VehicleTruth
 
 if TYPE_CHECKING:
-    from hil.plants.fmu_plant import FmuFiles
+    from hil.plants.fmu_plant import FmuOptions
     from hil.plants.mujoco_plant import InitialState
     from onboard.model.params import Setup
 
@@ -15,10 +15,10 @@ PLANTS = ("mujoco", "fmu")
 
 
 def make_plant(
-    name: str, setup: Setup, initial: InitialState, fmu_files: FmuFiles | None = None
+    name: str, setup: Setup, initial: InitialState, fmu: FmuOptions | None = None
 ) -> Plant:
     """The plant called `name` for setup, at its initial state (ValueError: unknown name;
-    fmu_files: a lab's own FMUs for the fmu plant)."""
+    fmu: which FMUs and parameters for the fmu plant)."""
     if name == "mujoco":
         from hil.plants.mujoco_plant import MujocoPlant
 
@@ -26,7 +26,7 @@ def make_plant(
     if name == "fmu":
         from hil.plants.fmu_plant import FmuPlant
 
-        return FmuPlant(setup, initial, files=fmu_files)
+        return FmuPlant(setup, initial, options=fmu)
     raise ValueError(f"plant {name!r}: one of {', '.join(PLANTS)}")
 
 

@@ -54,6 +54,9 @@ class Plant(Protocol):
     def step(self) -> None:
         """Advance the physics by timestep_ns (PlantStopped: it cannot)."""
 
+    def close(self) -> None:
+        """Free what the plant holds (FMU instances); its last state stays readable."""
+
     def vehicle(self, vehicle: int) -> VehicleTruth: ...
 
     def payload(self) -> PayloadTruth: ...

@@ -12,7 +12,7 @@ FMI statuses: OK goes on; Warning goes on and is kept (`warnings`); Discard, Err
 and Fatal stop the plant (`PlantStopped` with the FMU's message): after Discard or
 Error the instances are terminated and freed, after Fatal nothing more is called.
 A lab's own FMU stands in for either of ours when it has our variables (names,
-causality, units): `FmuFiles`; one that lacks some is refused, naming them.
+causality, units): `FmuOptions`; one that lacks some is refused, naming them.
 """
 
 from __future__ import annotations
@@ -37,18 +37,21 @@ class FmuInterfaceError(ValueError):
     """A foreign FMU lacks variables of our interface or has them of the wrong kind."""
 
     def __init__(self, path: Path, role: str, problems: list[str]) -> None:
-        super().__init__(
-            f"{path}: cannot stand in for the {role} FMU: " + "; ".join(problems)
-        )
+        super().__init__(f"{path}: cannot stand in for the {role} FMU: " + "; ".join(problems))
         self.path, self.role, self.problems = path, role, problems
 
 
 @dataclass(frozen=True)
-class FmuFiles:
-    """Which FMUs to load (None: the project's own, built on first use)."""
+class FmuOptions:
+    """Which FMUs to load (None: the project's own, built on first use) and parameter
+    values set on them after ours (name, value): a lab's FMU's own parameters, ours to
+    tune (grasp.stiffness, substep) or to inject a fault (rotors' discard_at, the plant's
+    error_at)."""
 
     plant: Path | None = None
     rotors: Path | None = None
+    plant_parameters: tuple[tuple[str, float], ...] = ()
+    rotor_parameters: tuple[tuple[str, float], ...] = ()
 
 
 VEHICLE_OUTPUTS = (  # (name, size) of each vehicle's outputs, in the order read
@@ -135,13 +138,11 @@ class FmuPlant:
         setup: Setup,
         initial: InitialState,
         timestep_ns: int = 1_000_000,
-        files: FmuFiles | None = None,
+        options: FmuOptions | None = None,
         servo: ServoModel | None = None,
         grasp: GraspModel | None = None,
-        plant_overrides: dict[str, float] | None = None,
-        rotor_overrides: dict[str, float] | None = None,
     ) -> None:
-        files = files or FmuFiles()
+        files = options or FmuOptions()
         n = self.n_vehicles = setup.n_vehicles
         self.setup = setup
         self.timestep_ns = timestep_ns
@@ -150,7 +151,7 @@ class FmuPlant:
         self.stopped: str | None = None
         plant_file = _load(files.plant, PLANT, n, "plant")
         rotors_file = _load(files.rotors, ROTORS, n, "rotors")
-        self.files = FmuFiles(plant_file, rotors_file)
+        self.files = (plant_file, rotors_file)
         hexa = setup.vehicle.hexacopter
         hover_rpm = (
             math.sqrt(setup.vehicle.total_mass_kg * GRAVITY_M_S2 / N_ROTORS
@@ -163,10 +164,10 @@ class FmuPlant:
             "rpm_min": hexa.rotor_speed_min_rpm,
             "rpm_max": hexa.rotor_speed_max_rpm,
             "rpm0": hover_rpm,
-            **(rotor_overrides or {}),
         }
         params = plant_parameters(setup, initial, servo or ServoModel(), grasp or GraspModel())
-        params.update(plant_overrides or {})
+        params.update(_given(plant_file, "plant", files.plant_parameters))
+        rotor_params.update(_given(rotors_file, "rotors", files.rotor_parameters))
         self._slaves: list[Slave] = []
         try:
             self.rotors = [self._slave(rotors_file, f"rotors{i + 1}") for i in range(n)]
@@ -287,6 +288,22 @@ class FmuPlant:
         for s in self._slaves:
             s.close()
         self._slaves = []
+
+
+def _given(path: Path, role: str, values: tuple[tuple[str, float], ...]) -> dict[str, float]:
+    """Parameter values given for an FMU: each must be one of its parameters."""
+    if not values:
+        return {}
+    from fmpy import read_model_description
+
+    md = read_model_description(str(path))
+    params = {v.name for v in md.modelVariables if v.causality == "parameter"}
+    unknown = [name for name, _ in values if name not in params]
+    if unknown:
+        raise FmuInterfaceError(
+            path, role, [f"no parameter {', '.join(unknown)} (it has: {', '.join(sorted(params))})"]
+        )
+    return dict(values)
 
 
 def _known(slave: Slave, params: dict[str, float]) -> dict[str, float]:

@@ -312,6 +312,9 @@ class MujocoPlant:
     def release(self) -> None:
         self.data.eq_active[self._jig] = 0
 
+    def close(self) -> None:
+        """Nothing to free: the model and data go with the object."""
+
     @property
     def released(self) -> bool:
         return not bool(self.data.eq_active[self._jig[0]])
