@@ -15,7 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hil.plants import PLANTS
+from hil.plants import PLANTS, PlantStopped
+from hil.plants.fmu_plant import FmuInterfaceError, FmuOptions
 from onboard.cli import run_command
 from onboard.errors import ConfigError
 
@@ -77,6 +78,44 @@ def cmd_scenarios(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse h
     return 0
 
 
+def cmd_crosscheck(args: argparse.Namespace) -> int:
+    import json
+
+    from hil.crosscheck import crosscheck, plot_comparison
+    from hil.scenarios import get_scenario
+
+    try:
+        scenario = get_scenario(args.scenario)
+    except KeyError as exc:
+        raise ConfigError(f"--scenario: {exc.args[0]}") from None
+    if not 0.0 < args.seconds <= 30.0:
+        raise ConfigError(f"--seconds: must be in (0, 30], got {args.seconds:g}")
+    names = (args.reference, args.other)
+    if names[0] == names[1]:
+        raise ConfigError("--reference and --other: two different plants")
+    out = Path(args.out) if args.out else Path("out") / "crosscheck" / scenario.name
+    try:
+        c = crosscheck(scenario, args.seconds, names, args.seed, symmetric=not args.as_recorded)
+    except ValueError as exc:
+        raise ConfigError(f"{scenario.name}: {exc}") from None
+    figures = c.summary()
+    summary = {"scenario": scenario.name, "plants": list(names),
+               "symmetric": not args.as_recorded, **figures}  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "crosscheck.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot = plot_comparison(c, names, out / "crosscheck.png")
+    gap_m, gap_deg = figures["position_diff_max_m"], figures["attitude_diff_max_deg"]
+    print(
+        f"{scenario.name}, {args.seconds:g} s open loop after release: payload gap "
+        f"{gap_m * 100:.2f} cm (limit 2), {gap_deg:.3f} deg (limit 1); the {names[0]} "
+        f"payload moved {figures['reference_travel_m']:.3f} m and turned "
+        f"{figures['reference_turn_deg']:.2f} deg"
+    )
+    ok = gap_m <= 0.02 and gap_deg <= 1.0
+    print(f"wrote {out / 'crosscheck.json'} and {plot}")
+    return 0 if ok else 1
+
+
 class Progress:
     """A progress bar on stderr: redrawn in place on a terminal, every 10 % otherwise."""
 
@@ -124,6 +163,39 @@ def summary_table(m: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def fmu_options(args: argparse.Namespace) -> FmuOptions | None:
+    """The --fmu-* options (ConfigError: malformed, or given without --plant fmu)."""
+    from hil.plants.fmu_plant import FmuOptions
+
+    given = args.fmu_plant or args.fmu_rotors or args.fmu_set
+    if not given:
+        return None
+    if args.plant != "fmu":
+        raise ConfigError("--fmu-plant, --fmu-rotors and --fmu-set need --plant fmu")
+    values: dict[str, list[tuple[str, float]]] = {"plant": [], "rotors": []}
+    for item in args.fmu_set:
+        role, _, rest = item.partition(":")
+        name, eq, text = rest.partition("=")
+        if role not in values or not name or not eq:
+            raise ConfigError(f"--fmu-set {item!r}: write ROLE:NAME=VALUE, ROLE plant or rotors")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise ConfigError(f"--fmu-set {item!r}: {text!r} is not a finite number")
+        values[role].append((name, value))
+    for flag, path in (("--fmu-plant", args.fmu_plant), ("--fmu-rotors", args.fmu_rotors)):
+        if path and not Path(path).is_file():
+            raise ConfigError(f"{flag}: {path}: no such file")
+    return FmuOptions(
+        plant=Path(args.fmu_plant) if args.fmu_plant else None,
+        rotors=Path(args.fmu_rotors) if args.fmu_rotors else None,
+        plant_parameters=tuple(values["plant"]),
+        rotor_parameters=tuple(values["rotors"]),
+    )
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from hil.lockstep import RunOptions
     from hil.run import run_scenario
@@ -143,7 +215,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: {out} exists and is not a directory")
     options = RunOptions(
-        seed=args.seed, consensus=not args.no_consensus, plant=args.plant, duration_s=args.duration
+        seed=args.seed,
+        consensus=not args.no_consensus,
+        plant=args.plant,
+        duration_s=args.duration,
+        fmu=fmu_options(args),
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
@@ -162,7 +238,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             spin_us=args.rt_spin_us,
         )
     else:
-        result = run_scenario(scenario, options, out, progress, write_log=not args.no_log)
+        try:
+            result = run_scenario(scenario, options, out, progress, write_log=not args.no_log)
+        except (FmuInterfaceError, PlantStopped) as exc:  # the FMU refused at loading
+            raise ConfigError(f"--plant fmu: {exc}") from None
     if progress is not None:
         progress.done()
     print(summary_table(result.metrics))
@@ -203,7 +282,30 @@ def parser() -> argparse.ArgumentParser:
         help="scenario name (see `hil scenarios`); default paper-i-rod",
     )
     r.add_argument(
-        "--plant", default="mujoco", choices=PLANTS, help="the simulated plant; default mujoco"
+        "--plant",
+        default="mujoco",
+        choices=PLANTS,
+        help="the simulated plant: mujoco, or fmu (FMI 2.0 co-simulation FMUs, built from "
+        "fmu/ on first use); default mujoco",
+    )
+    r.add_argument(
+        "--fmu-plant",
+        metavar="PATH",
+        help="--plant fmu: a lab's own closed-chain FMU instead of ours; it must have our "
+        "variables (`python -m fmu interface aerocarry_plant`)",
+    )
+    r.add_argument(
+        "--fmu-rotors",
+        metavar="PATH",
+        help="--plant fmu: a lab's own rotors FMU (one instance a vehicle) instead of ours",
+    )
+    r.add_argument(
+        "--fmu-set",
+        action="append",
+        default=[],
+        metavar="ROLE:NAME=VALUE",
+        help="--plant fmu: set a parameter of the plant or rotors FMU, e.g. "
+        "plant:grasp.stiffness=2e6 or rotors:tau=0.02 (repeatable)",
     )
     r.add_argument("--seed", type=int, default=0, help="seed of every random source; default 0")
     r.add_argument(
@@ -245,6 +347,29 @@ def parser() -> argparse.ArgumentParser:
         help="--realtime: the daemons spin this long before each deadline (default %(default)s)",
     )
     r.set_defaults(func=cmd_run)
+    x = sub.add_parser(
+        "crosscheck",
+        help="compare two plants open loop on the same inputs",
+        description="Fly the scenario closed loop on the reference plant and record its rotor "
+        "and servo inputs; replay them into fresh reference and other plants from the same "
+        "start and compare the payload over SECONDS: writes DIR/crosscheck.json and "
+        "DIR/crosscheck.png. By default the inputs are made mirror-symmetric (both vehicles "
+        "alike): each gripper lets the object roll about the last link, an open-loop unstable "
+        "mode that amplifies any difference by e^(3.6 t). Exit 0 when the payloads stay "
+        "within 2 cm and 1 deg, 1 when not, 2 on bad input.",
+    )
+    x.add_argument("--scenario", default="paper-i-rod-short", help="default %(default)s")
+    x.add_argument("--seconds", type=float, default=3.0, help="default %(default)s s")
+    x.add_argument("--reference", default="mujoco", choices=PLANTS, help="default mujoco")
+    x.add_argument("--other", default="fmu", choices=PLANTS, help="default fmu")
+    x.add_argument("--seed", type=int, default=0, help="seed of the recorded flight; default 0")
+    x.add_argument(
+        "--as-recorded",
+        action="store_true",
+        help="replay the flight's inputs as they were, launch jig and all (to see the mode)",
+    )
+    x.add_argument("--out", default=None, metavar="DIR", help="default out/crosscheck/SCENARIO")
+    x.set_defaults(func=cmd_crosscheck)
     return p
 
 

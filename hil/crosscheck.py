@@ -19,6 +19,7 @@ else (climb, surge, pitch of the chain, the arms, rotor lag, grasp loads) is com
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -191,6 +192,8 @@ def attitude_difference_deg(Ra: Array, Rb: Array) -> Array:
 
 @dataclass(frozen=True)
 class Comparison:
+    reference: Replay
+    other: Replay
     t_s: Array
     position_diff_m: Array
     attitude_diff_deg: Array
@@ -214,7 +217,7 @@ def compare(reference: Replay, other: Replay) -> Comparison:
     travel = float(np.linalg.norm(reference.p_WO_m - start, axis=1).max())
     R0 = np.broadcast_to(reference.R_WO[0], reference.R_WO.shape)
     turn = float(attitude_difference_deg(R0, reference.R_WO).max())
-    return Comparison(reference.t_s, dp, da, travel, turn)
+    return Comparison(reference, other, reference.t_s, dp, da, travel, turn)
 
 
 def crosscheck(
@@ -240,3 +243,33 @@ def crosscheck(
         finally:
             plant.close()
     return compare(runs[0], runs[1])
+
+
+def plot_comparison(c: Comparison, names: tuple[str, str], out: Path) -> Path:
+    """crosscheck.png: both payloads' x and z, and their position and attitude gaps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), dpi=110)
+    for run, name, style in ((c.reference, names[0], "-"), (c.other, names[1], "--")):
+        axes[0].plot(run.t_s, run.p_WO_m[:, 0], style, color="C0", label=f"x, {name}")
+        axes[0].plot(run.t_s, run.p_WO_m[:, 2], style, color="C1", label=f"z, {name}")
+    axes[0].set_ylabel("payload position (m, W)")
+    axes[1].plot(c.t_s, c.position_diff_m * 100.0, color="C2")
+    axes[1].axhline(2.0, color="k", ls="--", lw=0.8, label="limit 2 cm")
+    axes[1].set_ylabel("position gap (cm)")
+    axes[2].plot(c.t_s, c.attitude_diff_deg, color="C3")
+    axes[2].axhline(1.0, color="k", ls="--", lw=0.8, label="limit 1 deg")
+    axes[2].set_ylabel("attitude gap (deg)")
+    for ax in axes:
+        ax.set_xlabel("time after release (s)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"open loop, the same inputs: {names[0]} and {names[1]}")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out

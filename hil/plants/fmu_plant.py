@@ -17,6 +17,7 @@ causality, units): `FmuOptions`; one that lacks some is refused, naming them.
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,10 +35,11 @@ from onboard.model.params import GRAVITY_M_S2, Setup
 
 
 class FmuInterfaceError(ValueError):
-    """A foreign FMU lacks variables of our interface or has them of the wrong kind."""
+    """An FMU the plant cannot use: variables of our interface missing or of the wrong
+    kind, or a parameter it does not have."""
 
     def __init__(self, path: Path, role: str, problems: list[str]) -> None:
-        super().__init__(f"{path}: cannot stand in for the {role} FMU: " + "; ".join(problems))
+        super().__init__(f"{role} FMU {path}: " + "; ".join(problems))
         self.path, self.role, self.problems = path, role, problems
 
 
@@ -126,7 +128,7 @@ def _load(path: Path | None, identifier: str, n_vehicles: int, role: str) -> Pat
         raise FmuInterfaceError(path, role, ["no such file"])
     problems = check(path, spec_for(identifier, n_vehicles))
     if problems:
-        raise FmuInterfaceError(path, role, problems)
+        raise FmuInterfaceError(path, role, [f"cannot stand in for {identifier}", *problems])
     return path
 
 
@@ -298,11 +300,14 @@ def _given(path: Path, role: str, values: tuple[tuple[str, float], ...]) -> dict
 
     md = read_model_description(str(path))
     params = {v.name for v in md.modelVariables if v.causality == "parameter"}
-    unknown = [name for name, _ in values if name not in params]
-    if unknown:
-        raise FmuInterfaceError(
-            path, role, [f"no parameter {', '.join(unknown)} (it has: {', '.join(sorted(params))})"]
-        )
+    problems = []
+    for name, _ in values:
+        if name not in params:
+            near = difflib.get_close_matches(name, sorted(params), n=3)
+            hint = f" (did you mean {', '.join(near)}?)" if near else ""
+            problems.append(f"no parameter {name}{hint}")
+    if problems:
+        raise FmuInterfaceError(path, role, problems)
     return dict(values)
 
 
