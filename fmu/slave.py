@@ -8,17 +8,29 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import extract, fmi2, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+_MESSAGES: dict[str, list[str]] = {}  # instance name -> the FMU's messages since the last call
+_instance_ids = itertools.count(1)
+
+
+def _log(_env: Any, instance: bytes | None, _status: int, _cat: Any, message: bytes | None) -> None:
+    name = instance.decode(errors="replace") if instance else ""
+    text = message.decode(errors="replace") if message else ""
+    _MESSAGES.setdefault(name, []).append(text)
+
+
+_LOGGER = fmi2.fmi2CallbackLoggerTYPE(_log)  # one for every instance, alive as long as we are
 
 
 class FmuStopped(RuntimeError):
@@ -68,12 +80,15 @@ class Slave:
         self.md = read_model_description(str(self.path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self._dir = extract(str(self.path))
-        self._messages: list[str] = []
+        # fmpy's native logger proxy is one per process: whichever instance logs, the last
+        # logger registered is called, so messages are sorted by a unique instance name
+        self._instance = f"{self.name}#{next(_instance_ids)}"
+        self._messages: list[str] = _MESSAGES.setdefault(self._instance, [])
         self.fmu = FMU2Slave(
             guid=self.md.guid,
             unzipDirectory=self._dir,
             modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=self.name,
+            instanceName=self._instance,
         )
         self.fmu.instantiate(loggingOn=False, callbacks=self._callbacks())
         self.t_s = 0.0
@@ -86,13 +101,8 @@ class Slave:
         """fmpy's callbacks with our logger: the FMU's messages are kept, not printed."""
         from ctypes import byref
 
-        from fmpy import fmi2
-
-        def logger(_env: Any, _inst: Any, _status: int, _cat: Any, message: bytes) -> None:
-            self._messages.append(message.decode(errors="replace") if message else "")
-
         cb = fmi2.fmi2CallbackFunctions()
-        cb.logger = fmi2.fmi2CallbackLoggerTYPE(logger)
+        cb.logger = _LOGGER
         cb.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmi2.calloc)
         cb.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmi2.free)
         try:
@@ -163,3 +173,4 @@ class Slave:
         if self._freeable:
             self.fmu.freeInstance()
         self._freeable = False
+        _MESSAGES.pop(self._instance, None)

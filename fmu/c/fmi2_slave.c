@@ -17,7 +17,7 @@ typedef struct {
     ModelState x;
     double time;
     fmi2CallbackFunctions cb;
-    fmi2String name;
+    char name[128];                  /* a copy: the caller's string need not outlive the call */
     int logging;
     fmi2Status last;
 } Slave;
@@ -44,7 +44,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     Slave *s = (Slave *)calloc(1, sizeof(Slave));
     if (!s) return NULL;
     if (cb) s->cb = *cb;
-    s->name = name;
+    snprintf(s->name, sizeof s->name, "%s", name ? name : "");
     s->logging = logging;
     model_defaults(s->r);
     return s;

@@ -13,8 +13,9 @@ from fmpy import read_model_description
 from fmu.__main__ import main
 from fmu.build import build, fmu_path, validate
 from fmu.interface import check
-from fmu.models import SPECS
+from fmu.models import SPECS, plant_spec
 from fmu.slave import FmuStopped, Slave
+from tests.fmu.foreign import edited_fmu
 
 ROTORS = "aerocarry_rotors"
 
@@ -84,25 +85,18 @@ def test_a_foreign_fmu_missing_variables_is_refused_with_their_names(
     rotors: Path, tmp_path: Path
 ) -> None:
     assert check(rotors, SPECS[ROTORS]) == []
-    text = zipfile.ZipFile(rotors).read("modelDescription.xml").decode()
-    start = text.index('<ScalarVariable name="thrust[2]"')
-    end = text.index("</ScalarVariable>", start) + len("</ScalarVariable>")
-    foreign = tmp_path / "foreign.fmu"
-    with zipfile.ZipFile(rotors) as src, zipfile.ZipFile(foreign, "w") as dst:
-        for item in src.namelist():
-            data = src.read(item)
-            if item == "modelDescription.xml":
-                data = (
-                    (text[:start] + text[end:])
-                    .replace(
-                        'name="rpm_cmd[1]" valueReference="0" causality="input" '
-                        'variability="continuous"',
-                        'name="rpm_cmd[1]" valueReference="0" causality="output" '
-                        'variability="continuous" initial="exact"',
-                    )
-                    .encode()
-                )
-            dst.writestr(item, data)
+    foreign = edited_fmu(
+        rotors,
+        tmp_path / "foreign.fmu",
+        drop=("thrust[2]",),
+        replace=(
+            (
+                'name="rpm_cmd[1]" valueReference="0" causality="input" variability="continuous"',
+                'name="rpm_cmd[1]" valueReference="0" causality="output" '
+                'variability="continuous" initial="exact"',
+            ),
+        ),
+    )
     problems = check(foreign, SPECS[ROTORS])
     assert "missing variables: thrust[2]" in problems
     assert "rpm_cmd[1]: causality output, must be input" in problems
@@ -110,7 +104,7 @@ def test_a_foreign_fmu_missing_variables_is_refused_with_their_names(
 
 def test_python_m_fmu_build_writes_valid_fmus(tmp_path: Path, capsys) -> None:
     assert main(["build", "--out", str(tmp_path)]) == 0
-    assert (tmp_path / f"{ROTORS}.fmu").exists()
+    assert (tmp_path / f"{ROTORS}.fmu").exists() and (tmp_path / "aerocarry_plant.fmu").exists()
     assert "no problems" in capsys.readouterr().out
 
 
@@ -120,3 +114,31 @@ def test_first_use_builds_into_the_cache_once(tmp_path: Path, monkeypatch) -> No
     mtime = p.stat().st_mtime_ns
     assert fmu_path(ROTORS) == p and p.stat().st_mtime_ns == mtime
     assert p.is_relative_to(tmp_path / "fmu")
+
+
+@pytest.fixture(scope="module")
+def plant(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return build(plant_spec(3), tmp_path_factory.mktemp("plant"))
+
+
+def test_the_plant_fmu_is_built_for_the_fleet_and_valid(plant: Path) -> None:
+    assert validate(plant) == []
+    md = read_model_description(str(plant))
+    names = {v.name for v in md.modelVariables}
+    assert "vehicle[3].thrust[6]" in names and "vehicle[4].thrust[1]" not in names
+    assert check(plant, plant_spec(3)) == []
+    problems = check(plant, plant_spec(4))  # a 3-vehicle plant cannot fly 4
+    assert any("vehicle[4].thrust[1]" in p for p in problems)
+    with pytest.raises(ValueError, match="1 to 4"):
+        plant_spec(5)
+
+
+def test_python_m_fmu_interface_and_check(plant: Path, tmp_path: Path, capsys) -> None:
+    assert main(["interface", "--vehicles", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "vehicle[3].servo_goal[2]" in out and "input" in out and "rad" in out
+    assert main(["check", str(plant), "--vehicles", "3"]) == 0
+    foreign = edited_fmu(plant, tmp_path / "lab.fmu", drop=("vehicle[2].eta[1]",))
+    assert main(["check", str(foreign), "--vehicles", "3"]) == 1
+    assert "missing variables: vehicle[2].eta[1]" in capsys.readouterr().out
+    assert main(["check", str(tmp_path / "none.fmu")]) == 2
