@@ -4,6 +4,7 @@ scenarios closed loop, FMI's Discard and Error, and foreign FMUs."""
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,7 @@ from tests.hil.test_scenarios import _check_must_show
 
 
 @pytest.fixture
-def fmu_plant(i_rod: Setup, i_rod_start: InitialState) -> FmuPlant:
+def fmu_plant(i_rod: Setup, i_rod_start: InitialState) -> Iterator[FmuPlant]:
     p = FmuPlant(i_rod, i_rod_start)
     yield p
     p.close()
@@ -149,6 +150,7 @@ def test_discard_or_error_ends_the_run_with_the_reason_and_a_whole_log(
     sc = get_scenario("paper-i-rod-short")
     out = run_scenario(sc, RunOptions(seed=0, plant="fmu", fmu=options), tmp_path)
     m = out.metrics
+    assert out.metrics_path is not None and out.bag_path is not None
     assert m["outcome"].startswith("plant stopped: ")
     assert f"at t = 3.000000 s returned {status}" in m["outcome"] and message in m["outcome"]
     assert m["sim_s"] == pytest.approx(3.0, abs=1e-3)
