@@ -26,15 +26,20 @@ test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
 # The paper's experiment in the HIL bench (both rods; the 'I' rod again without
-# consensus for Fig. 8(d)), the short 'I' rod in real time with every program in a
-# process of its own, then the figures, the envelope and the planner dry runs.
+# consensus for Fig. 8(d)), the 'I' rod on the FMU plant and both plants' open-loop
+# cross-check, the short 'I' rod in real time with every program in a process of its
+# own, then the figures, the envelope and the planner dry runs.
 demo: $(STAMP)
 	$(VENV)/bin/hil run --scenario paper-i-rod --out $(OUT)/hil/paper-i-rod
 	$(VENV)/bin/hil run --scenario paper-i-rod --no-consensus --out $(OUT)/hil/paper-i-rod-no-consensus
 	$(VENV)/bin/hil run --scenario paper-l-rod --out $(OUT)/hil/paper-l-rod
+	$(VENV)/bin/hil run --plant fmu --scenario paper-i-rod --out $(OUT)/hil/fmu-paper-i-rod
+	$(VENV)/bin/hil crosscheck --scenario paper-i-rod-short --out $(OUT)/crosscheck/paper-i-rod
+	$(VENV)/bin/hil crosscheck --scenario paper-l-rod-short --out $(OUT)/crosscheck/paper-l-rod
 	$(VENV)/bin/hil run --realtime --scenario paper-i-rod-short --out $(OUT)/hil/realtime-i-rod-short
 	$(VENV)/bin/groundstation plot $(OUT)/hil/paper-i-rod --compare $(OUT)/hil/paper-i-rod-no-consensus
 	$(VENV)/bin/groundstation plot $(OUT)/hil/paper-l-rod
+	$(VENV)/bin/groundstation plot $(OUT)/hil/fmu-paper-i-rod
 	$(VENV)/bin/groundstation plot $(OUT)/hil/realtime-i-rod-short
 	$(VENV)/bin/groundstation envelope --plot $(OUT)/envelope.png
 	$(VENV)/bin/groundstation dryrun paper-i-rod --plot $(OUT)/dryrun-i-rod.png

@@ -110,6 +110,11 @@ def main() -> int:
         "--no-hil", action="store_true", help="skip the 62 s lockstep scenario (about a minute)"
     )
     ap.add_argument(
+        "--no-fmu",
+        action="store_true",
+        help="skip the FMU against MuJoCo plant comparison (about 90 s)",
+    )
+    ap.add_argument(
         "--no-realtime",
         action="store_true",
         help="skip the 60 s real-time daemon-loop run (about 70 s)",
@@ -157,6 +162,23 @@ def main() -> int:
             f"  {'(loop, channels, mocap: not wrapped)':40s} {prof['unaccounted_us_per_tick']:8.1f}"
         )
         results["hil_paper_i_rod"] = {**rtf, "target_rtf": TARGET_RTF, "profile": prof}
+    if not args.no_fmu:
+        from bench.fmu_plant import plant_step_us, realtime_factors
+
+        print("plant tick (step and reads), two vehicles: ...", file=sys.stderr)
+        ticks = plant_step_us()
+        for name, t in ticks.items():
+            print(f"{'plant_tick_' + name:26s} {t['median_us']:12.1f} {t['p99_us']:10.1f}")
+        print("lockstep paper-i-rod-short, MuJoCo and FMU plants in turn, 3 rounds: ...",
+              file=sys.stderr)  # fmt: skip
+        rtf = realtime_factors()
+        m, f = rtf["mujoco_rtf_median"], rtf["fmu_rtf_median"]
+        mark = "ok" if f >= m else "UNDER"
+        print(
+            f"{'hil_rtf_fmu_vs_mujoco':26s} fmu {f:.2f}x, mujoco {m:.2f}x (medians of 3 "
+            f"interleaved runs)  target fmu >= mujoco  {mark}"
+        )
+        results["fmu_plant"] = {"plant_tick": ticks, **rtf}
     if not args.no_realtime:
         from bench.realtime_loop import TARGET_MISS_PCT, TARGET_P99_US, daemon_loops
 

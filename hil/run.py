@@ -56,6 +56,7 @@ def run_fields(
         "sim_s": sim_s,
         "outcome": outcome,
         "mocap_frames_dropped": bench.mocap.dropped,
+        "plant_warnings": list(getattr(bench.plant, "warnings", []))[:50],  # FMI Warning
     }
 
 

@@ -1,6 +1,7 @@
 /* Six rotors of a hexacopter: first-order motor lag towards the commanded speed,
  * held to the speed limits, thrust k_f w^2 and drag torque c_m k_f w^2 (w in rad/s).
- * The lag is integrated exactly over each communication step. discard_at_s >= 0
+ * The lag is integrated exactly over each communication step. A command above
+ * rpm_max gives a Warning (once a rotor) and is held to it. discard_at_s >= 0
  * makes doStep return Discard from that time on (for testing a master). */
 #include <math.h>
 #include <stddef.h>
@@ -21,7 +22,7 @@ static void outputs(double *r) {
     }
 }
 
-typedef struct { int unused; } ModelState; /* the state is the rotor speeds, outputs */
+typedef struct { int warned[N_ROTORS]; } ModelState; /* the speeds are outputs */
 
 int model_init(double *r, ModelState *x, char *msg, size_t n);
 int model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n);
@@ -39,7 +40,7 @@ int model_init(double *r, ModelState *x, char *msg, size_t n) {
 }
 
 int model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n) {
-    (void)x;
+    int status = 0;
     if (r[VR_DISCARD_AT] >= 0.0 && t + 1e-12 >= r[VR_DISCARD_AT]) {
         snprintf(msg, n, "rotors: discard requested at t = %g s", t);
         return 2;
@@ -57,10 +58,16 @@ int model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n
         }
         /* a stopped motor stays stopped; a running one is held to [rpm_min, rpm_max] */
         double target = cmd <= 0.0 ? 0.0 : clamp(cmd, r[VR_RPM_MIN], r[VR_RPM_MAX]);
+        if (cmd > r[VR_RPM_MAX] && !x->warned[i]) { /* once a rotor: a Warning, go on */
+            x->warned[i] = 1;
+            snprintf(msg, n, "rotors: rotor %d commanded %.0f rpm at t = %g s, held to %.0f",
+                     i + 1, cmd, t, r[VR_RPM_MAX]);
+            status = 1;
+        }
         r[VR_RPM_1 + i] += (target - r[VR_RPM_1 + i]) * a;
     }
     outputs(r);
-    return 0;
+    return status;
 }
 
 #include "fmi2_slave.c"

@@ -60,6 +60,8 @@ def test_the_motor_lag_is_exact_and_held_to_the_limits(rotors: Path) -> None:
     assert got[1] == pytest.approx(9200.0 * lag, rel=1e-12)  # held to rpm_max
     assert got[2] == pytest.approx(1200.0 * lag, rel=1e-12)  # a running motor: rpm_min
     assert got[3] == 0.0  # stopped stays stopped
+    # the command above the top speed was a Warning, once, and the run went on
+    assert len(s.warnings) == 1 and "rotor 2 commanded 20000 rpm" in s.warnings[0]
     w = got[0] * math.pi / 30.0
     assert s.get(thrust)[0] == pytest.approx(8.54858e-6 * w * w, rel=1e-12)
     s.close()
