@@ -45,11 +45,18 @@ class FmuStopped(RuntimeError):
 
 class Port:
     """A fixed set of Real variables moved in one fmi2GetReal/fmi2SetReal call through
-    `values` (a numpy array the call reads or fills in place: no list conversions)."""
+    `values` (a numpy array the call reads or fills in place: no list conversions). Given
+    `values`, a contiguous float64 array (a view into another port's, say), it uses it."""
 
-    def __init__(self, slave: Slave, refs: Sequence[int], write: bool) -> None:
+    def __init__(
+        self, slave: Slave, refs: Sequence[int], write: bool, values: np.ndarray | None = None
+    ) -> None:
         n = len(refs)
-        self.values = np.zeros(n)
+        if values is None:
+            values = np.zeros(n)
+        if values.shape != (n,) or values.dtype != np.float64 or not values.flags.c_contiguous:
+            raise ValueError(f"a port of {n} reals needs a contiguous float64 array of {n}")
+        self.values = values
         self._slave = slave
         self._fn = getattr(slave.fmu.dll, "fmi2SetReal" if write else "fmi2GetReal")
         self._args = (
@@ -117,9 +124,9 @@ class Slave:
     def refs(self, names: Sequence[str]) -> list[int]:
         return [self.vr[n] for n in names]
 
-    def reader(self, names: Sequence[str]) -> Port:
-        """A port filling .values with these variables on each call."""
-        return Port(self, self.refs(names), write=False)
+    def reader(self, names: Sequence[str], values: np.ndarray | None = None) -> Port:
+        """A port filling .values (values, when given) with these variables on each call."""
+        return Port(self, self.refs(names), write=False, values=values)
 
     def writer(self, names: Sequence[str]) -> Port:
         """A port setting these variables from .values on each call."""

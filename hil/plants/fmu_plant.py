@@ -185,28 +185,48 @@ class FmuPlant:
             raise
         rpm_cmd = [f"rpm_cmd[{k + 1}]" for k in range(N_ROTORS)]
         self._rpm_in = [s.writer(rpm_cmd) for s in self.rotors]
-        rotor_out = [f"{name}[{k + 1}]" for name in ("thrust", "drag_torque", "rpm")
-                     for k in range(N_ROTORS)]  # fmt: skip
-        self._rotor_out = [s.reader(rotor_out) for s in self.rotors]
         inputs = [nm for i in range(n) for nm in _names(f"vehicle[{i + 1}]", VEHICLE_INPUTS)]
         self._plant_in = self.plant.writer([*inputs, "jig"])
         self._in = self._plant_in.values[:-1].reshape(n, -1)  # views into the port
+        self._io = io = _offsets(VEHICLE_INPUTS)
+        # the master's wiring: each rotors FMU's thrust and drag torque are read straight
+        # into the plant FMU's input buffer (they are adjacent there)
+        assert io["drag_torque"].start == io["thrust"].stop
+        forces = [f"{name}[{k + 1}]" for name in ("thrust", "drag_torque") for k in range(N_ROTORS)]
+        self._rotor_forces = [
+            s.reader(forces, self._in[i, io["thrust"].start : io["drag_torque"].stop])
+            for i, s in enumerate(self.rotors)
+        ]
+        self._rotor_rpm = [
+            s.reader([f"rpm[{k + 1}]" for k in range(N_ROTORS)]) for s in self.rotors
+        ]
         outputs = [nm for i in range(n) for nm in _names(f"vehicle[{i + 1}]", VEHICLE_OUTPUTS)]
         outputs += _names("payload", PAYLOAD_OUTPUTS)
         self._plant_out = self.plant.reader(outputs)
         per = sum(k for _, k in VEHICLE_OUTPUTS)
         self._vehicle_out = [self._plant_out.values[i * per : (i + 1) * per] for i in range(n)]
         self._payload_out = self._plant_out.values[n * per :]
-        self._vo = _offsets(VEHICLE_OUTPUTS)
-        self._po = _offsets(PAYLOAD_OUTPUTS)
-        self._io = _offsets(VEHICLE_INPUTS)
-        self._rpm = np.zeros((n, N_ROTORS))
+        vo, po = _offsets(VEHICLE_OUTPUTS), _offsets(PAYLOAD_OUTPUTS)
+
+        def views(block: Array, at: dict[str, slice]) -> dict[str, Array]:
+            return {k: block[sl].reshape(3, 3) if sl.stop - sl.start == 9 else block[sl]
+                    for k, sl in at.items()}  # fmt: skip
+
+        # VehicleTruth and PayloadTruth field by field: views into the ports' buffers
+        self._vehicle_views = []
+        for i in range(n):
+            v = views(self._vehicle_out[i], vo)
+            self._vehicle_views.append((v["p_WB"], v["R_WB"], v["v_WB"], v["omega_B"],
+                v["specific_force_B"], v["eta"], v["eta_dot"], v["servo_torque"],
+                self._rotor_rpm[i].values, v["p_WE"]))  # fmt: skip
+        pv = views(self._payload_out, po)
+        self._payload_views = (pv["p_WO"], pv["R_WO"], pv["v_WO"], pv["omega_W"])
         for i in range(n):
             self._rpm_in[i].values[:] = hover_rpm
-            self._rotor_out[i]()
-            self._rpm[i] = self._rotor_out[i].values[2 * N_ROTORS :]
-            self._in[i, self._io["servo_goal"]] = initial.q_vehicles[i][6:8]
-            self._in[i, self._io["servo_rate"]] = 0.0
+            self._rotor_forces[i]()
+            self._rotor_rpm[i]()
+            self._in[i, io["servo_goal"]] = initial.q_vehicles[i][6:8]
+            self._in[i, io["servo_rate"]] = 0.0
         self._plant_in.values[-1] = 1.0  # held by the jig
         self._plant_out()
 
@@ -237,17 +257,12 @@ class FmuPlant:
         if self.stopped is not None:
             raise PlantStopped(self.stopped)
         h = self._h_s
-        io = self._io
         try:
             for i, rotors in enumerate(self.rotors):
                 self._rpm_in[i]()
                 rotors.step(h)
-                out = self._rotor_out[i]
-                out()
-                v = out.values
-                self._in[i, io["thrust"]] = v[:N_ROTORS]
-                self._in[i, io["drag_torque"]] = v[N_ROTORS : 2 * N_ROTORS]
-                self._rpm[i] = v[2 * N_ROTORS :]
+                self._rotor_forces[i]()  # into the plant's inputs
+                self._rotor_rpm[i]()
             self._plant_in()
             self.plant.step(h)
             self._plant_out()
@@ -255,35 +270,16 @@ class FmuPlant:
             self.stopped = str(exc)
             self.close()
             raise PlantStopped(self.stopped) from None
-        finally:
-            for s in self._slaves:
-                if s.warnings:
-                    self.warnings += s.warnings
-                    s.warnings.clear()
+        for s in self._slaves:
+            if s.warnings:
+                self.warnings += s.warnings
+                s.warnings.clear()
 
     def vehicle(self, vehicle: int) -> VehicleTruth:
-        o, v = self._vo, self._vehicle_out[vehicle]
-        return VehicleTruth(
-            p_WB_m=v[o["p_WB"]].copy(),
-            R_WB=v[o["R_WB"]].reshape(3, 3).copy(),
-            v_WB_m_s=v[o["v_WB"]].copy(),
-            omega_B_rad_s=v[o["omega_B"]].copy(),
-            specific_force_B_m_s2=v[o["specific_force_B"]].copy(),
-            eta_rad=v[o["eta"]].copy(),
-            eta_dot_rad_s=v[o["eta_dot"]].copy(),
-            servo_torque_nm=v[o["servo_torque"]].copy(),
-            rotor_speed_rpm=self._rpm[vehicle].copy(),
-            p_WE_m=v[o["p_WE"]].copy(),
-        )
+        return VehicleTruth._make([v.copy() for v in self._vehicle_views[vehicle]])
 
     def payload(self) -> PayloadTruth:
-        o, v = self._po, self._payload_out
-        return PayloadTruth(
-            p_WO_m=v[o["p_WO"]].copy(),
-            R_WO=v[o["R_WO"]].reshape(3, 3).copy(),
-            v_WO_m_s=v[o["v_WO"]].copy(),
-            omega_W_rad_s=v[o["omega_W"]].copy(),
-        )
+        return PayloadTruth._make([v.copy() for v in self._payload_views])
 
     def close(self) -> None:
         """Terminate and free every instance, as far as its last status allows."""
