@@ -91,16 +91,26 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     if not 0.0 < args.seconds <= 30.0:
         raise ConfigError(f"--seconds: must be in (0, 30], got {args.seconds:g}")
     names = (args.reference, args.other)
-    if names[0] == names[1]:
-        raise ConfigError("--reference and --other: two different plants")
+    if names[0] == names[1] and args.other_steps == 1:
+        raise ConfigError("--reference and --other: two plants, or one with --other-steps N")
+    if not 1 <= args.other_steps <= 100:
+        raise ConfigError(f"--other-steps: 1 to 100, got {args.other_steps}")
     out = Path(args.out) if args.out else Path("out") / "crosscheck" / scenario.name
     try:
-        c = crosscheck(scenario, args.seconds, names, args.seed, symmetric=not args.as_recorded)
+        c = crosscheck(
+            scenario,
+            args.seconds,
+            names,
+            args.seed,
+            symmetric=not args.as_recorded,
+            other_steps=args.other_steps,
+        )
     except ValueError as exc:
         raise ConfigError(f"{scenario.name}: {exc}") from None
     figures = c.summary()
     summary = {"scenario": scenario.name, "plants": list(names),
-               "symmetric": not args.as_recorded, **figures}  # fmt: skip
+               "symmetric": not args.as_recorded, "other_steps": args.other_steps,
+               **figures}  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     (out / "crosscheck.json").write_text(json.dumps(summary, indent=2) + "\n")
     plot = plot_comparison(c, names, out / "crosscheck.png")
@@ -363,6 +373,14 @@ def parser() -> argparse.ArgumentParser:
     x.add_argument("--reference", default="mujoco", choices=PLANTS, help="default mujoco")
     x.add_argument("--other", default="fmu", choices=PLANTS, help="default fmu")
     x.add_argument("--seed", type=int, default=0, help="seed of the recorded flight; default 0")
+    x.add_argument(
+        "--other-steps",
+        type=int,
+        default=1,
+        metavar="N",
+        help="the other plant takes N steps to each of the reference's (1 ms): with "
+        "--other equal to --reference, how far a plant's own step size moves it; default 1",
+    )
     x.add_argument(
         "--as-recorded",
         action="store_true",

@@ -184,6 +184,23 @@ def replay(plant: Plant, log: InputLog) -> Replay:
     return Replay(np.array(t), np.array(p), np.array(R))
 
 
+def refined(log: InputLog, n: int) -> InputLog:
+    """The same inputs for a plant n times faster: each held over n of its steps."""
+    out = InputLog(timestep_ns=log.timestep_ns // n)
+    out.release_step = None if log.release_step is None else log.release_step * n
+    for k in range(log.steps):
+        for _ in range(n):
+            out.rpm.append(log.rpm[k])
+            out.goal.append(log.goal[k])
+            out.rate.append(log.rate[k])
+    return out
+
+
+def coarsened(run: Replay, n: int) -> Replay:
+    """Every n-th sample: a finer plant's replay at the reference's times."""
+    return Replay(run.t_s[n - 1 :: n], run.p_WO_m[n - 1 :: n], run.R_WO[n - 1 :: n])
+
+
 def attitude_difference_deg(Ra: Array, Rb: Array) -> Array:
     """The angle (deg) of the rotation between each pair of attitudes."""
     c = (np.einsum("kij,kij->k", Ra, Rb) - 1.0) / 2.0
@@ -226,8 +243,11 @@ def crosscheck(
     plants: tuple[str, str] = ("mujoco", "fmu"),
     seed: int = 0,
     symmetric: bool = True,
+    other_steps: int = 1,
 ) -> Comparison:
-    """Record a closed-loop flight on the first plant, replay it into both, compare."""
+    """Record a closed-loop flight on the first plant, replay it into both, compare;
+    the second plant may take other_steps steps to each of the first's (a plant against
+    itself at a finer step: how far its own integration error reaches)."""
     setup = scenario.setup()
     start = initial_state(setup, scenario.trajectory())
     if symmetric:
@@ -235,11 +255,13 @@ def crosscheck(
     log = record_inputs(scenario, seconds, plants[0], seed)
     if symmetric:
         log = mirror_symmetric(log, round(seconds * 1e9 / log.timestep_ns))
+    if other_steps < 1 or log.timestep_ns % other_steps:
+        raise ValueError(f"other_steps {other_steps}: must divide {log.timestep_ns} ns")
     runs = []
-    for name in plants:
-        plant = make_plant(name, setup, start)
+    for name, n in ((plants[0], 1), (plants[1], other_steps)):
+        plant = make_plant(name, setup, start, timestep_ns=log.timestep_ns // n)
         try:
-            runs.append(replay(plant, log))
+            runs.append(coarsened(replay(plant, refined(log, n)), n))
         finally:
             plant.close()
     return compare(runs[0], runs[1])

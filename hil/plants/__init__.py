@@ -15,18 +15,22 @@ PLANTS = ("mujoco", "fmu")
 
 
 def make_plant(
-    name: str, setup: Setup, initial: InitialState, fmu: FmuOptions | None = None
+    name: str,
+    setup: Setup,
+    initial: InitialState,
+    fmu: FmuOptions | None = None,
+    timestep_ns: int = 1_000_000,
 ) -> Plant:
     """The plant called `name` for setup, at its initial state (ValueError: unknown name;
     fmu: which FMUs and parameters for the fmu plant)."""
     if name == "mujoco":
         from hil.plants.mujoco_plant import MujocoPlant
 
-        return MujocoPlant(setup, initial)
+        return MujocoPlant(setup, initial, timestep_ns)
     if name == "fmu":
         from hil.plants.fmu_plant import FmuPlant
 
-        return FmuPlant(setup, initial, options=fmu)
+        return FmuPlant(setup, initial, timestep_ns, options=fmu)
     raise ValueError(f"plant {name!r}: one of {', '.join(PLANTS)}")
 
 

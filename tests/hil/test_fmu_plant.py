@@ -230,3 +230,16 @@ def test_bad_fmu_options_are_refused(tmp_path: Path, capsys) -> None:
     assert "not a finite number" in capsys.readouterr().err
     assert hil_main([*base, "--plant", "fmu", "--fmu-rotors", str(tmp_path / "no.fmu")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_hil_crosscheck_writes_figures_and_a_plot(tmp_path: Path, capsys) -> None:
+    rc = hil_main(["crosscheck", "--scenario", "paper-i-rod-short", "--seconds", "1",
+                   "--out", str(tmp_path)])  # fmt: skip
+    assert rc == 0
+    summary = json.loads((tmp_path / "crosscheck.json").read_text())
+    assert summary["plants"] == ["mujoco", "fmu"] and summary["seconds"] == pytest.approx(1.0)
+    assert summary["position_diff_max_m"] <= 0.02
+    png = tmp_path / "crosscheck.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "payload gap" in capsys.readouterr().out
+    assert hil_main(["crosscheck", "--other", "mujoco", "--out", str(tmp_path)]) == 2
