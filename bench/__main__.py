@@ -112,7 +112,7 @@ def main() -> int:
     ap.add_argument(
         "--no-fmu",
         action="store_true",
-        help="skip the FMU against MuJoCo plant comparison (about 90 s)",
+        help="skip the FMU against MuJoCo plant comparison (about 150 s)",
     )
     ap.add_argument(
         "--no-realtime",
@@ -169,13 +169,13 @@ def main() -> int:
         ticks = plant_step_us()
         for name, t in ticks.items():
             print(f"{'plant_tick_' + name:26s} {t['median_us']:12.1f} {t['p99_us']:10.1f}")
-        print("lockstep paper-i-rod-short, MuJoCo and FMU plants in turn, 3 rounds: ...",
+        print("lockstep paper-i-rod-short, MuJoCo and FMU plants in turn, 5 rounds: ...",
               file=sys.stderr)  # fmt: skip
         rtf = realtime_factors()
         m, f = rtf["mujoco_rtf_median"], rtf["fmu_rtf_median"]
         mark = "ok" if f >= m else "UNDER"
         print(
-            f"{'hil_rtf_fmu_vs_mujoco':26s} fmu {f:.2f}x, mujoco {m:.2f}x (medians of 3 "
+            f"{'hil_rtf_fmu_vs_mujoco':26s} fmu {f:.2f}x, mujoco {m:.2f}x (medians of 5 "
             f"interleaved runs)  target fmu >= mujoco  {mark}"
         )
         results["fmu_plant"] = {"plant_tick": ticks, **rtf}

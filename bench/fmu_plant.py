@@ -19,7 +19,7 @@ from hil.scenarios import get_scenario, initial_state
 PLANT_NAMES = ("mujoco", "fmu")
 
 
-def realtime_factors(scenario: str = "paper-i-rod-short", rounds: int = 3) -> dict[str, Any]:
+def realtime_factors(scenario: str = "paper-i-rod-short", rounds: int = 5) -> dict[str, Any]:
     """Each plant's realtime factor over `rounds` interleaved runs of the scenario."""
     runs: dict[str, list[float]] = {name: [] for name in PLANT_NAMES}
     for _ in range(rounds):

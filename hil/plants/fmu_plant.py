@@ -144,15 +144,15 @@ class FmuPlant:
         servo: ServoModel | None = None,
         grasp: GraspModel | None = None,
     ) -> None:
-        files = options or FmuOptions()
+        opts = options or FmuOptions()
         n = self.n_vehicles = setup.n_vehicles
         self.setup = setup
         self.timestep_ns = timestep_ns
         self._h_s = timestep_ns * 1e-9
         self.warnings: list[str] = []
         self.stopped: str | None = None
-        plant_file = _load(files.plant, PLANT, n, "plant")
-        rotors_file = _load(files.rotors, ROTORS, n, "rotors")
+        plant_file = _load(opts.plant, PLANT, n, "plant")
+        rotors_file = _load(opts.rotors, ROTORS, n, "rotors")
         self.files = (plant_file, rotors_file)
         hexa = setup.vehicle.hexacopter
         hover_rpm = (
@@ -168,8 +168,8 @@ class FmuPlant:
             "rpm0": hover_rpm,
         }
         params = plant_parameters(setup, initial, servo or ServoModel(), grasp or GraspModel())
-        params.update(_given(plant_file, "plant", files.plant_parameters))
-        rotor_params.update(_given(rotors_file, "rotors", files.rotor_parameters))
+        params.update(_given(plant_file, "plant", opts.plant_parameters))
+        rotor_params.update(_given(rotors_file, "rotors", opts.rotor_parameters))
         self._slaves: list[Slave] = []
         try:
             self.rotors = [self._slave(rotors_file, f"rotors{i + 1}") for i in range(n)]
