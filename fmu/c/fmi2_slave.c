@@ -4,7 +4,7 @@
  *   typedef struct {...} ModelState;            zeroed at instantiation and reset
  *   int  model_init(double *r, ModelState *x, char *msg, size_t n);  0 ok, 2 error
  *   int  model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n);
- *                                               0 ok, 1 warning, 2 discard, 3 error
+ *                                               0 ok, 1 warning, 2 discard, 3 error, 4 fatal
  * then includes this file. Only Real variables; the others are refused. On an error
  * model_init and model_step write their reason into msg (n bytes). */
 #include <stdlib.h>

@@ -164,6 +164,7 @@ def _plant_parameters() -> list[Var]:
         Var("gravity", "parameter", "m/s2", 9.80665, "gravity, along -z of W"),
         Var("substep", "parameter", "s", 0.0005, "largest internal integration step"),
         Var("error_at", "parameter", "s", -1.0, "doStep returns Error from this time (< 0: never)"),
+        Var("fatal_at", "parameter", "s", -1.0, "doStep returns Fatal from this time (< 0: never)"),
     ]
     p += _vector("payload.p_WO", 3, "output", "m", "payload position (CoM) in W")
     p += _vector(

@@ -554,6 +554,10 @@ int model_init(double *r, ModelState *x, char *msg, size_t n) {
 }
 
 int model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n) {
+    if (r[VR_FATAL_AT] >= 0.0 && t + 1e-12 >= r[VR_FATAL_AT]) {
+        snprintf(msg, n, "plant: fatal error requested at t = %g s", t);
+        return 4; /* Fatal */
+    }
     if (r[VR_ERROR_AT] >= 0.0 && t + 1e-12 >= r[VR_ERROR_AT]) {
         snprintf(msg, n, "plant: error requested at t = %g s", t);
         return 3;

@@ -16,7 +16,7 @@ from fmu.models import PLANT, ROTORS
 from hil.cli import main as hil_main
 from hil.crosscheck import crosscheck
 from hil.lockstep import RunOptions
-from hil.plants import make_plant
+from hil.plants import PlantStopped, make_plant
 from hil.plants.fmu_plant import FmuInterfaceError, FmuOptions, FmuPlant
 from hil.plants.mujoco_plant import InitialState
 from hil.recorder import RECORD_PERIOD_NS
@@ -243,3 +243,18 @@ def test_hil_crosscheck_writes_figures_and_a_plot(tmp_path: Path, capsys) -> Non
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "payload gap" in capsys.readouterr().out
     assert hil_main(["crosscheck", "--other", "mujoco", "--out", str(tmp_path)]) == 2
+
+
+def test_after_fatal_nothing_more_is_called(i_rod: Setup, i_rod_start: InitialState) -> None:
+    plant = FmuPlant(
+        i_rod, i_rod_start, options=FmuOptions(plant_parameters=(("fatal_at", 0.002),))
+    )
+    plant.step()
+    plant.step()
+    with pytest.raises(PlantStopped, match="returned Fatal: plant: fatal error requested"):
+        plant.step()
+    assert not plant.plant.alive and not plant.plant._freeable  # not terminated, not freed
+    assert all(r.alive and not r._freeable for r in plant.rotors)  # fine: terminated, freed
+    with pytest.raises(PlantStopped, match="Fatal"):  # a stopped plant stays stopped
+        plant.step()
+    assert plant.vehicle(0).p_WB_m.shape == (3,)  # its last state stays readable
