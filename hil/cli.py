@@ -104,7 +104,10 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
             args.seed,
             symmetric=not args.as_recorded,
             other_steps=args.other_steps,
+            fmu=fmu_options(args, "fmu" in names),
         )
+    except (FmuInterfaceError, PlantStopped) as exc:
+        raise ConfigError(f"fmu plant: {exc}") from None
     except ValueError as exc:
         raise ConfigError(f"{scenario.name}: {exc}") from None
     figures = c.summary()
@@ -173,15 +176,15 @@ def summary_table(m: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def fmu_options(args: argparse.Namespace) -> FmuOptions | None:
-    """The --fmu-* options (ConfigError: malformed, or given without --plant fmu)."""
+def fmu_options(args: argparse.Namespace, uses_fmu: bool) -> FmuOptions | None:
+    """The --fmu-* options (ConfigError: malformed, or given without the fmu plant)."""
     from hil.plants.fmu_plant import FmuOptions
 
     given = args.fmu_plant or args.fmu_rotors or args.fmu_set
     if not given:
         return None
-    if args.plant != "fmu":
-        raise ConfigError("--fmu-plant, --fmu-rotors and --fmu-set need --plant fmu")
+    if not uses_fmu:
+        raise ConfigError("--fmu-plant, --fmu-rotors and --fmu-set need the fmu plant")
     values: dict[str, list[tuple[str, float]]] = {"plant": [], "rotors": []}
     for item in args.fmu_set:
         role, _, rest = item.partition(":")
@@ -229,7 +232,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         consensus=not args.no_consensus,
         plant=args.plant,
         duration_s=args.duration,
-        fmu=fmu_options(args),
+        fmu=fmu_options(args, args.plant == "fmu"),
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
@@ -259,6 +262,28 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"hil: warning: not a valid real-time run: {result.metrics['bench_fault']}")
     print(f"wrote {result.metrics_path}" + (f" and {result.bag_path}" if result.bag_path else ""))
     return 0 if result.metrics.get("outcome") == "completed" else 1
+
+
+def _fmu_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--fmu-plant",
+        metavar="PATH",
+        help="the fmu plant: a lab's own closed-chain FMU instead of ours; it must have our "
+        "variables (`python -m fmu interface`)",
+    )
+    p.add_argument(
+        "--fmu-rotors",
+        metavar="PATH",
+        help="the fmu plant: a lab's own rotors FMU (one instance a vehicle) instead of ours",
+    )
+    p.add_argument(
+        "--fmu-set",
+        action="append",
+        default=[],
+        metavar="ROLE:NAME=VALUE",
+        help="the fmu plant: set a parameter of the plant or rotors FMU, e.g. "
+        "plant:grasp.stiffness=2e6 or rotors:tau=0.02 (repeatable)",
+    )
 
 
 def parser() -> argparse.ArgumentParser:
@@ -298,25 +323,7 @@ def parser() -> argparse.ArgumentParser:
         help="the simulated plant: mujoco, or fmu (FMI 2.0 co-simulation FMUs, built from "
         "fmu/ on first use); default mujoco",
     )
-    r.add_argument(
-        "--fmu-plant",
-        metavar="PATH",
-        help="--plant fmu: a lab's own closed-chain FMU instead of ours; it must have our "
-        "variables (`python -m fmu interface aerocarry_plant`)",
-    )
-    r.add_argument(
-        "--fmu-rotors",
-        metavar="PATH",
-        help="--plant fmu: a lab's own rotors FMU (one instance a vehicle) instead of ours",
-    )
-    r.add_argument(
-        "--fmu-set",
-        action="append",
-        default=[],
-        metavar="ROLE:NAME=VALUE",
-        help="--plant fmu: set a parameter of the plant or rotors FMU, e.g. "
-        "plant:grasp.stiffness=2e6 or rotors:tau=0.02 (repeatable)",
-    )
+    _fmu_arguments(r)
     r.add_argument("--seed", type=int, default=0, help="seed of every random source; default 0")
     r.add_argument(
         "--no-consensus",
@@ -365,7 +372,7 @@ def parser() -> argparse.ArgumentParser:
         "start and compare the payload over SECONDS: writes DIR/crosscheck.json and "
         "DIR/crosscheck.png. By default the inputs are made mirror-symmetric (both vehicles "
         "alike): each gripper lets the object roll about the last link, an open-loop unstable "
-        "mode that amplifies any difference by e^(3.6 t). Exit 0 when the payloads stay "
+        "mode that amplifies any difference between the plants. Exit 0 when the payloads stay "
         "within 2 cm and 1 deg, 1 when not, 2 on bad input.",
     )
     x.add_argument("--scenario", default="paper-i-rod-short", help="default %(default)s")
@@ -387,6 +394,7 @@ def parser() -> argparse.ArgumentParser:
         help="replay the flight's inputs as they were, launch jig and all (to see the mode)",
     )
     x.add_argument("--out", default=None, metavar="DIR", help="default out/crosscheck/SCENARIO")
+    _fmu_arguments(x)
     x.set_defaults(func=cmd_crosscheck)
     return p
 

@@ -9,10 +9,10 @@ By default the recorded inputs after release are made mirror-symmetric (the same
 both vehicles, each vehicle's left and right rotors alike) and both plants start free at
 the scenario's initial state. Why: each gripper leaves the object free to roll about the
 last link's axis, and a vehicle above that axis is an inverted pendulum on it; open loop,
-any difference between the plants in that mode grows about e^(3.6 t) (measured on the
-'I' rod: 0.007 deg at 0.125 s, 1.1 deg at 1.5 s), so after 3 s only numbers of order
-1e-6 would agree. Symmetric inputs from a symmetric start never excite it; everything
-else (climb, surge, pitch of the chain, the arms, rotor lag, grasp loads) is compared.
+any difference between the plants in that mode grows exponentially (the 'I' rod as
+recorded: 0.2 cm apart at 1 s, 1.3 m at 2 s). Symmetric inputs from a symmetric start
+never excite it; everything else (climb, surge, pitch of the chain, the arms, rotor lag,
+grasp loads) is compared.
 `symmetric=False` replays the flight as recorded, jig phase and all, to see the mode.
 """
 
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from hil.plants.base import PayloadTruth, VehicleTruth
 from hil.plants.mujoco_plant import InitialState
 from hil.scenarios import Scenario, initial_state
 from onboard.model.frames import Array
+
+if TYPE_CHECKING:
+    from hil.plants.fmu_plant import FmuOptions
 
 # rotor k sits at 30 + 60 k deg in the body frame: its image in the x-z plane is 5 - k
 # (and turns the other way, as a mirror image should)
@@ -102,10 +106,10 @@ class RecordingPlant:
 
 
 def record_inputs(scenario: Scenario, seconds_after_release: float, plant: str = "mujoco",
-                  seed: int = 0) -> InputLog:  # fmt: skip
+                  seed: int = 0, fmu: FmuOptions | None = None) -> InputLog:  # fmt: skip
     """The inputs of a closed-loop flight of `scenario` on `plant`, from the start to
     seconds_after_release after the jig opened (RuntimeError: it never opened)."""
-    bench = Lockstep(scenario, RunOptions(seed=seed, plant=plant))
+    bench = Lockstep(scenario, RunOptions(seed=seed, plant=plant, fmu=fmu))
     steps = round(seconds_after_release * 1e9 / bench.plant.timestep_ns)
     recorder = RecordingPlant(bench.plant, steps)
     bench.plant = recorder
@@ -217,9 +221,18 @@ class Comparison:
     travel_m: float  # how far the reference payload moved (m): the test is not trivial
     turn_deg: float  # and how far it turned
 
-    def summary(self) -> dict[str, float]:
+    def summary(self) -> dict[str, Any]:
+        half = [k for k, t in enumerate(self.t_s) if abs(t / 0.5 - round(t / 0.5)) < 1e-9]
         return {
             "seconds": float(self.t_s[-1]),
+            "every_0_5_s": [
+                {
+                    "t_s": round(float(self.t_s[k]), 3),
+                    "position_diff_m": float(self.position_diff_m[k]),
+                    "attitude_diff_deg": float(self.attitude_diff_deg[k]),
+                }
+                for k in half
+            ],
             "position_diff_max_m": float(self.position_diff_m.max()),
             "attitude_diff_max_deg": float(self.attitude_diff_deg.max()),
             "reference_travel_m": self.travel_m,
@@ -244,6 +257,7 @@ def crosscheck(
     seed: int = 0,
     symmetric: bool = True,
     other_steps: int = 1,
+    fmu: FmuOptions | None = None,
 ) -> Comparison:
     """Record a closed-loop flight on the first plant, replay it into both, compare;
     the second plant may take other_steps steps to each of the first's (a plant against
@@ -252,14 +266,14 @@ def crosscheck(
     start = initial_state(setup, scenario.trajectory())
     if symmetric:
         check_mirror_symmetric(start)
-    log = record_inputs(scenario, seconds, plants[0], seed)
+    log = record_inputs(scenario, seconds, plants[0], seed, fmu)
     if symmetric:
         log = mirror_symmetric(log, round(seconds * 1e9 / log.timestep_ns))
     if other_steps < 1 or log.timestep_ns % other_steps:
         raise ValueError(f"other_steps {other_steps}: must divide {log.timestep_ns} ns")
     runs = []
     for name, n in ((plants[0], 1), (plants[1], other_steps)):
-        plant = make_plant(name, setup, start, timestep_ns=log.timestep_ns // n)
+        plant = make_plant(name, setup, start, fmu, timestep_ns=log.timestep_ns // n)
         try:
             runs.append(coarsened(replay(plant, refined(log, n)), n))
         finally:

@@ -223,7 +223,7 @@ def test_a_foreign_fmu_with_our_variables_flies(
 def test_bad_fmu_options_are_refused(tmp_path: Path, capsys) -> None:
     base = ["run", "--scenario", "paper-i-rod-short", "--out", str(tmp_path), "--quiet"]
     assert hil_main([*base, "--fmu-set", "plant:substep=1e-4"]) == 2  # without --plant fmu
-    assert "need --plant fmu" in capsys.readouterr().err
+    assert "need the fmu plant" in capsys.readouterr().err
     assert hil_main([*base, "--plant", "fmu", "--fmu-set", "plant:grasp.stifness=1"]) == 2
     assert "did you mean grasp.stiffness" in capsys.readouterr().err
     assert hil_main([*base, "--plant", "fmu", "--fmu-set", "rotors:tau=fast"]) == 2
