@@ -5,7 +5,6 @@ reads the bench makes each tick), microseconds."""
 
 from __future__ import annotations
 
-import math
 import statistics
 import time
 from typing import Any
@@ -15,6 +14,7 @@ import numpy as np
 from hil.lockstep import Lockstep, RunOptions
 from hil.plants import Plant, make_plant
 from hil.scenarios import get_scenario, initial_state
+from onboard.core.allocation import RPM_PER_RAD_S
 
 PLANT_NAMES = ("mujoco", "fmu")
 
@@ -53,9 +53,8 @@ def plant_step_us(
     sc = get_scenario(scenario)
     setup = sc.setup()
     start = initial_state(setup, sc.trajectory())
-    k_f = setup.vehicle.hexacopter.thrust_coefficient_n_s2
     total = setup.n_vehicles * setup.vehicle.total_mass_kg + setup.payload.mass_kg
-    hover = math.sqrt(total / setup.n_vehicles * 9.80665 / 6 / k_f) * 30.0 / math.pi
+    hover = setup.vehicle.hexacopter.hover_speed_rad_s(total / setup.n_vehicles) * RPM_PER_RAD_S
     out: dict[str, dict[str, float]] = {}
     for name in PLANT_NAMES:
         samples: list[float] = []

@@ -26,8 +26,7 @@ import numpy as np
 
 from hil.lockstep import Lockstep, RunOptions
 from hil.plants import Plant, make_plant
-from hil.plants.base import PayloadTruth, VehicleTruth
-from hil.plants.mujoco_plant import InitialState
+from hil.plants.base import InitialState, PayloadTruth, VehicleTruth
 from hil.scenarios import Scenario, initial_state
 from onboard.model.frames import Array
 

@@ -11,7 +11,7 @@ from groundstation.coordination import end_effector_target
 from groundstation.planner import nu_from_target
 from groundstation.trajectory import PaperTrajectory
 from hil.channels import Impairment
-from hil.plants.mujoco_plant import InitialState
+from hil.plants.base import InitialState
 from hil.sensors import MocapModel
 from onboard.model.dynamics import VehicleDynamics
 from onboard.model.frames import rotation_zyx

@@ -7,8 +7,8 @@ from typing import TYPE_CHECKING
 from hil.plants.base import PayloadTruth, Plant, PlantStopped, VehicleTruth
 
 if TYPE_CHECKING:
+    from hil.plants.base import InitialState
     from hil.plants.fmu_plant import FmuOptions
-    from hil.plants.mujoco_plant import InitialState
     from onboard.model.params import Setup
 
 PLANTS = ("mujoco", "fmu")

@@ -1,11 +1,48 @@
 """The plant interface the HIL bench drives: rotor-speed and servo-goal inputs in,
-ground truth and raw sensor signals out (for emulators, logs and metrics only)."""
+ground truth and raw sensor signals out (for emulators, logs and metrics only); the
+start state and the servo and grasp models every plant shares."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 from onboard.model.frames import Array
+
+
+@dataclass(frozen=True)
+class ServoModel:
+    """The arm servos' position loop (Dynamixel-like, in joint units)."""
+
+    kp_nm_per_rad: float = 40.0
+    kd_nm_s_per_rad: float = 0.8
+    max_rate_rad_s: float = 6.0  # no-load speed of an MX-64 class servo
+
+
+@dataclass(frozen=True)
+class GraspModel:
+    """How the gripper holds the object: two point constraints, at the end effector and
+    finger_m further along the last link. They fix the object's position and its turns
+    about the end effector's y (the arm's pitch axis) and z axes; the turn about the
+    link's own axis (x) is free, as a rod may roll in a two-finger gripper.
+
+    A grasp rigid in every direction over-constrains the closed chain: each vehicle's
+    roll would be the object's, and the flight controllers' integrators fight each
+    other through it. MuJoCo's welds are also soft in rotation when the welded link is
+    light; point constraints on the heavy object are stiff.
+    """
+
+    finger_m: float = 0.1
+    solref: str = "0.002 1"
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Where the plant starts: each vehicle's q (paper order) and the payload's pose."""
+
+    q_vehicles: tuple[Array, ...]
+    p_WO_m: Array
+    R_WO: Array
 
 
 class PlantStopped(RuntimeError):

@@ -18,7 +18,6 @@ causality, units): `FmuOptions`; one that lacks some is refused, naming them.
 from __future__ import annotations
 
 import difflib
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,8 +27,15 @@ from fmu.build import fmu_path
 from fmu.interface import check
 from fmu.models import N_ROTORS, PLANT, ROTORS, spec_for
 from fmu.slave import FmuStopped, Slave
-from hil.plants.base import PayloadTruth, PlantStopped, VehicleTruth
-from hil.plants.mujoco_plant import GraspModel, InitialState, ServoModel
+from hil.plants.base import (
+    GraspModel,
+    InitialState,
+    PayloadTruth,
+    PlantStopped,
+    ServoModel,
+    VehicleTruth,
+)
+from onboard.core.allocation import RPM_PER_RAD_S
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
 from onboard.model.params import GRAVITY_M_S2, Setup
 
@@ -155,10 +161,7 @@ class FmuPlant:
         rotors_file = _load(opts.rotors, ROTORS, n, "rotors")
         self.files = (plant_file, rotors_file)
         hexa = setup.vehicle.hexacopter
-        hover_rpm = (
-            math.sqrt(setup.vehicle.total_mass_kg * GRAVITY_M_S2 / N_ROTORS
-                      / hexa.thrust_coefficient_n_s2) * 30.0 / math.pi
-        )  # fmt: skip
+        hover_rpm = hexa.hover_speed_rad_s(setup.vehicle.total_mass_kg) * RPM_PER_RAD_S
         rotor_params = {
             "k_f": hexa.thrust_coefficient_n_s2,
             "c_m": hexa.drag_ratio_m,
@@ -168,12 +171,12 @@ class FmuPlant:
             "rpm0": hover_rpm,
         }
         params = plant_parameters(setup, initial, servo or ServoModel(), grasp or GraspModel())
-        params.update(_given(plant_file, "plant", opts.plant_parameters))
-        rotor_params.update(_given(rotors_file, "rotors", opts.rotor_parameters))
         self._slaves: list[Slave] = []
         try:
             self.rotors = [self._slave(rotors_file, f"rotors{i + 1}") for i in range(n)]
             self.plant = self._slave(plant_file, "plant")
+            params.update(_given(self.plant, "plant", opts.plant_parameters))
+            rotor_params.update(_given(self.rotors[0], "rotors", opts.rotor_parameters))
             for s in self.rotors:
                 s.initialize(_known(s, rotor_params))
             self.plant.initialize(_known(self.plant, params))
@@ -288,14 +291,9 @@ class FmuPlant:
         self._slaves = []
 
 
-def _given(path: Path, role: str, values: tuple[tuple[str, float], ...]) -> dict[str, float]:
+def _given(slave: Slave, role: str, values: tuple[tuple[str, float], ...]) -> dict[str, float]:
     """Parameter values given for an FMU: each must be one of its parameters."""
-    if not values:
-        return {}
-    from fmpy import read_model_description
-
-    md = read_model_description(str(path))
-    params = {v.name for v in md.modelVariables if v.causality == "parameter"}
+    params = {v.name for v in slave.md.modelVariables if v.causality == "parameter"}
     problems = []
     for name, _ in values:
         if name not in params:
@@ -303,7 +301,7 @@ def _given(path: Path, role: str, values: tuple[tuple[str, float], ...]) -> dict
             hint = f" (did you mean {', '.join(near)}?)" if near else ""
             problems.append(f"no parameter {name}{hint}")
     if problems:
-        raise FmuInterfaceError(path, role, problems)
+        raise FmuInterfaceError(slave.path, role, problems)
     return dict(values)
 
 

@@ -13,53 +13,17 @@ their relative poses from it. Contacts are off: nothing touches in flight.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from hil.plants.base import PayloadTruth, VehicleTruth
+from hil.plants.base import GraspModel, InitialState, PayloadTruth, ServoModel, VehicleTruth
 from onboard.core.allocation import RPM_PER_RAD_S
 from onboard.jit import jit
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
 from onboard.model.params import GRAVITY_M_S2, Payload, Setup, l_rod_corners_O
 
 N_ROTORS = 6
-
-
-@dataclass(frozen=True)
-class ServoModel:
-    """The arm servos' position loop (Dynamixel-like, in joint units)."""
-
-    kp_nm_per_rad: float = 40.0
-    kd_nm_s_per_rad: float = 0.8
-    max_rate_rad_s: float = 6.0  # no-load speed of an MX-64 class servo
-
-
-@dataclass(frozen=True)
-class GraspModel:
-    """How the gripper holds the object: two point constraints, at the end effector and
-    finger_m further along the last link. They fix the object's position and its turns
-    about the end effector's y (the arm's pitch axis) and z axes; the turn about the
-    link's own axis (x) is free, as a rod may roll in a two-finger gripper.
-
-    A grasp rigid in every direction over-constrains the closed chain: each vehicle's
-    roll would be the object's, and the flight controllers' integrators fight each
-    other through it. MuJoCo's welds are also soft in rotation when the welded link is
-    light; point constraints on the heavy object are stiff.
-    """
-
-    finger_m: float = 0.1
-    solref: str = "0.002 1"
-
-
-@dataclass(frozen=True)
-class InitialState:
-    """Where the plant starts: each vehicle's q (paper order) and the payload's pose."""
-
-    q_vehicles: tuple[Array, ...]
-    p_WO_m: Array
-    R_WO: Array
 
 
 def _vec(v: Array | tuple[float, ...]) -> str:
@@ -287,7 +251,7 @@ class MujocoPlant:
         self._omega_min = hexa.rotor_speed_min_rpm / RPM_PER_RAD_S
         self._omega_max = hexa.rotor_speed_max_rpm / RPM_PER_RAD_S
         self._motor_blend = 1.0 - math.exp(-dt / hexa.motor_time_constant_s)
-        hover = math.sqrt((setup.vehicle.total_mass_kg * GRAVITY_M_S2 / N_ROTORS) / self._kf)
+        hover = hexa.hover_speed_rad_s(setup.vehicle.total_mass_kg)
         self.omega_rad_s = np.full((n, N_ROTORS), hover)
         self._rpm_cmd = self.omega_rad_s * RPM_PER_RAD_S  # the last commands, RPM
         self._goal = np.array([q[6:8] for q in initial.q_vehicles], dtype=np.float64)

@@ -145,6 +145,10 @@ class Hexacopter:
     rotor_speed_max_rpm: float
     motor_time_constant_s: float
 
+    def hover_speed_rad_s(self, mass_kg: float) -> float:
+        """Each of the six rotors' speed (rad/s) that holds mass_kg up, all alike."""
+        return math.sqrt(mass_kg * GRAVITY_M_S2 / 6.0 / self.thrust_coefficient_n_s2)
+
 
 @dataclass(frozen=True)
 class Arm:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from groundstation.trajectory import PaperTrajectory
-from hil.plants.mujoco_plant import InitialState, MujocoPlant
+from hil.plants.base import InitialState
+from hil.plants.mujoco_plant import MujocoPlant
 from hil.scenarios import initial_state
 from onboard.model.params import Setup
 

@@ -8,7 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from hil.plants.mujoco_plant import InitialState, MujocoPlant
+from hil.plants.base import InitialState
+from hil.plants.mujoco_plant import MujocoPlant
 from onboard.core.allocation import RPM_PER_RAD_S, mixer_matrix
 from onboard.model.dynamics import VehicleDynamics
 from onboard.model.frames import euler_zyx
