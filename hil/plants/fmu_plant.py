@@ -159,7 +159,6 @@ class FmuPlant:
         self.stopped: str | None = None
         plant_file = _load(opts.plant, PLANT, n, "plant")
         rotors_file = _load(opts.rotors, ROTORS, n, "rotors")
-        self.files = (plant_file, rotors_file)
         hexa = setup.vehicle.hexacopter
         hover_rpm = hexa.hover_speed_rad_s(setup.vehicle.total_mass_kg) * RPM_PER_RAD_S
         rotor_params = {

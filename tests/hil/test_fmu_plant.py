@@ -61,7 +61,9 @@ def test_the_jig_holds_then_the_chain_falls_freely(i_rod: Setup, i_rod_start: In
     np.testing.assert_allclose(plant.payload().p_WO_m, i_rod_start.p_WO_m, atol=1e-12)
     np.testing.assert_allclose(plant.vehicle(1).p_WB_m, i_rod_start.q_vehicles[1][:3], atol=1e-12)
     assert plant.vehicle(0).rotor_speed_rpm.max() < 1e-6  # stopped while held
+    assert not plant.released
     plant.release()
+    assert plant.released
     t_s = 0.3
     for _ in range(round(t_s / 1e-3)):
         plant.step()
