@@ -81,14 +81,14 @@ def profile(
             return timed
 
         setattr(cls, name, make(orig, label))
-    for fc in bench.fcs:
+    for fc in bench.side.fcs:
         wrap(fc, "receive", "FC emulator: MAVLink in")
         wrap(fc, "tick", "FC emulator: loops + telemetry")
-    for br in bench.bridges:
+    for br in bench.side.bridges:
         wrap(br, "tick", "arm bridge: CAN out")
         wrap(br, "receive", "arm bridge: CAN in")
-    wrap(bench.plant, "step", "plant: MuJoCo step + motors")
-    wrap(bench.plant, "vehicle", "plant: truth read-out")
+    wrap(bench.side.plant, "step", "plant: MuJoCo step + motors")
+    wrap(bench.side.plant, "vehicle", "plant: truth read-out")
     wrap(bench.gs, "step", "groundstation (25 Hz)")
     skip_ns = round(skip_s * 1e9)
     marks: dict[str, float] = {}

@@ -17,7 +17,7 @@ from typing import Any, TextIO
 from groundstation.mission import Mission
 from groundstation.station import GroundStation
 from onboard.links.uri import LinkError, open_link
-from onboard.node import Phase
+from onboard.mode import Phase
 from onboard.protocol.signing import Signing, read_key, timestamp_from_unix_ns
 from onboard.runtime import Clock, RealtimeLoop
 

@@ -26,10 +26,11 @@ from groundstation.coordination import end_effector_target
 from groundstation.planner import PlannerOutput, VehiclePlanner
 from groundstation.trajectory import LandingTrajectory, ObjectSample, PaperTrajectory
 from onboard.core.allocation import max_collective_thrust_n
-from onboard.links.transport import ByteLink
+from onboard.links.transport import Link
+from onboard.mode import Phase
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
 from onboard.model.params import GRAVITY_M_S2, Setup
-from onboard.node import GCS_SYSTEM_ID, Phase
+from onboard.node import GCS_SYSTEM_ID
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
 from onboard.protocol.signing import Signing
@@ -66,7 +67,7 @@ class VehicleLink:
     """What the groundstation knows of one vehicle, all from its radio."""
 
     system_id: int
-    radio: ByteLink
+    radio: Link
     mav: Any
     phase: int = Phase.PREFLIGHT
     mass_estimate_kg: float | None = None
@@ -137,7 +138,7 @@ class GroundStation:
     def __init__(
         self,
         setup: Setup,
-        radios: Sequence[ByteLink],
+        radios: Sequence[Link],
         system_ids: list[int],
         trajectory: PaperTrajectory,
         forward_mocap: bool = True,

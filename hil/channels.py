@@ -12,6 +12,8 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
+from onboard.links.transport import Link
+
 T = TypeVar("T")
 
 
@@ -168,14 +170,15 @@ class LinkPair:
         return ChannelEnd(self.b_to_a, self.a_to_b)
 
 
-class ChannelEnd:
-    """A ByteLink: send on one channel, receive from the other."""
+class ChannelEnd(Link):
+    """A Link (`sim://` in a URI): send on one channel, receive from the other."""
 
-    def __init__(self, tx: Channel, rx: Channel) -> None:
+    def __init__(self, tx: Channel, rx: Channel, name: str = "") -> None:
+        super().__init__(name or f"{tx.name}|{rx.name}")
         self.tx, self.rx = tx, rx
 
-    def send(self, data: bytes) -> None:
+    def _send(self, data: bytes) -> None:
         self.tx.send(data)
 
-    def receive(self) -> bytes:
+    def _receive(self) -> bytes:
         return self.rx.receive()

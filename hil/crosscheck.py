@@ -85,6 +85,10 @@ class RecordingPlant:
         self.log.release_step = self.log.steps
         self._plant.release()
 
+    @property
+    def released(self) -> bool:
+        return self._plant.released
+
     def step(self) -> None:
         log = self.log
         if log.release_step is not None and log.steps - log.release_step >= self._after:
@@ -109,9 +113,9 @@ def record_inputs(scenario: Scenario, seconds_after_release: float, plant: str =
     """The inputs of a closed-loop flight of `scenario` on `plant`, from the start to
     seconds_after_release after the jig opened (RuntimeError: it never opened)."""
     bench = Lockstep(scenario, RunOptions(seed=seed, plant=plant, fmu=fmu))
-    steps = round(seconds_after_release * 1e9 / bench.plant.timestep_ns)
-    recorder = RecordingPlant(bench.plant, steps)
-    bench.plant = recorder
+    steps = round(seconds_after_release * 1e9 / bench.side.plant.timestep_ns)
+    recorder = RecordingPlant(bench.side.plant, steps)
+    bench.side.plant = recorder
     try:
         result = bench.run()
     except _EndRecording:

@@ -11,8 +11,9 @@ from pathlib import Path
 from typing import Any
 
 from hil import metrics
-from hil.lockstep import Lockstep, RunOptions
-from hil.recorder import RECORD_PERIOD_NS
+from hil.lockstep import Lockstep
+from hil.plant_side import PlantSide, RunOptions
+from hil.recorder import RECORD_PERIOD_NS, Recorder
 from hil.rosbag_log import write_bag
 from hil.scenarios import Scenario
 
@@ -27,20 +28,22 @@ class RunOutput:
     bag_path: Path | None
 
 
+def radio_stats(side: PlantSide) -> dict[str, dict[str, float]]:
+    """The radio channels' counters, by name."""
+    return {ch.name: ch.stats.as_dict() for ch in (*side.radio_up, *side.radio_down)}
+
+
 def link_stats(bench: Lockstep) -> dict[str, dict[str, float]]:
-    """Every channel's counters, by name."""
-    out: dict[str, dict[str, float]] = {}
-    for pair in bench.radio_links:
-        for ch in (pair.a_to_b, pair.b_to_a):
-            out[ch.name] = ch.stats.as_dict()
-    for end in bench.fc_ends:
+    """Every channel's counters, by name: the radios, then the flight-controller links."""
+    out = radio_stats(bench.side)
+    for end in bench.wiring.fc_companion:
         for ch in (end.tx, end.rx):
             out[ch.name] = ch.stats.as_dict()
     return out
 
 
 def run_fields(
-    sc: Scenario, options: RunOptions, rec: Any, bench: Any, sim_s: float, outcome: str
+    sc: Scenario, options: RunOptions, rec: Recorder, side: PlantSide, sim_s: float, outcome: str
 ) -> dict[str, Any]:
     """The fields every metrics.json has, lockstep or real time."""
     return {
@@ -52,11 +55,11 @@ def run_fields(
         "transport_s": sc.transport_s,
         "rotor_rpm_min": rec.rotor_rpm_min,
         "rotor_rpm_max": rec.rotor_rpm_max,
-        "rotor_saturated_s": sum(fc.saturated_steps for fc in bench.fcs) * bench.dt_ns * 1e-9,
+        "rotor_saturated_s": sum(fc.saturated_steps for fc in side.fcs) * side.dt_ns * 1e-9,
         "sim_s": sim_s,
         "outcome": outcome,
-        "mocap_frames_dropped": bench.mocap.dropped,
-        "plant_warnings": list(getattr(bench.plant, "warnings", []))[:50],  # FMI Warning
+        "mocap_frames_dropped": side.mocap.dropped,
+        "plant_warnings": list(getattr(side.plant, "warnings", []))[:50],  # FMI Warning
     }
 
 
@@ -83,7 +86,7 @@ def run_scenario(
     links = link_stats(bench)
     radio_sent = sum(v["sent"] for k, v in links.items() if k.startswith("radio"))
     radio_lost = sum(v["lost"] + v["overflow"] for k, v in links.items() if k.startswith("radio"))
-    m.update(run_fields(sc, options, rec, bench, result.sim_s, result.outcome))
+    m.update(run_fields(sc, options, rec, bench.side, result.sim_s, result.outcome))
     m.update(
         {
             "mission_s": result.sim_s - (result.mission_start_s or result.sim_s),
@@ -99,7 +102,7 @@ def run_scenario(
                     for n in bench.nodes
                 ],
                 "groundstation": [v.frames_in for v in bench.gs.vehicles],
-                "arm_bridge": [b.frames_in for b in bench.bridges],
+                "arm_bridge": [b.frames_in for b in bench.side.bridges],
             },
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
@@ -157,13 +160,11 @@ def run_realtime(
         t if t <= sc.duration_s + 1e-9 else float("nan") for t in series.mission_t_s
     ]
     m = metrics.compute(series, bench.setup.payload.mass_kg, sc.hover_s, RECORD_PERIOD_NS * 1e-9)
-    links = {
-        ch.name: ch.stats.as_dict() for pair in (bench.radio_up, bench.radio_down) for ch in pair
-    }
+    links = radio_stats(bench.side)
     sent = sum(v["sent"] for v in links.values())
     lost = sum(v["lost"] + v["overflow"] for v in links.values())
     rec = result.recorder
-    m.update(run_fields(sc, options, rec, bench, result.sim_s, result.outcome))
+    m.update(run_fields(sc, options, rec, bench.side, result.sim_s, result.outcome))
     m.update(
         {
             "mode": "realtime",
@@ -180,7 +181,7 @@ def run_realtime(
             "groundstation": result.groundstation,
             "phases_seen": sorted(bench.phases_seen),
             "plant_loop": {**result.plant_loop, "cpu_s": time.process_time() - cpu0},
-            "can_dropped": [dev.dropped for dev in bench.slcan],
+            "can_dropped": [dev.dropped for dev in bench.wiring.slcan],
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
         }

@@ -22,8 +22,10 @@ import numpy as np
 from onboard.errors import ConfigError
 from onboard.links.can_bus import open_can
 from onboard.links.uri import LinkError, open_link, parse_uri
+from onboard.mode import ShutdownAction, ShutdownStage
 from onboard.model.params import N_DOF, Setup, TomlTable, read_toml, resolve_setup
-from onboard.node import NodeConfig, Phase, VehicleNode
+from onboard.node import NodeConfig, VehicleNode
+from onboard.periodic import Periodic
 from onboard.protocol import px4
 from onboard.protocol.signing import (
     Signing,
@@ -185,11 +187,10 @@ class Daemon:
         self.node.warm_up(q0)
         self.loop = RealtimeLoop(clock, round(1e9 / cfg.rate_hz), cfg.spin_us * 1000)
         self.log_rows: list[dict[str, Any]] = []
-        self._next_log_ns = 23_000_000
-        self._next_p99_ns = 0
+        self._log_task = Periodic(40_000_000, 23_000_000)  # 25 Hz, between the node's tasks
+        self._p99_task = Periodic(1_000_000_000)
         self._p99_us = 0.0
         self._shutdown_started_ns: int | None = None
-        self._shutdown_stage = ""
         self._duration_ns: int | None = None
 
     def _open(self, uri: str, where: str) -> Any:
@@ -204,31 +205,17 @@ class Daemon:
             self.stop_reason = reason
 
     def _step(self, t_ns: int) -> None:
-        node = self.node
+        """The shutdown, when asked for, goes through the node's mode machine: hold under
+        the flight controller, then the configured action (each until acknowledged)."""
         if self.stop_requested and self._shutdown_started_ns is None:
             self._shutdown_started_ns = t_ns
-            if node.fc_armed and node.fc_mode != px4.MODE_LAND:  # landing already: let it
-                self._shutdown_stage = "hold"
-                node.phase = Phase.HOLD
-                node.hand_over("hold")
-            else:
-                self._shutdown_stage = "exit"
-        if self._shutdown_stage == "hold" and node.fc_request is None:
-            self._shutdown_stage = "action"
-            if self.cfg.shutdown_action == "land":
-                node.land()
-            else:
-                self._shutdown_stage = "exit"
-        if self._shutdown_stage == "action" and node.fc_request is None:
-            self._shutdown_stage = "exit"
-        node.step(t_ns)
-        if t_ns >= self._next_log_ns:
-            self._next_log_ns = t_ns + 40_000_000  # 25 Hz, between the node's periodic tasks
+            self.node.mode.request_shutdown(ShutdownAction(self.cfg.shutdown_action))
+        self.node.step(t_ns)
+        if self._log_task.due(t_ns):
             self._record(t_ns)
 
     def _record(self, t_ns: int) -> None:
-        if t_ns >= self._next_p99_ns:  # a histogram percentile costs tens of us: 1 Hz
-            self._next_p99_ns = t_ns + 1_000_000_000
+        if self._p99_task.due(t_ns):  # a histogram percentile costs tens of us: 1 Hz
             self._p99_us = self.loop.stats.percentile_us(99)
         out = self.node.output
         self.log_rows.append(
@@ -251,7 +238,7 @@ class Daemon:
             self.request_stop("duration")
         if not self.stop_requested:
             return False
-        if self._shutdown_stage == "exit":
+        if self.node.mode.shutdown == ShutdownStage.EXIT:
             return True
         if self._shutdown_started_ns is None:  # the next step begins the shutdown
             return False
@@ -259,7 +246,7 @@ class Daemon:
         if elapsed > self.cfg.shutdown_timeout_s * 1e9:
             log.warning(
                 "shutdown: flight controller did not acknowledge %s in %.1f s; exiting",
-                self.node.fc_request,
+                self.node.fc_request.value,
                 self.cfg.shutdown_timeout_s,
             )
             return True

@@ -1,7 +1,11 @@
-"""One vehicle's onboard program without its runner: links in, the 1 kHz core,
-links out. The runner (lockstep bench or real-time daemon) calls step(t_ns)
-once per control period with the injected clock's time; nothing here reads a
-clock or paces itself.
+"""One vehicle's program without its runner: links in, the 1 kHz core, links out.
+The runner (lockstep bench or real-time daemon) calls step(t_ns) once per control
+period with the injected clock's time; nothing here reads a clock or paces itself.
+
+The step, along its seams: frames in are decoded into typed events
+(`onboard.decode`); events go to the mode machine (`onboard.mode`), the only writer
+of the phase; measurements go to the core (`onboard.core.step`); what is due goes
+out (`onboard.telemetry`'s schedule).
 
 Links: the flight controller over MAVLink 2 (HEARTBEAT, COMMAND_ACK,
 ATTITUDE_QUATERNION, HIGHRES_IMU in; COMMAND_LONG and SET_ATTITUDE_TARGET out),
@@ -17,7 +21,6 @@ control; LAND (NAV_LAND) hands the vehicle to the flight controller's landing.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,44 +38,38 @@ from onboard.core.state_filter import (
     MocapPose,
 )
 from onboard.core.step import OnboardCore, OnboardOutput
-from onboard.links.transport import ByteLink
-from onboard.model.frames import (
-    Array,
-    euler_zyx,
-    quat_wxyz_from_euler,
-    rotation_from_quat_wxyz,
+from onboard.decode import (
+    ArmDecoder,
+    ArmHeartbeat,
+    ArmStatus,
+    FcAck,
+    FcHeartbeat,
+    GcsCommand,
+    NeighbourMass,
+    TrajectorySetpoint,
+    UnknownCan,
+    decode_fc,
+    decode_radio,
 )
+from onboard.links.transport import Link
+from onboard.mode import CommandResult, FcRequest, ModeMachine, Phase
+from onboard.model.frames import Array, euler_zyx, quat_wxyz_from_euler, rotation_from_quat_wxyz
 from onboard.model.params import N_DOF, Setup
 from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol.signing import Signing
+from onboard.telemetry import (
+    PeriodWindow,
+    Schedule,
+    health_frames,
+    state_frames,
+    status_frame,
+)
 
-COMMAND_RETRY_NS = 200_000_000
+__all__ = ["GCS_SYSTEM_ID", "LinkCounters", "NodeConfig", "VehicleNode"]
+
 SETPOINT_EXTRAPOLATION_MAX_NS = 200_000_000
 GCS_SYSTEM_ID = 255
-
-
-class Phase:
-    """AEROCARRY_PHASE values."""
-
-    PREFLIGHT = 0
-    HOVER = 1
-    TRANSPORT = 2
-    HOLD = 3
-    DONE = 4
-    LANDING = 5
-
-
-PERIOD_WINDOW = 1000
-# first times (ns) of the periodic tasks, apart from the 250 Hz attitude setpoints at 0 mod 4 ms
-STAGGER_NS = {
-    "arm_goal": 1_000_000,
-    "report": 2_000_000,
-    "health": 7_000_000,
-    "status": 13_000_000,
-    "fc_heartbeat": 19_000_000,
-}
-FOLLOWING = (Phase.HOVER, Phase.TRANSPORT, Phase.LANDING)  # phases that follow setpoints
 
 
 @dataclass(frozen=True)
@@ -114,10 +111,10 @@ class VehicleNode:
         self,
         setup: Setup,
         config: NodeConfig,
-        fc: ByteLink,
-        radio: ByteLink,
+        fc: Link,
+        radio: Link,
         arm_bus: can.BusABC,
-        mocap: ByteLink | None = None,
+        mocap: Link | None = None,
         signing: Signing | None = None,
     ) -> None:
         self.setup = setup
@@ -131,175 +128,134 @@ class VehicleNode:
         self.signing = signing
         if signing is not None:
             signing.attach(self.radio_mav)
-        self.arm_requested = False
-        self.fc_request: str | None = None  # "hold", "land" or "disarm": sent until acked
+        self.mode = ModeMachine()
         self.max_thrust_n = max_collective_thrust_n(setup.vehicle.hexacopter)
         self.core: OnboardCore | None = None
         self.output: OnboardOutput | None = None
-        self.phase = Phase.PREFLIGHT
         self.counters = LinkCounters()
-        self.fc_armed = False
-        self.fc_mode = 0
-        self.loops = 0
-        self.overruns = 0
-        self._periods_us = np.zeros(PERIOD_WINDOW)  # a ring of the last step periods (us)
-        self._n_periods = 0
-        self._last_step_ns: int | None = None
+        self.window = PeriodWindow(config.control_period_ns)
+        self.schedule = Schedule(config)
+        self._arm = ArmDecoder(setup.vehicle)
         self._pending: list[Measurement] = []
         self._last_pose: MocapPose | None = None
         self._last_joints: JointSample | None = None
-        self._servo_torque_nm: Array | None = None
         self._have_fc = False
         self._setpoint: tuple[Array, Array, Array] | None = None
         self._hold: Setpoint | None = None
-        self._next_command_ns = 0
-        self._next_attitude_ns = 0
-        self._attitude_period_ns = round(1e9 / config.attitude_setpoint_hz)
-        # periodic work is staggered so that no two slow tasks share a step (measured: a
-        # step with the radio report, the health and the status together took 0.8 ms)
-        self._next_goal_ns = STAGGER_NS["arm_goal"]
-        self._next_report_ns = STAGGER_NS["report"]
-        self._next_health_ns = STAGGER_NS["health"]
-        self._goal_period_ns = round(1e9 / config.arm_goal_hz)
-        self._report_period_ns = round(1e9 / config.radio_report_hz)
-        self._health_period_ns = round(1e9 / config.health_hz)
-        self._status_period_ns = round(1e9 / config.status_hz)
-        self._next_status_ns = STAGGER_NS["status"]
-        self._next_fc_heartbeat_ns = STAGGER_NS["fc_heartbeat"]
         self._acks: list[tuple[int, int]] = []  # (command, result) to answer the groundstation
-        self._goal_id = arm_can.frame_id(arm_can.GOAL)
 
-    # -- links in ---------------------------------------------------------------
+    # -- what the runner and the groundstation read -------------------------------------
+
+    @property
+    def phase(self) -> Phase:
+        return self.mode.phase
+
+    @property
+    def fc_armed(self) -> bool:
+        return self.mode.fc_armed
+
+    @property
+    def fc_mode(self) -> int:
+        return self.mode.fc_mode
+
+    @property
+    def fc_request(self) -> FcRequest:
+        return self.mode.fc_request
+
+    @property
+    def loops(self) -> int:
+        return self.window.loops
+
+    @property
+    def overruns(self) -> int:
+        return self.window.overruns
+
+    def period_stats_us(self) -> tuple[float, float, float]:
+        """Median, 99th percentile and largest of the last 1,000 step periods (us)."""
+        return self.window.stats_us()
+
+    # -- links in -----------------------------------------------------------------------
 
     def _read_fc(self, t_ns: int) -> None:
-        d = self.dialect
+        d, mode = self.dialect, self.mode
         for msg in mavproto.parse(self.fc_mav, self.fc.receive()):
             self.counters.fc_frames += 1
             self.counters.last_fc_ns = t_ns
-            kind = msg.get_type()
-            if kind == "HIGHRES_IMU":
-                acc = mavproto.vec_to_ned(np.array([msg.xacc, msg.yacc, msg.zacc]))
-                gyro = mavproto.vec_to_ned(np.array([msg.xgyro, msg.ygyro, msg.zgyro]))
-                self._pending.append(ImuSample(t_ns, acc, gyro))
+            ev = decode_fc(d, msg, t_ns)
+            if isinstance(ev, ImuSample):
+                self._pending.append(ev)
                 self._have_fc = True
-            elif kind == "ATTITUDE_QUATERNION":
-                q = mavproto.quat_from_ned(np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
-                self._pending.append(AttitudeSample(t_ns, q))
-            elif kind == "HEARTBEAT":
-                self.fc_armed = bool(msg.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
-                self.fc_mode = int(msg.custom_mode)
-            elif kind == "COMMAND_ACK" and msg.result == d.MAV_RESULT_ACCEPTED:
-                if msg.command == d.MAV_CMD_COMPONENT_ARM_DISARM:
-                    self.fc_armed = self.fc_request != "disarm"
-                    if self.fc_request == "disarm":
-                        self.fc_request = None
-                elif msg.command == d.MAV_CMD_DO_SET_MODE:
-                    if self.fc_request == "hold":
-                        self.fc_mode, self.fc_request = px4.MODE_HOLD, None
-                    else:
-                        self.fc_mode = px4.MODE_OFFBOARD
-                elif msg.command == d.MAV_CMD_NAV_LAND and self.fc_request == "land":
-                    self.fc_mode, self.fc_request = px4.MODE_LAND, None
+            elif isinstance(ev, AttitudeSample):
+                self._pending.append(ev)
+            elif isinstance(ev, FcHeartbeat):
+                mode.fc_heartbeat(ev.armed, ev.custom_mode)
+            elif isinstance(ev, FcAck):
+                if ev.command == d.MAV_CMD_COMPONENT_ARM_DISARM:
+                    mode.fc_ack_arm()
+                elif ev.command == d.MAV_CMD_DO_SET_MODE:
+                    mode.fc_ack_set_mode()
+                elif ev.command == d.MAV_CMD_NAV_LAND:
+                    mode.fc_ack_land()
 
     def _read_arm(self, t_ns: int) -> None:
+        c = self.counters
         while (frame := self.arm_bus.recv(timeout=0.0)) is not None:
-            decoded = arm_can.decode(frame.arbitration_id, bytes(frame.data))
-            if decoded is None:
-                self.counters.can_unknown += 1
+            ev = self._arm.decode(frame, t_ns)
+            if isinstance(ev, UnknownCan):
+                c.can_unknown += 1
                 continue
-            self.counters.can_frames += 1
-            name, s = decoded
-            if name == arm_can.STATE:
-                js = JointSample(
-                    t_ns,
-                    np.array([s["present_position_1"], s["present_position_2"]]),
-                    np.array([s["present_velocity_1"], s["present_velocity_2"]]),
-                    self._servo_torque_nm,
-                )
-                self._last_joints = js
-                self._pending.append(js)
-            elif name == arm_can.HEARTBEAT:
-                self.counters.last_arm_heartbeat_ns = t_ns
-            elif name == arm_can.STATUS:
-                self.counters.arm_hardware_error = int(s["hardware_error_1"]) | int(
-                    s["hardware_error_2"]
-                )
-            elif name == arm_can.CURRENT:
-                k_t = self.setup.vehicle.arm.servo_torque_constant_nm_per_a
-                self._servo_torque_nm = k_t * np.array(
-                    [s["present_current_1"], s["present_current_2"]]
-                )
+            c.can_frames += 1
+            if isinstance(ev, JointSample):
+                self._last_joints = ev
+                self._pending.append(ev)
+            elif isinstance(ev, ArmHeartbeat):
+                c.last_arm_heartbeat_ns = t_ns
+            elif isinstance(ev, ArmStatus):
+                c.arm_hardware_error = ev.hardware_error
 
     def _read_radio(self, t_ns: int) -> None:
         msgs = mavproto.parse(self.radio_mav, self.radio.receive())
         if self.mocap is not None:  # a wired link of its own, not signed
             msgs += mavproto.parse(self.mocap_mav, self.mocap.receive())
+        c, sid = self.counters, self.config.system_id
         for msg in msgs:
-            self.counters.radio_frames += 1
-            kind = msg.get_type()
-            if kind == "ATT_POS_MOCAP":
-                p = mavproto.vec_to_ned(np.array([msg.x, msg.y, msg.z]))
-                q = mavproto.quat_from_ned(np.array(msg.q, dtype=np.float64))
-                pose = MocapPose(t_ns, p, q)
-                self._last_pose = pose
-                self._pending.append(pose)
-                self.counters.last_mocap_ns = t_ns
-            elif kind == "AEROCARRY_TRAJECTORY" and msg.target_system == self.config.system_id:
-                self._setpoint = (
-                    np.array(msg.q, dtype=np.float64),
-                    np.array(msg.qdot, dtype=np.float64),
-                    np.array(msg.qddot, dtype=np.float64),
-                )
-                self.counters.last_setpoint_ns = t_ns
-                if self.phase in FOLLOWING and msg.phase in FOLLOWING:
-                    self.phase = int(msg.phase)
-            elif kind == "AEROCARRY_MASS_ESTIMATE" and msg.vehicle_id != self.config.system_id:
-                self.counters.neighbour_estimates[int(msg.vehicle_id)] = (float(msg.mass_kg), t_ns)
-            elif kind == "COMMAND_LONG" and msg.target_system == self.config.system_id:
-                self._gcs_command(msg)
+            c.radio_frames += 1
+            ev = decode_radio(msg, t_ns, sid)
+            if isinstance(ev, MocapPose):
+                self._last_pose = ev
+                self._pending.append(ev)
+                c.last_mocap_ns = t_ns
+            elif isinstance(ev, TrajectorySetpoint):
+                self._setpoint = (ev.q, ev.qdot, ev.qddot)
+                c.last_setpoint_ns = t_ns
+                self.mode.stream_phase(ev.phase)
+            elif isinstance(ev, NeighbourMass):
+                c.neighbour_estimates[ev.vehicle_id] = (ev.mass_kg, t_ns)
+            elif isinstance(ev, GcsCommand):
+                self._gcs_command(ev)
 
-    def _gcs_command(self, msg: Any) -> None:
+    def _gcs_command(self, cmd: GcsCommand) -> None:
         """ARM_DISARM, DO_PAUSE_CONTINUE (hold) and NAV_LAND from the groundstation."""
-        d = self.dialect
-        cmd, p1 = int(msg.command), float(msg.param1)
+        d, mode = self.dialect, self.mode
         result = d.MAV_RESULT_ACCEPTED
-        if cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p1 > 0.5:
-                self.arm_requested = True
-            elif self.phase in (Phase.PREFLIGHT, Phase.DONE, Phase.LANDING):
-                self.arm_requested = False
-                self.fc_request = "disarm"
-            else:
-                result = d.MAV_RESULT_DENIED  # flying: hold or land first
-        elif cmd == d.MAV_CMD_DO_PAUSE_CONTINUE and p1 < 0.5:
-            self.hold()
-        elif cmd == d.MAV_CMD_NAV_LAND:
-            self.land()
+        if cmd.command == d.MAV_CMD_COMPONENT_ARM_DISARM:
+            if mode.gcs_arm(cmd.param1 > 0.5) == CommandResult.DENIED:
+                result = d.MAV_RESULT_DENIED
+        elif cmd.command == d.MAV_CMD_DO_PAUSE_CONTINUE and cmd.param1 < 0.5:
+            mode.gcs_hold()
+        elif cmd.command == d.MAV_CMD_NAV_LAND:
+            mode.land()
         else:
             result = d.MAV_RESULT_UNSUPPORTED
-        self._acks.append((cmd, result))
+        self._acks.append((cmd.command, result))
 
-    def hold(self) -> None:
-        """Hold the current position under the node's control (the groundstation's abort)."""
-        if self.phase in (Phase.HOVER, Phase.TRANSPORT):
-            self.phase = Phase.HOLD
-            self._hold = None
-            self._setpoint = None
-
-    def hand_over(self, action: str) -> None:
-        """Give the vehicle to the flight controller: "hold" (its position hold) or "land"."""
-        if action not in ("hold", "land"):
-            raise ValueError(f"action {action!r}: must be 'hold' or 'land'")
-        self.fc_request = action
-        self._next_command_ns = 0
-
-    def land(self) -> None:
-        self.phase = Phase.LANDING
-        self.hand_over("land")
-
-    # -- the step ---------------------------------------------------------------
+    # -- the step -----------------------------------------------------------------------
 
     def _current_setpoint(self, t_ns: int, q_now: Array) -> Setpoint:
+        if self.mode.entered_hold:  # a new hold: where the vehicle is now
+            self.mode.entered_hold = False
+            self._hold = None
+            self._setpoint = None
         age = (
             None
             if self.counters.last_setpoint_ns is None
@@ -350,23 +306,17 @@ class VehicleNode:
 
     def step(self, t_ns: int) -> OnboardOutput | None:
         """One control period at t_ns (integer ns from the injected clock)."""
-        self.loops += 1
-        if self._last_step_ns is not None:
-            period = t_ns - self._last_step_ns
-            self._periods_us[self._n_periods % PERIOD_WINDOW] = period * 1e-3
-            self._n_periods += 1
-            if period > 1.5 * self.config.control_period_ns:
-                self.overruns += 1
-        self._last_step_ns = t_ns
+        self.window.step(t_ns)
         if self.signing is not None:
             self.signing.tick(t_ns)
+        self.mode.advance_shutdown()
         self._read_fc(t_ns)
         self._read_arm(t_ns)
         self._read_radio(t_ns)
         self._fc_heartbeat(t_ns)
         if not self._start_core():
             self._pending.clear()
-            self._command_fc_requests(t_ns)
+            self._send_fc(self._fc_requests(t_ns))
             self._report(t_ns)
             return None
         core = self.core
@@ -375,75 +325,65 @@ class VehicleNode:
         setpoint = self._current_setpoint(t_ns, core.filter.X[:, 0])
         out = core.step(t_ns, measurements, setpoint, self._neighbours(t_ns))
         self.output = out
-        self._command_fc(t_ns, out)
+        self._send_fc(self._attitude(t_ns, out) + self._fc_requests(t_ns))
         self._command_arm(t_ns, out)
         self._report(t_ns)
         return out
 
-    def period_stats_us(self) -> tuple[float, float, float]:
-        """Median, 99th percentile and largest of the last 1,000 step periods (us)."""
-        if not self._n_periods:
-            return 0.0, 0.0, 0.0
-        p = self._periods_us[: min(self._n_periods, PERIOD_WINDOW)]
-        return float(np.median(p)), float(np.percentile(p, 99)), float(p.max())
+    # -- links out ----------------------------------------------------------------------
 
-    # -- links out --------------------------------------------------------------
-
-    def _command_fc(self, t_ns: int, out: OnboardOutput) -> None:
-        d, sid = self.dialect, self.config.system_id
-        frames = []
-        if t_ns >= self._next_attitude_ns:
-            self._next_attitude_ns = t_ns + self._attitude_period_ns
-            att = out.attitude
-            q_WB = quat_wxyz_from_euler(att.roll_rad, att.pitch_rad, att.yaw_rad)
-            q_ned = mavproto.quat_to_ned(q_WB)
-            thrust = min(max(att.thrust_n / self.max_thrust_n, 0.0), 1.0)
-            frames.append(
-                d.MAVLink_set_attitude_target_message(
-                    (t_ns // 1_000_000) & 0xFFFFFFFF,
-                    sid,
-                    1,
-                    0b00000111,  # ignore body rates
-                    q_ned.tolist(),
-                    0.0,
-                    0.0,
-                    0.0,
-                    thrust,
-                )
-            )
-        frames += self._fc_requests(t_ns)
-        if self.phase == Phase.PREFLIGHT and self.fc_armed and self.fc_mode == px4.MODE_OFFBOARD:
-            self.phase = Phase.HOVER
+    def _send_fc(self, frames: list[Any]) -> None:
         if frames:
             self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
+
+    def _attitude(self, t_ns: int, out: OnboardOutput) -> list[Any]:
+        """SET_ATTITUDE_TARGET when due: the attitude and the normalised thrust."""
+        if not self.schedule.attitude.due(t_ns):
+            return []
+        att = out.attitude
+        q_ned = mavproto.quat_to_ned(quat_wxyz_from_euler(att.roll_rad, att.pitch_rad, att.yaw_rad))
+        thrust = min(max(att.thrust_n / self.max_thrust_n, 0.0), 1.0)
+        return [
+            self.dialect.MAVLink_set_attitude_target_message(
+                (t_ns // 1_000_000) & 0xFFFFFFFF,
+                self.config.system_id,
+                1,
+                0b00000111,  # ignore body rates
+                q_ned.tolist(),
+                0.0,
+                0.0,
+                0.0,
+                thrust,
+            )
+        ]
 
     def _fc_heartbeat(self, t_ns: int) -> None:
         """1 Hz HEARTBEAT to the flight controller, as a companion computer sends: it also
         tells a UDP flight-controller link where we are before any setpoint flows."""
-        if t_ns < self._next_fc_heartbeat_ns:
+        if not self.schedule.fc_heartbeat.due(t_ns):
             return
-        self._next_fc_heartbeat_ns = t_ns + self._health_period_ns
         d = self.dialect
         hb = d.MAVLink_heartbeat_message(
             d.MAV_TYPE_ONBOARD_CONTROLLER, d.MAV_AUTOPILOT_INVALID, 0, 0, d.MAV_STATE_ACTIVE, 3
         )
         self.fc.send(mavproto.pack(self.fc_mav, hb))
 
-    def _command_fc_requests(self, t_ns: int) -> None:
-        frames = self._fc_requests(t_ns)
-        if frames:
-            self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
-
     def _fc_requests(self, t_ns: int) -> list[Any]:
-        """Commands to the flight controller, each resent until acknowledged."""
-        if t_ns < self._next_command_ns:
+        """Commands to the flight controller, each resent until acknowledged: the mode
+        machine's request, or the arming sequence the groundstation asked for."""
+        mode, retry = self.mode, self.schedule.fc_command
+        if mode.request_now:  # a hand-over goes at once
+            mode.request_now = False
+            retry.restart()
+        if t_ns < retry.next_ns:
             return []
         d, sid = self.dialect, self.config.system_id
-        if self.fc_request is not None:
-            self._next_command_ns = t_ns + COMMAND_RETRY_NS
-            if self.fc_request == "disarm":
+        request = mode.fc_request
+        if request != FcRequest.NONE:
+            retry.due(t_ns)
+            if request == FcRequest.DISARM:
                 return [mavproto.command_long(sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)]
-            if self.fc_request == "land":
+            if request == FcRequest.LAND:
                 return [mavproto.command_long(sid, 1, d.MAV_CMD_NAV_LAND)]
             return [
                 mavproto.command_long(
@@ -455,12 +395,12 @@ class VehicleNode:
                     float(px4.SUB_AUTO_LOITER),
                 )
             ]
-        if self.phase != Phase.PREFLIGHT or not self.arm_requested or self.core is None:
+        if self.phase != Phase.PREFLIGHT or not mode.arm_requested or self.core is None:
             return []
-        self._next_command_ns = t_ns + COMMAND_RETRY_NS
-        if not self.fc_armed:
+        retry.due(t_ns)
+        if not mode.fc_armed:
             return [mavproto.command_long(sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)]
-        if self.fc_mode != px4.MODE_OFFBOARD:
+        if mode.fc_mode != px4.MODE_OFFBOARD:
             return [
                 mavproto.command_long(
                     sid,
@@ -473,9 +413,8 @@ class VehicleNode:
         return []
 
     def _command_arm(self, t_ns: int, out: OnboardOutput) -> None:
-        if t_ns < self._next_goal_ns:
+        if not self.schedule.arm_goal.due(t_ns):
             return
-        self._next_goal_ns = t_ns + self._goal_period_ns
         fid, data = arm_can.encode(
             arm_can.GOAL,
             {
@@ -488,72 +427,20 @@ class VehicleNode:
         self.arm_bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
 
     def _report(self, t_ns: int) -> None:
-        d = self.dialect
+        """The radio's reports when due, and the answers to the groundstation's commands."""
+        d, sch, phase = self.dialect, self.schedule, int(self.phase)
         frames: list[Any] = []
-        if t_ns >= self._next_report_ns:
-            self._next_report_ns = t_ns + self._report_period_ns
-            t_us = t_ns // 1000
-            if self.output is not None:
-                o = self.output
-                frames.append(
-                    d.MAVLink_aerocarry_state_message(
-                        t_us, self.phase, o.q.tolist(), o.qdot.tolist(), o.mass_estimate_kg
-                    )
-                )
-                frames.append(
-                    d.MAVLink_aerocarry_mass_estimate_message(
-                        t_us, self.config.system_id, o.mass_estimate_kg
-                    )
-                )
-        if t_ns >= self._next_status_ns:
-            self._next_status_ns = t_ns + self._status_period_ns
-            c = self.counters
+        if sch.report.due(t_ns) and self.output is not None:
+            frames += state_frames(d, t_ns, phase, self.config.system_id, self.output)
+        if sch.status.due(t_ns):
+            rejected = self.signing.rejected if self.signing else 0
             frames.append(
-                d.MAVLink_aerocarry_vehicle_status_message(
-                    t_ns // 1000,
-                    self.phase,
-                    int(self.fc_armed),
-                    self.fc_mode,
-                    _age_ms(t_ns, c.last_fc_ns),
-                    _age_ms(t_ns, c.last_arm_heartbeat_ns),
-                    c.arm_hardware_error,
-                    _age_ms(t_ns, c.last_mocap_ns),
-                    self.signing.rejected if self.signing else 0,
-                )
+                status_frame(d, t_ns, phase, self.fc_armed, self.fc_mode, self.counters, rejected)
             )
         for cmd, result in self._acks:
             frames.append(d.MAVLink_command_ack_message(cmd, result, 0, 0, GCS_SYSTEM_ID, 190))
         self._acks.clear()
-        if t_ns >= self._next_health_ns:
-            self._next_health_ns = t_ns + self._health_period_ns
-            frames.append(
-                d.MAVLink_heartbeat_message(
-                    d.MAV_TYPE_ONBOARD_CONTROLLER,
-                    d.MAV_AUTOPILOT_INVALID,
-                    0,
-                    self.phase,
-                    d.MAV_STATE_ACTIVE,
-                    3,
-                )
-            )
-            p50, p99, pmax = self.period_stats_us()
-            frames.append(
-                d.MAVLink_aerocarry_loop_health_message(
-                    t_ns // 1000,
-                    self.loops,
-                    self.overruns,
-                    p50,
-                    p99,
-                    pmax,
-                    _age_ms(t_ns, self.counters.last_mocap_ns),
-                    _age_ms(t_ns, self.counters.last_setpoint_ns),
-                )
-            )
+        if sch.health.due(t_ns):
+            frames += health_frames(d, t_ns, phase, self.window, self.counters)
         for f in frames:  # one radio packet per frame
             self.radio.send(mavproto.pack(self.radio_mav, f))
-
-
-def _age_ms(t_ns: int, then_ns: int | None) -> int:
-    if then_ns is None:
-        return 65535
-    return min(65535, max(0, math.ceil((t_ns - then_ns) / 1e6)))

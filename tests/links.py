@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+from onboard.links.transport import Link
 
-class Pipe:
-    """A ByteLink end whose far side is the test: it fills inbox, reads sent."""
+
+class Pipe(Link):
+    """A Link end whose far side is the test: it fills inbox, reads sent."""
 
     def __init__(self) -> None:
+        super().__init__("pipe")
         self.inbox = b""
         self.sent: list[bytes] = []
 
-    def send(self, data: bytes) -> None:
+    def _send(self, data: bytes) -> None:
         self.sent.append(data)
 
-    def receive(self) -> bytes:
+    def _receive(self) -> bytes:
         data, self.inbox = self.inbox, b""
         return data

@@ -88,6 +88,10 @@ class Plant(Protocol):
     def release(self) -> None:
         """Open the launch jig holding the payload (start of flight)."""
 
+    @property
+    def released(self) -> bool:
+        """Whether the jig has been opened."""
+
     def step(self) -> None:
         """Advance the physics by timestep_ns (PlantStopped: it cannot)."""
 

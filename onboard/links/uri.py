@@ -6,8 +6,12 @@ the radio's Xbee or UDP port.
     udpout://127.0.0.1:14580             send there; replies come back to our port
     tcp://127.0.0.1:5760                 connect
     tcpin://0.0.0.0:5760                 listen, take one client at a time
+    sim://radio0                         a channel of the bench, by name (given to
+                                         open_link by the bench that holds it)
 
-All are non-blocking: receive() returns b"" when nothing has arrived.
+All are non-blocking: receive() returns b"" when nothing has arrived. `OPENERS`
+is the registry of schemes; the bench's channels come in as a mapping, not as
+global state.
 """
 
 from __future__ import annotations
@@ -15,17 +19,27 @@ from __future__ import annotations
 import contextlib
 import errno
 import socket
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlparse
 
 from onboard.errors import ConfigError
+from onboard.links.transport import Link, LinkError
 
-SCHEMES = ("serial", "udpin", "udpout", "tcp", "tcpin")
+__all__ = [
+    "OPENERS",
+    "SCHEMES",
+    "LinkError",
+    "LinkUri",
+    "SerialLink",
+    "TcpLink",
+    "UdpLink",
+    "open_link",
+    "parse_uri",
+]
+
+SCHEMES = ("serial", "udpin", "udpout", "tcp", "tcpin", "sim")
 UDP_MAX = 65535
-
-
-class LinkError(RuntimeError):
-    """A link that cannot be opened or has gone away (the URI in the message)."""
 
 
 @dataclass(frozen=True)
@@ -39,6 +53,8 @@ class LinkUri:
     def __str__(self) -> str:
         if self.scheme == "serial":
             return f"serial://{self.path}?baud={self.baud}"
+        if self.scheme == "sim":
+            return f"sim://{self.host}"
         return f"{self.scheme}://{self.host}:{self.port}"
 
 
@@ -60,6 +76,10 @@ def parse_uri(text: str, where: str = "link") -> LinkUri:
                 f"{where} = {text!r}: want serial:///dev/NAME?baud=N with N in [300, 12000000]"
             )
         return LinkUri("serial", "", 0, u.path, baud)
+    if u.scheme == "sim":
+        if not u.netloc or u.path or u.query:
+            raise ConfigError(f"{where} = {text!r}: want sim://NAME, a channel of the bench")
+        return LinkUri("sim", u.netloc, 0, "", 0)
     try:
         port = u.port
     except ValueError:
@@ -69,10 +89,11 @@ def parse_uri(text: str, where: str = "link") -> LinkUri:
     return LinkUri(u.scheme, u.hostname, port, "", 0)
 
 
-class UdpLink:
+class UdpLink(Link):
     """One UDP socket: udpin binds and answers the last sender; udpout sends to its peer."""
 
     def __init__(self, uri: LinkUri, where: str = "") -> None:
+        super().__init__(str(uri))
         self.uri = uri
         self.where = f"{where}: " if where else ""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -88,23 +109,21 @@ class UdpLink:
         except OSError as exc:
             self.sock.close()
             raise LinkError(f"{self.where}{uri}: {exc.strerror or exc}") from None
-        self.sent = self.received = 0
 
     @property
     def local_port(self) -> int:
         return int(self.sock.getsockname()[1])
 
-    def send(self, data: bytes) -> None:
-        if not data or self.peer is None:
+    def _send(self, data: bytes) -> None:
+        if self.peer is None:
             return  # udpin: nobody has spoken yet
         try:
             self.sock.sendto(data, self.peer)
-            self.sent += 1
         except OSError as exc:
             if exc.errno not in (errno.ECONNREFUSED, errno.EAGAIN, errno.ENOBUFS):
                 raise LinkError(f"{self.uri}: {exc.strerror}") from None
 
-    def receive(self) -> bytes:
+    def _receive(self) -> bytes:
         chunks = []
         while True:
             try:
@@ -112,19 +131,19 @@ class UdpLink:
             except (BlockingIOError, ConnectionRefusedError):
                 break
             chunks.append(data)
-            self.received += 1
             if self.uri.scheme == "udpin":
                 self.peer = addr
         return b"".join(chunks)
 
-    def close(self) -> None:
+    def _close(self) -> None:
         self.sock.close()
 
 
-class TcpLink:
+class TcpLink(Link):
     """A TCP stream: tcp connects at once (refused: LinkError); tcpin waits for a client."""
 
     def __init__(self, uri: LinkUri, where: str = "", connect_timeout_s: float = 2.0) -> None:
+        super().__init__(str(uri))
         self.uri = uri
         self.where = f"{where}: " if where else ""
         self.server: socket.socket | None = None
@@ -150,16 +169,16 @@ class TcpLink:
             self.conn, _ = self.server.accept()
             self.conn.setblocking(False)
 
-    def send(self, data: bytes) -> None:
+    def _send(self, data: bytes) -> None:
         self._accept()
-        if self.conn is None or not data:
+        if self.conn is None:
             return
         try:
             self.conn.sendall(data)
         except OSError as exc:
             self._lost(exc)
 
-    def receive(self) -> bytes:
+    def _receive(self) -> bytes:
         self._accept()
         if self.conn is None:
             return b""
@@ -186,18 +205,19 @@ class TcpLink:
             why = exc.strerror if exc is not None else "closed by the peer"
             raise LinkError(f"{self.uri}: {why}")
 
-    def close(self) -> None:
+    def _close(self) -> None:
         for s in (self.conn, self.server):
             if s is not None:
                 s.close()
 
 
-class SerialLink:
+class SerialLink(Link):
     """A serial port through pyserial, non-blocking."""
 
     def __init__(self, uri: LinkUri, where: str = "") -> None:
         import serial  # pyserial: only a vehicle needs it
 
+        super().__init__(str(uri))
         self.uri = uri
         self.where = f"{where}: " if where else ""
         try:
@@ -205,26 +225,33 @@ class SerialLink:
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"{self.where}{uri}: {exc}") from None
 
-    def send(self, data: bytes) -> None:
-        if data:
-            self.port.write(data)
+    def _send(self, data: bytes) -> None:
+        self.port.write(data)
 
-    def receive(self) -> bytes:
+    def _receive(self) -> bytes:
         n = self.port.in_waiting
         return bytes(self.port.read(n)) if n else b""
 
-    def close(self) -> None:
+    def _close(self) -> None:
         self.port.close()
 
 
-Link = UdpLink | TcpLink | SerialLink
+OPENERS: dict[str, Callable[[LinkUri, str], Link]] = {
+    "udpin": UdpLink,
+    "udpout": UdpLink,
+    "tcp": TcpLink,
+    "tcpin": TcpLink,
+    "serial": SerialLink,
+}
 
 
-def open_link(text: str, where: str = "link") -> Link:
-    """Open the byte link a URI names (ConfigError: malformed; LinkError: cannot open)."""
+def open_link(text: str, where: str = "link", channels: Mapping[str, Link] | None = None) -> Link:
+    """Open the byte link a URI names (ConfigError: malformed, or a sim:// channel that
+    `channels` does not hold; LinkError: cannot open)."""
     uri = parse_uri(text, where)
-    if uri.scheme in ("udpin", "udpout"):
-        return UdpLink(uri, where)
-    if uri.scheme in ("tcp", "tcpin"):
-        return TcpLink(uri, where)
-    return SerialLink(uri, where)
+    if uri.scheme == "sim":
+        if channels is None or uri.host not in channels:
+            known = ", ".join(sorted(channels or {})) or "none here: sim:// is the bench's"
+            raise ConfigError(f"{where} = {text!r}: no such channel (channels: {known})")
+        return channels[uri.host]
+    return OPENERS[uri.scheme](uri, where)

@@ -9,8 +9,8 @@ import pytest
 
 from groundstation.station import GroundStation, MocapBridge, MocapFrame
 from groundstation.trajectory import PaperTrajectory
+from onboard.mode import Phase
 from onboard.model.params import Setup
-from onboard.node import Phase
 from onboard.protocol import mavlink as mavproto
 from tests.links import Pipe
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from groundstation.trajectory import PaperTrajectory
@@ -19,3 +21,27 @@ def i_rod_start(i_rod: Setup) -> InitialState:
 @pytest.fixture
 def plant(i_rod: Setup, i_rod_start: InitialState) -> MujocoPlant:
     return MujocoPlant(i_rod, i_rod_start)
+
+
+class PaperRuns:
+    """The paper scenarios' metrics at seed 0, each run once a test session and shared by
+    the threshold tests and the baseline comparison."""
+
+    def __init__(self) -> None:
+        self._runs: dict[tuple[str, str, bool], dict[str, Any]] = {}
+
+    def get(self, scenario: str, plant: str = "mujoco", consensus: bool = True) -> dict[str, Any]:
+        from hil.plant_side import RunOptions
+        from hil.run import run_scenario
+        from hil.scenarios import get_scenario
+
+        key = (scenario, plant, consensus)
+        if key not in self._runs:
+            options = RunOptions(seed=0, plant=plant, consensus=consensus)
+            self._runs[key] = run_scenario(get_scenario(scenario), options, None).metrics
+        return self._runs[key]
+
+
+@pytest.fixture(scope="session")
+def paper_runs() -> PaperRuns:
+    return PaperRuns()

@@ -4,11 +4,8 @@ scenarios closed loop, FMI's Discard and Error, and foreign FMUs."""
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import pytest
 
 from fmu.build import fmu_path
@@ -22,70 +19,10 @@ from hil.plants.fmu_plant import FmuInterfaceError, FmuOptions, FmuPlant
 from hil.recorder import RECORD_PERIOD_NS
 from hil.run import run_scenario, without_wall_clock
 from hil.scenarios import get_scenario
-from onboard.model.dynamics import VehicleDynamics
-from onboard.model.params import GRAVITY_M_S2, Setup
+from onboard.model.params import Setup
 from tests.fmu.foreign import edited_fmu
+from tests.hil.conftest import PaperRuns
 from tests.hil.test_scenarios import _check_must_show
-
-
-@pytest.fixture
-def fmu_plant(i_rod: Setup, i_rod_start: InitialState) -> Iterator[FmuPlant]:
-    p = FmuPlant(i_rod, i_rod_start)
-    yield p
-    p.close()
-
-
-def test_it_starts_where_the_model_puts_it(
-    i_rod: Setup, i_rod_start: InitialState, fmu_plant: FmuPlant
-) -> None:
-    dyn = VehicleDynamics(i_rod.vehicle)
-    pay = fmu_plant.payload()
-    np.testing.assert_allclose(pay.p_WO_m, i_rod_start.p_WO_m, atol=1e-12)
-    np.testing.assert_allclose(pay.R_WO, i_rod_start.R_WO, atol=1e-12)
-    for i, (q, g) in enumerate(zip(i_rod_start.q_vehicles, i_rod.grasps, strict=True)):
-        tr = fmu_plant.vehicle(i)
-        np.testing.assert_allclose(tr.p_WB_m, q[:3], atol=1e-12)
-        np.testing.assert_allclose(tr.eta_rad, q[6:], atol=1e-12)
-        np.testing.assert_allclose(tr.p_WE_m, dyn.terms(q, np.zeros(8)).p_WE, atol=1e-9)
-        np.testing.assert_allclose(tr.p_WE_m, pay.p_WO_m + pay.R_WO @ np.array(g.r_O_m), atol=1e-6)
-        np.testing.assert_allclose(tr.specific_force_B_m_s2, [0.0, 0.0, GRAVITY_M_S2], atol=1e-9)
-
-
-def test_the_jig_holds_then_the_chain_falls_freely(i_rod: Setup, i_rod_start: InitialState) -> None:
-    # motors that stop at once (tau 0.1 ms): after release, no thrust: free fall
-    plant = FmuPlant(i_rod, i_rod_start, options=FmuOptions(rotor_parameters=(("tau", 1e-4),)))
-    for i in range(2):
-        plant.command_rotors(i, np.zeros(6))
-    for _ in range(200):
-        plant.step()
-    np.testing.assert_allclose(plant.payload().p_WO_m, i_rod_start.p_WO_m, atol=1e-12)
-    np.testing.assert_allclose(plant.vehicle(1).p_WB_m, i_rod_start.q_vehicles[1][:3], atol=1e-12)
-    assert plant.vehicle(0).rotor_speed_rpm.max() < 1e-6  # stopped while held
-    assert not plant.released
-    plant.release()
-    assert plant.released
-    t_s = 0.3
-    for _ in range(round(t_s / 1e-3)):
-        plant.step()
-    drop = i_rod_start.p_WO_m[2] - plant.payload().p_WO_m[2]
-    assert drop == pytest.approx(0.5 * GRAVITY_M_S2 * t_s**2, rel=0.01)
-    for i in range(2):
-        tr = plant.vehicle(i)
-        assert i_rod_start.q_vehicles[i][2] - tr.p_WB_m[2] == pytest.approx(drop, rel=0.01)
-        assert np.linalg.norm(tr.specific_force_B_m_s2) < 0.2  # an accelerometer in free fall
-    plant.close()
-
-
-def test_servo_torque_is_held_to_its_limit(i_rod: Setup, i_rod_start: InitialState) -> None:
-    plant = FmuPlant(i_rod, i_rod_start)
-    tmax = i_rod.vehicle.arm.servo_torque_max_nm
-    plant.command_servos(0, i_rod_start.q_vehicles[0][6:] + np.array([1.5, 0.0]), np.zeros(2))
-    torques = []
-    for _ in range(300):
-        plant.step()
-        torques.append(plant.vehicle(0).servo_torque_nm[0])
-    assert max(abs(t) for t in torques) == pytest.approx(tmax, rel=1e-9)
-    plant.close()
 
 
 @pytest.mark.parametrize("name", ["paper-i-rod-short", "paper-l-rod-short"])
@@ -98,19 +35,11 @@ def test_open_loop_the_payload_agrees_with_mujoco(name: str) -> None:
     assert c.travel_m > 0.05 and c.turn_deg > 5.0  # the payload did move and turn
 
 
-@pytest.fixture(scope="module")
-def fmu_short_runs() -> dict[str, dict[str, Any]]:
-    return {
-        name: run_scenario(get_scenario(name), RunOptions(seed=0, plant="fmu"), None).metrics
-        for name in ("paper-i-rod-short", "paper-l-rod-short")
-    }
-
-
 @pytest.mark.parametrize("name", ["paper-i-rod-short", "paper-l-rod-short"])
 def test_closed_loop_on_the_fmu_plant_meets_the_mujoco_thresholds(
-    name: str, fmu_short_runs: dict[str, dict[str, Any]]
+    name: str, paper_runs: PaperRuns
 ) -> None:
-    m = fmu_short_runs[name]
+    m = paper_runs.get(name, "fmu")
     assert m["plant"] == "fmu"
     _check_must_show(m)
 

@@ -120,19 +120,6 @@ def test_servos_follow_their_goal_at_the_profile_velocity(i_rod: Setup, plant: M
     assert np.all(np.abs(plant.vehicle(0).servo_torque_nm) <= tmax + 1e-9)
 
 
-def test_the_jig_holds_until_release(plant: MujocoPlant) -> None:
-    p0 = plant.payload().p_WO_m.copy()
-    for _ in range(500):
-        plant.step()
-    assert np.linalg.norm(plant.payload().p_WO_m - p0) < 1e-3
-    assert not plant.released
-    plant.release()
-    assert plant.released
-    for _ in range(300):
-        plant.step()
-    assert p0[2] - plant.payload().p_WO_m[2] > 0.05  # nothing holds it up now but the rotors
-
-
 def test_imu_reads_specific_force_and_body_rates(plant: MujocoPlant) -> None:
     for _ in range(50):
         plant.step()

@@ -133,14 +133,14 @@ def test_mavsdk_discovers_reads_arms_disarms_and_starts_offboard(tmp_path: Path)
 def test_each_flight_controller_is_on_14540_plus_its_index(tmp_path: Path, index: int) -> None:
     bench = RealtimeBench(get_scenario("paper-i-rod-short"), RunOptions(), tmp_path, spawn=False)
     try:
-        assert bench.gcs_links[index].peer == ("127.0.0.1", 14540 + index)
+        assert bench.wiring.gcs_links[index].peer == ("127.0.0.1", 14540 + index)
     finally:
         bench.close()
 
 
 def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Path) -> None:
     from hil.run import run_realtime
-    from onboard.node import Phase
+    from onboard.mode import Phase
 
     faults = []
     for attempt in range(ATTEMPTS):

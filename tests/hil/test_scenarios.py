@@ -14,6 +14,7 @@ import pytest
 from hil.lockstep import Lockstep, RunOptions
 from hil.run import run_scenario, without_wall_clock
 from hil.scenarios import SCENARIOS, get_scenario
+from tests.hil.conftest import PaperRuns
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -30,25 +31,14 @@ def _check_must_show(m: dict[str, Any]) -> None:
     assert m["radio_loss_pct"] == pytest.approx(5.0, abs=1.5)  # the default impairment is on
 
 
-@pytest.fixture(scope="module")
-def short_runs() -> dict[tuple[str, bool], dict[str, Any]]:
-    out = {}
-    for name in ("paper-i-rod-short", "paper-l-rod-short"):
-        for consensus in (True, False):
-            out[(name, consensus)] = run_scenario(
-                get_scenario(name), RunOptions(seed=0, consensus=consensus), None
-            ).metrics
-    return out
+@pytest.mark.parametrize("name", ["paper-i-rod-short", "paper-l-rod-short"])
+def test_short_scenario_meets_the_targets(name: str, paper_runs: PaperRuns) -> None:
+    _check_must_show(paper_runs.get(name))
 
 
 @pytest.mark.parametrize("name", ["paper-i-rod-short", "paper-l-rod-short"])
-def test_short_scenario_meets_the_targets(name: str, short_runs) -> None:
-    _check_must_show(short_runs[(name, True)])
-
-
-@pytest.mark.parametrize("name", ["paper-i-rod-short", "paper-l-rod-short"])
-def test_consensus_narrows_the_spread(name: str, short_runs) -> None:
-    with_c, without = short_runs[(name, True)], short_runs[(name, False)]
+def test_consensus_narrows_the_spread(name: str, paper_runs: PaperRuns) -> None:
+    with_c, without = paper_runs.get(name), paper_runs.get(name, consensus=False)
     assert without["outcome"] == "completed"
     assert without["consensus_spread_pct"] > with_c["consensus_spread_pct"]
 
@@ -73,7 +63,7 @@ def test_links_carry_real_frames() -> None:
 
     bench = Lockstep(get_scenario("paper-i-rod-short"), RunOptions(seed=0, duration_s=0.5))
     seen: list[bytes] = []
-    for end in bench.fc_ends:
+    for end in bench.wiring.fc_emulator:
         for ch in (end.tx, end.rx):
             orig = ch.send
 
@@ -162,12 +152,12 @@ def test_tracking_records_cover_the_mission() -> None:
 
 def test_direct_mocap_reaches_the_vehicles_at_100_hz() -> None:
     bench = Lockstep(get_scenario("paper-i-rod-direct-mocap"), RunOptions(seed=0, duration_s=2.0))
-    assert not bench.gs.forward_mocap and len(bench.direct_mocap) == 2
+    assert not bench.gs.forward_mocap and len(bench.wiring.direct_mocap) == 2
     result = bench.run()
     assert result.outcome == "completed"
-    for ch in bench.direct_mocap:
+    for ch in bench.wiring.direct_mocap:
         rate = ch.stats.delivered / result.sim_s
         assert 90.0 <= rate <= 100.5  # 100 Hz less the 1 % dropped frames
     radio = Lockstep(get_scenario("paper-i-rod-short"), RunOptions(seed=0, duration_s=0.1))
-    assert radio.gs.forward_mocap and radio.direct_mocap == []
+    assert radio.gs.forward_mocap and radio.wiring.direct_mocap == []
     radio.close()

@@ -51,7 +51,7 @@ def test_udp_in_answers_whoever_spoke_last() -> None:
         assert _wait(srv) == b"hello"
         srv.send(b"back")
         assert _wait(cli) == b"back"
-        assert srv.received == 1 and cli.received == 1
+        assert srv.stats.receives == 1 and cli.stats.receives == 1
     finally:
         srv.close()
         cli.close()

@@ -9,9 +9,10 @@ import can
 import numpy as np
 import pytest
 
+from onboard.mode import FcRequest, Phase
 from onboard.model.frames import quat_wxyz_from_euler
 from onboard.model.params import Setup
-from onboard.node import NodeConfig, Phase, VehicleNode
+from onboard.node import NodeConfig, VehicleNode
 from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
 from tests.links import Pipe
@@ -134,7 +135,7 @@ def test_preflight_arms_then_switches_to_offboard(harness: Harness) -> None:
     assert h.node.phase == Phase.PREFLIGHT
     h.ack(d.MAV_CMD_DO_SET_MODE)
     h.node.step(t)
-    assert h.node.fc_mode == px4.MODE_OFFBOARD and h.node.phase == Phase.HOVER
+    assert (h.node.fc_mode, h.node.phase) == (px4.MODE_OFFBOARD, Phase.HOVER)
     h.fc_frames()
     sent_at = []
     for k in range(1, 101):  # 250 Hz, each a sane unit quaternion and thrust
@@ -213,12 +214,6 @@ def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> 
     assert health[-1].period_max_us == pytest.approx(2000.0)
 
 
-def test_phases_are_the_dialects() -> None:
-    d = mavproto.dialect()
-    for name in ("PREFLIGHT", "HOVER", "TRANSPORT", "HOLD", "DONE"):
-        assert getattr(Phase, name) == getattr(d, f"AEROCARRY_PHASE_{name}")
-
-
 def _to_hover(h: Harness) -> int:
     d = h.d
     h.feed_sensors(0)
@@ -273,7 +268,7 @@ def test_groundstation_commands_hold_land_and_refuse_disarm_in_flight(harness: H
     assert lands == 3  # resent every 200 ms until the flight controller acknowledges
     h.ack(d.MAV_CMD_NAV_LAND)
     h.node.step(t + 450 * MS)
-    assert h.node.fc_mode == px4.MODE_LAND and h.node.fc_request is None
+    assert h.node.fc_mode == px4.MODE_LAND and h.node.fc_request == FcRequest.NONE
 
 
 def test_vehicle_status_tells_the_groundstation_what_its_checks_need(harness: Harness) -> None:

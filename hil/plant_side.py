@@ -1,0 +1,262 @@
+"""The plant side of a bench run, built once for both runners: the plant, each
+vehicle's flight-controller emulator and arm bridge, mocap, the radio channels,
+the launch jig, the loss-of-control check and the recorder.
+
+A runner owns the pacing and the programs: the lockstep runner steps the programs
+in this process on a simulated clock; the real-time runner lets them run in
+processes of their own and steps this side on the wall clock. Each plant step is
+two calls around the programs' turn:
+
+    side.sense(t_ns)      truth read; flight controllers take their frames, run and
+                          answer; arm bridges report; mocap samples and delivers
+    (the programs run)
+    side.actuate(t_ns)    arm goals reach the servos; the jig; the recorder; the
+                          checks; the plant steps -> why the run must end, or ""
+
+Where the links' far ends are (in-process channels and virtual CAN buses, or
+loopback sockets and pseudo-terminals) is the runner's `Wiring`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import can
+import numpy as np
+
+from groundstation.station import MocapBridge, MocapFrame
+from hil.channels import Channel, DelayLine
+from hil.emulators.arm_bridge import ArmBridgeEmulator
+from hil.emulators.flight_controller import FlightControllerEmulator
+from hil.plants import Plant, PlantStopped, make_plant
+from hil.plants.base import VehicleTruth
+from hil.programs import ProgramsView, mission_over
+from hil.recorder import Recorder
+from hil.scenarios import Scenario, initial_state
+from hil.sensors import MocapSimulator
+from onboard.links.transport import Link
+
+if TYPE_CHECKING:
+    from hil.plants.fmu_plant import FmuOptions
+
+__all__ = [
+    "CHECK_PERIOD_NS",
+    "LOST_TILT_RAD",
+    "PlantSide",
+    "RunOptions",
+    "SeedStreams",
+    "VehicleStreams",
+    "Wiring",
+    "lost_control",
+]
+
+LOST_TILT_RAD = math.radians(60.0)
+CHECK_PERIOD_NS = 10_000_000  # the failsafe and loss-of-control checks, 100 Hz
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    seed: int = 0
+    consensus: bool = True
+    plant: str = "mujoco"
+    duration_s: float | None = None  # None: the scenario's
+    fmu: FmuOptions | None = None  # the fmu plant's FMUs and parameters (None: ours)
+
+
+@dataclass(frozen=True)
+class VehicleStreams:
+    """One vehicle's random streams."""
+
+    fc_link: np.random.Generator  # the flight-controller link's impairment
+    radio: np.random.Generator  # both radio directions (and a direct mocap link)
+    fc: np.random.Generator  # the flight-controller emulator's sensor noise
+    bridge: np.random.Generator  # the arm bridge's encoder noise
+
+
+@dataclass(frozen=True)
+class SeedStreams:
+    """Every random source of a run, from one seed (numpy's SeedSequence tree)."""
+
+    mocap: np.random.Generator
+    key: np.random.Generator  # the run's radio signing key
+    vehicles: tuple[VehicleStreams, ...]
+
+    @classmethod
+    def from_seed(cls, seed: int, n_vehicles: int) -> SeedStreams:
+        # the layout is fixed: 4 run streams (2 spare), then 4 per vehicle
+        g = [
+            np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4 + 4 * n_vehicles)
+        ]
+        return cls(
+            mocap=g[0],
+            key=g[1],
+            vehicles=tuple(VehicleStreams(*g[4 + 4 * i : 8 + 4 * i]) for i in range(n_vehicles)),
+        )
+
+
+def lost_control(truths: Sequence[VehicleTruth]) -> str:
+    """Why the flight is lost (a vehicle tilted beyond 60 deg or fell), or ""."""
+    for i, tr in enumerate(truths):
+        if tr.R_WB[2, 2] < math.cos(LOST_TILT_RAD):
+            return f"lost control: vehicle {i + 1} tilted beyond 60 deg"
+        if tr.p_WB_m[2] < -1.0:
+            return f"lost control: vehicle {i + 1} fell below z = -1 m"
+    return ""
+
+
+class Wiring(Protocol):
+    """The far ends of the plant side's links, as a runner wires them."""
+
+    def fc_link(self, i: int) -> Link:
+        """Vehicle i's flight-controller link, the emulator's end."""
+
+    def arm_bus(self, i: int) -> can.BusABC:
+        """Vehicle i's CAN bus, the arm bridge's end."""
+
+    def after_bridge(self, i: int) -> None:
+        """Vehicle i's bridge has queued its frames for this step."""
+
+    def deliver_mocap(self, t_ns: int, packets: list[tuple[int, bytes]]) -> None:
+        """ATT_POS_MOCAP frames from the mocap bridge: (vehicle index, frame)."""
+
+    def close(self) -> None: ...
+
+
+class PlantSide:
+    """Everything a run simulates, stepped by a runner (see the module's docstring)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        options: RunOptions,
+        now_ns: Callable[[], int],
+        streams: SeedStreams,
+        ground_station_hz: float = 0.0,
+    ) -> None:
+        self.scenario = scenario
+        self.options = options
+        self.setup = setup = scenario.setup()
+        self.trajectory = scenario.trajectory()
+        self.streams = streams
+        self.plant: Plant = make_plant(
+            options.plant, setup, initial_state(setup, self.trajectory), options.fmu
+        )
+        self.dt_ns = self.plant.timestep_ns
+        n = setup.n_vehicles
+        imp = scenario.impairments
+        self.fcs = [
+            FlightControllerEmulator(
+                i + 1, setup.vehicle, streams.vehicles[i].fc, ground_station_hz=ground_station_hz
+            )
+            for i in range(n)
+        ]
+        # the radio's impairment, one channel each way per vehicle
+        self.radio_up = [
+            Channel(now_ns, imp.radio, streams.vehicles[i].radio, f"radio{i}.up") for i in range(n)
+        ]
+        self.radio_down = [
+            Channel(now_ns, imp.radio, streams.vehicles[i].radio, f"radio{i}.down")
+            for i in range(n)
+        ]
+        self.mocap_out: DelayLine[list[MocapFrame]] = DelayLine(now_ns)
+        self.mocap = MocapSimulator(imp.mocap, streams.mocap, self.mocap_out)
+        self.mocap_bridge = MocapBridge()
+        self.bridges: list[ArmBridgeEmulator] = []
+        self.wiring: Wiring | None = None
+        self.view: ProgramsView | None = None
+        self.recorder: Recorder | None = None
+        self.jig_release_ns = round(scenario.jig_release_s * 1e9)
+        self.jig_auto = True  # open the jig once every flight controller is in offboard
+        self.offboard_since_ns: int | None = None
+        self.release_ns: int | None = None
+        self.t_ns = 0  # the plant step being taken
+        self._truths: list[VehicleTruth] = []
+
+    def connect(self, wiring: Wiring, view: ProgramsView) -> None:
+        """Attach the links' far ends and what the programs say (before the first step)."""
+        self.wiring = wiring
+        self.view = view
+        self.bridges = [
+            ArmBridgeEmulator(
+                wiring.arm_bus(i), self.setup.vehicle, self.streams.vehicles[i].bridge
+            )
+            for i in range(self.setup.n_vehicles)
+        ]
+        self.recorder = Recorder(self.setup.n_vehicles, self.trajectory, view)
+
+    # -- one plant step ---------------------------------------------------------------
+
+    def sense(self, t_ns: int) -> None:
+        """Before the programs' turn: truth, emulators' frames, mocap."""
+        wiring, plant = self.wiring, self.plant
+        assert wiring is not None, "connect() first"
+        self.t_ns = t_ns
+        truths = self._truths = [plant.vehicle(i) for i in range(self.setup.n_vehicles)]
+        for i, fc in enumerate(self.fcs):
+            link = wiring.fc_link(i)
+            fc.receive(t_ns, link.receive())
+            frames, rpm = fc.tick(t_ns, self.dt_ns, truths[i])
+            link.send(frames)
+            plant.command_rotors(i, rpm)
+            self.bridges[i].tick(t_ns, truths[i])
+            wiring.after_bridge(i)
+        if self.mocap.due(t_ns):
+            self.mocap.sample(t_ns, {f"v{i}": (tr.p_WB_m, tr.R_WB) for i, tr in enumerate(truths)})
+        for batch in self.mocap_out.take():  # through the mocap bridge: MAVLink
+            packets = [
+                (int(f.body[1:]), self.mocap_bridge.frame(f, int(f.body[1:]) + 1)) for f in batch
+            ]
+            wiring.deliver_mocap(t_ns, packets)
+
+    def actuate(self, t_ns: int) -> str:
+        """After the programs' turn: servos, jig, recorder, checks, plant step. Why the
+        run must end ("" to go on)."""
+        plant, truths = self.plant, self._truths
+        for i, bridge in enumerate(self.bridges):
+            if bridge.receive() and bridge.goal_rad is not None and bridge.torque_enabled:
+                plant.command_servos(i, bridge.goal_rad, bridge.goal_rate_rad_s)
+        self._jig(t_ns)
+        assert self.recorder is not None
+        self.recorder.tick(t_ns, truths, plant, self.release_ns)
+        reason = self.check(t_ns) if t_ns % CHECK_PERIOD_NS == 0 else ""
+        if reason:
+            return reason
+        try:
+            plant.step()
+        except PlantStopped as exc:
+            return f"plant stopped: {exc}"
+        return ""
+
+    def _jig(self, t_ns: int) -> None:
+        if self.release_ns is not None or not self.jig_auto:
+            return
+        if all(fc.armed and fc.offboard for fc in self.fcs):
+            if self.offboard_since_ns is None:
+                self.offboard_since_ns = t_ns
+            if t_ns - self.offboard_since_ns >= self.jig_release_ns:
+                self.plant.release()
+                self.release_ns = t_ns
+
+    def check(self, t_ns: int) -> str:
+        """A flight controller's failsafe, or a loss of control after the jig opened;
+        nothing once the mission is over (the flight controllers land: no longer ours)."""
+        assert self.view is not None
+        if mission_over(self.view, t_ns, self.scenario.duration_s):
+            return ""
+        for fc in self.fcs:
+            if fc.failsafe_reason:
+                return f"failsafe: {fc.failsafe_reason}"
+        return "" if self.release_ns is None else lost_control(self._truths)
+
+    def mission_time_s(self, t_ns: int) -> float:
+        assert self.view is not None
+        start = self.view.mission_start_ns
+        return 0.0 if start is None else (t_ns - start) * 1e-9
+
+    def close(self) -> None:
+        if self.wiring is not None:
+            self.wiring.close()
+        self.plant.close()

@@ -1,0 +1,134 @@
+"""When the node sends what: its periodic tasks, staggered so that no two slow ones
+share a step (measured: a step with the radio report, the health and the status
+together took 0.8 ms), and the radio reports it sends (state, mass estimate,
+vehicle status, heartbeat and loop health)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from onboard.periodic import Periodic
+
+if TYPE_CHECKING:
+    from onboard.core.step import OnboardOutput
+    from onboard.node import LinkCounters, NodeConfig
+
+__all__ = ["COMMAND_RETRY_NS", "PERIOD_WINDOW", "STAGGER_NS", "PeriodWindow", "Schedule", "age_ms"]
+
+COMMAND_RETRY_NS = 200_000_000  # a command to the flight controller, until acknowledged
+PERIOD_WINDOW = 1000
+# first times (ns) of the periodic tasks, apart from the 250 Hz attitude setpoints at 0 mod 4 ms
+STAGGER_NS = {
+    "arm_goal": 1_000_000,
+    "report": 2_000_000,
+    "health": 7_000_000,
+    "status": 13_000_000,
+    "fc_heartbeat": 19_000_000,
+}
+
+
+class Schedule:
+    """The node's periodic tasks."""
+
+    def __init__(self, config: NodeConfig) -> None:
+        self.attitude = Periodic.at(config.attitude_setpoint_hz)  # SET_ATTITUDE_TARGET
+        self.arm_goal = Periodic.at(config.arm_goal_hz, STAGGER_NS["arm_goal"])
+        self.report = Periodic.at(config.radio_report_hz, STAGGER_NS["report"])
+        self.health = Periodic.at(config.health_hz, STAGGER_NS["health"])
+        self.status = Periodic.at(config.status_hz, STAGGER_NS["status"])
+        # 1 Hz HEARTBEAT to the flight controller, as a companion computer sends
+        self.fc_heartbeat = Periodic.at(config.health_hz, STAGGER_NS["fc_heartbeat"])
+        self.fc_command = Periodic(COMMAND_RETRY_NS)  # resend until acknowledged
+
+
+@dataclass
+class PeriodWindow:
+    """The last PERIOD_WINDOW step periods (us), and the overruns (a step later than
+    1.5 nominal periods)."""
+
+    nominal_ns: int
+    loops: int = 0
+    overruns: int = 0
+
+    def __post_init__(self) -> None:
+        self._us = np.zeros(PERIOD_WINDOW)
+        self._n = 0
+        self._last_ns: int | None = None
+
+    def step(self, t_ns: int) -> None:
+        self.loops += 1
+        if self._last_ns is not None:
+            period = t_ns - self._last_ns
+            self._us[self._n % PERIOD_WINDOW] = period * 1e-3
+            self._n += 1
+            if period > 1.5 * self.nominal_ns:
+                self.overruns += 1
+        self._last_ns = t_ns
+
+    def stats_us(self) -> tuple[float, float, float]:
+        """Median, 99th percentile and largest of the window's periods (us)."""
+        if not self._n:
+            return 0.0, 0.0, 0.0
+        p = self._us[: min(self._n, PERIOD_WINDOW)]
+        return float(np.median(p)), float(np.percentile(p, 99)), float(p.max())
+
+
+def age_ms(t_ns: int, then_ns: int | None) -> int:
+    """How long ago (ms, rounded up, 65535 at most and for never)."""
+    if then_ns is None:
+        return 65535
+    return min(65535, max(0, math.ceil((t_ns - then_ns) / 1e6)))
+
+
+def state_frames(d: Any, t_ns: int, phase: int, system_id: int, out: OnboardOutput) -> list[Any]:
+    """AEROCARRY_STATE and AEROCARRY_MASS_ESTIMATE (25 Hz)."""
+    t_us = t_ns // 1000
+    return [
+        d.MAVLink_aerocarry_state_message(
+            t_us, phase, out.q.tolist(), out.qdot.tolist(), out.mass_estimate_kg
+        ),
+        d.MAVLink_aerocarry_mass_estimate_message(t_us, system_id, out.mass_estimate_kg),
+    ]
+
+
+def status_frame(
+    d: Any, t_ns: int, phase: int, armed: bool, mode: int, c: LinkCounters, rejected: int
+) -> Any:
+    """AEROCARRY_VEHICLE_STATUS (2 Hz): what the groundstation's pre-flight checks need."""
+    return d.MAVLink_aerocarry_vehicle_status_message(
+        t_ns // 1000,
+        phase,
+        int(armed),
+        mode,
+        age_ms(t_ns, c.last_fc_ns),
+        age_ms(t_ns, c.last_arm_heartbeat_ns),
+        c.arm_hardware_error,
+        age_ms(t_ns, c.last_mocap_ns),
+        rejected,
+    )
+
+
+def health_frames(
+    d: Any, t_ns: int, phase: int, window: PeriodWindow, c: LinkCounters
+) -> list[Any]:
+    """HEARTBEAT and AEROCARRY_LOOP_HEALTH (1 Hz)."""
+    p50, p99, pmax = window.stats_us()
+    return [
+        d.MAVLink_heartbeat_message(
+            d.MAV_TYPE_ONBOARD_CONTROLLER, d.MAV_AUTOPILOT_INVALID, 0, phase, d.MAV_STATE_ACTIVE, 3
+        ),
+        d.MAVLink_aerocarry_loop_health_message(
+            t_ns // 1000,
+            window.loops,
+            window.overruns,
+            p50,
+            p99,
+            pmax,
+            age_ms(t_ns, c.last_mocap_ns),
+            age_ms(t_ns, c.last_setpoint_ns),
+        ),
+    ]
