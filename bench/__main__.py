@@ -97,6 +97,46 @@ def benchmarks() -> dict[str, Callable[[], object]]:
     }
 
 
+def _micro(rounds: int, n: int) -> dict[str, object]:
+    """Each hot path, call by call: median and 99th percentile (us)."""
+    results: dict[str, object] = {}
+    print(f"{'benchmark':26s} {'median (us)':>12} {'p99 (us)':>10} {'target (us)':>12}")
+    for name, fn in benchmarks().items():
+        samples = np.concatenate([_time(fn, n, warmup=200) for _ in range(rounds)])
+        med, p99 = float(np.median(samples)), float(np.percentile(samples, 99))
+        target = TARGETS_US.get(name)
+        results[name] = {
+            "median_us": round(med, 2),
+            "p99_us": round(p99, 2),
+            "n": int(samples.size),
+            "target_us": target,
+        }
+        mark = "" if target is None else ("  ok" if med <= target else "  OVER")
+        tgt = "" if target is None else f"{target:.0f}"
+        print(f"{name:26s} {med:12.1f} {p99:10.1f} {tgt:>12}{mark}")
+    return results
+
+
+def _lockstep() -> dict[str, object]:
+    """The 62 s paper-i-rod scenario's realtime factor, and where a tick's time goes."""
+    from bench.hil_profile import TARGET_RTF, profile, realtime_factor
+
+    print("lockstep paper-i-rod, 62 s of flight: ...", file=sys.stderr)
+    rtf = realtime_factor()
+    mark = "ok" if rtf["realtime_factor"] >= TARGET_RTF else "UNDER"
+    print(
+        f"{'hil_paper_i_rod_rtf':26s} {rtf['realtime_factor']:12.2f}x "
+        f"(wall {rtf['wall_s']:.1f} s for {rtf['sim_s']:.1f} s)"
+        f"  target >= {TARGET_RTF:g}x  {mark}"
+    )
+    prof = profile()
+    print(f"where the time goes (us per 1 ms tick, two vehicles; total {prof['us_per_tick']:.0f}):")
+    for part, us in prof["parts_us_per_tick"].items():
+        print(f"  {part:40s} {us:8.1f}")
+    print(f"  {'(loop, channels, mocap: not wrapped)':40s} {prof['unaccounted_us_per_tick']:8.1f}")
+    return {**rtf, "target_rtf": TARGET_RTF, "profile": prof}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     ap.add_argument(
@@ -126,42 +166,9 @@ def main() -> int:
         f"{args.rounds} x {args.n} calls each",
         file=sys.stderr,
     )
-    print(f"{'benchmark':26s} {'median (us)':>12} {'p99 (us)':>10} {'target (us)':>12}")
-    for name, fn in benchmarks().items():
-        samples = np.concatenate([_time(fn, args.n, warmup=200) for _ in range(args.rounds)])
-        med, p99 = float(np.median(samples)), float(np.percentile(samples, 99))
-        target = TARGETS_US.get(name)
-        results[name] = {
-            "median_us": round(med, 2),
-            "p99_us": round(p99, 2),
-            "n": int(samples.size),
-            "target_us": target,
-        }
-        mark = "" if target is None else ("  ok" if med <= target else "  OVER")
-        tgt = "" if target is None else f"{target:.0f}"
-        print(f"{name:26s} {med:12.1f} {p99:10.1f} {tgt:>12}{mark}")
+    results.update(_micro(args.rounds, args.n))
     if not args.no_hil:
-        from bench.hil_profile import TARGET_RTF, profile, realtime_factor
-
-        print("lockstep paper-i-rod, 62 s of flight: ...", file=sys.stderr)
-        rtf = realtime_factor()
-        mark = "ok" if rtf["realtime_factor"] >= TARGET_RTF else "UNDER"
-        print(
-            f"{'hil_paper_i_rod_rtf':26s} {rtf['realtime_factor']:12.2f}x "
-            f"(wall {rtf['wall_s']:.1f} s for {rtf['sim_s']:.1f} s)"
-            f"  target >= {TARGET_RTF:g}x  {mark}"
-        )
-        prof = profile()
-        print(
-            "where the time goes (us per 1 ms tick, two vehicles; "
-            f"total {prof['us_per_tick']:.0f}):"
-        )
-        for part, us in prof["parts_us_per_tick"].items():
-            print(f"  {part:40s} {us:8.1f}")
-        print(
-            f"  {'(loop, channels, mocap: not wrapped)':40s} {prof['unaccounted_us_per_tick']:8.1f}"
-        )
-        results["hil_paper_i_rod"] = {**rtf, "target_rtf": TARGET_RTF, "profile": prof}
+        results["hil_paper_i_rod"] = _lockstep()
     if not args.no_fmu:
         from bench.fmu_plant import plant_step_us, realtime_factors
 

@@ -31,34 +31,43 @@ def realtime_factor(scenario: str = "paper-i-rod", seed: int = 0) -> dict[str, f
     return {"sim_s": result.sim_s, "wall_s": wall, "realtime_factor": result.sim_s / wall}
 
 
+class _Timer:
+    """Wall time and calls per label of wrapped callables, once switched on."""
+
+    def __init__(self) -> None:
+        self.total: dict[str, float] = defaultdict(float)
+        self.calls: dict[str, int] = defaultdict(int)
+        self.on = False
+
+    def timed(self, fn: Callable[..., Any], label: str) -> Callable[..., Any]:
+        def timed(*a: Any, **k: Any) -> Any:
+            if not self.on:
+                return fn(*a, **k)
+            t0 = time.perf_counter()
+            r = fn(*a, **k)
+            self.total[label] += time.perf_counter() - t0
+            self.calls[label] += 1
+            return r
+
+        return timed
+
+    def wrap(self, obj: Any, name: str, label: str) -> None:
+        setattr(obj, name, self.timed(getattr(obj, name), label))
+
+
 def profile(
     scenario: str = "paper-i-rod", duration_s: float = 12.0, skip_s: float = 2.0
 ) -> dict[str, Any]:
     """Microseconds per 1 ms tick spent in each part, after skip_s of warm-up."""
     bench = Lockstep(get_scenario(scenario), RunOptions(seed=0, duration_s=duration_s))
-    total: dict[str, float] = defaultdict(float)
-    calls: dict[str, int] = defaultdict(int)
-    timing = {"on": False}
-
-    def wrap(obj: Any, name: str, label: str) -> None:
-        fn: Callable[..., Any] = getattr(obj, name)
-
-        def timed(*a: Any, **k: Any) -> Any:
-            if not timing["on"]:
-                return fn(*a, **k)
-            t0 = time.perf_counter()
-            r = fn(*a, **k)
-            total[label] += time.perf_counter() - t0
-            calls[label] += 1
-            return r
-
-        setattr(obj, name, timed)
-
+    timer = _Timer()
+    wrap = timer.wrap
     for node in bench.nodes:
         wrap(node, "_read_fc", "onboard: MAVLink in (FC)")
         wrap(node, "_read_arm", "onboard: CAN in")
         wrap(node, "_read_radio", "onboard: radio in")
-        wrap(node, "_command_fc", "onboard: MAVLink out (FC)")
+        wrap(node, "_attitude", "onboard: attitude setpoint")
+        wrap(node, "_send_fc", "onboard: MAVLink out (FC)")
         wrap(node, "_command_arm", "onboard: CAN out")
         wrap(node, "_report", "onboard: radio out")
     for cls, name, label in (
@@ -66,21 +75,7 @@ def profile(
         (StateFilter, "update", "onboard core: filter updates"),
         (OnboardCore, "control", "onboard core: estimator + controller"),
     ):
-        orig = getattr(cls, name)
-
-        def make(orig: Callable[..., Any], label: str) -> Callable[..., Any]:
-            def timed(*a: Any, **k: Any) -> Any:
-                if not timing["on"]:
-                    return orig(*a, **k)
-                t0 = time.perf_counter()
-                r = orig(*a, **k)
-                total[label] += time.perf_counter() - t0
-                calls[label] += 1
-                return r
-
-            return timed
-
-        setattr(cls, name, make(orig, label))
+        setattr(cls, name, timer.timed(getattr(cls, name), label))
     for fc in bench.side.fcs:
         wrap(fc, "receive", "FC emulator: MAVLink in")
         wrap(fc, "tick", "FC emulator: loops + telemetry")
@@ -95,8 +90,8 @@ def profile(
     orig_tick = bench.recorder.tick
 
     def start_timing(t_ns: int, *a: Any) -> None:
-        if t_ns >= skip_ns and not timing["on"]:
-            timing["on"] = True
+        if t_ns >= skip_ns and not timer.on:
+            timer.on = True
             marks["t0"] = time.perf_counter()
             marks["sim0"] = t_ns * 1e-9
         orig_tick(t_ns, *a)
@@ -106,11 +101,11 @@ def profile(
     result = bench.run()
     wall = time.perf_counter() - marks["t0"]
     ticks = (result.sim_s - marks["sim0"]) * 1000.0
-    parts = {k: v / ticks * 1e6 for k, v in sorted(total.items(), key=lambda kv: -kv[1])}
+    parts = {k: v / ticks * 1e6 for k, v in sorted(timer.total.items(), key=lambda kv: -kv[1])}
     accounted = sum(parts.values())  # the parts are disjoint: none calls another
     return {
         "us_per_tick": wall / ticks * 1e6,
         "parts_us_per_tick": parts,
         "unaccounted_us_per_tick": wall / ticks * 1e6 - accounted,
-        "calls": dict(calls),
+        "calls": dict(timer.calls),
     }

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.lockstep import RunOptions
+from hil.realtime import ProcessOptions
 from hil.run import run_realtime
 from hil.scenarios import get_scenario
 
@@ -23,7 +24,7 @@ def daemon_loops(duration_s: float = 60.0, fifo_priority: int = 10) -> dict[str,
             RunOptions(duration_s=duration_s),
             Path(tmp),
             write_log=False,
-            fifo_priority=fifo_priority,
+            processes=ProcessOptions(fifo_priority=fifo_priority),
         )
     m = out.metrics
     return {

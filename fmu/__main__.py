@@ -7,7 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from fmu.build import BuildError, build, fmu_path
+from fmu.build import build, fmu_path
+from fmu.errors import BuildError
 from fmu.interface import check, required
 from fmu.models import MAX_VEHICLES, SPECS, spec_for
 

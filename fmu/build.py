@@ -15,6 +15,7 @@ from pathlib import Path
 
 import fmpy
 
+from fmu.errors import BuildError
 from fmu.models import spec_for
 from fmu.spec import FmuSpec, model_description, vars_header
 
@@ -22,10 +23,6 @@ HERE = Path(__file__).parent
 C_DIR = HERE / "c"
 MODELS_DIR = HERE / "models"
 PLATFORM = "linux64"
-
-
-class BuildError(RuntimeError):
-    """The compiler or the validation refused an FMU (its output in the message)."""
 
 
 def fmi_headers() -> Path:

@@ -19,6 +19,8 @@ from fmpy import extract, fmi2, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
+from fmu.errors import FmuStopped
+
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 _MESSAGES: dict[str, list[str]] = {}  # instance name -> the FMU's messages since the last call
 _instance_ids = itertools.count(1)
@@ -31,16 +33,6 @@ def _log(_env: Any, instance: bytes | None, _status: int, _cat: Any, message: by
 
 
 _LOGGER = fmi2.fmi2CallbackLoggerTYPE(_log)  # one for every instance, alive as long as we are
-
-
-class FmuStopped(RuntimeError):
-    """The FMU cannot go on: status, the time and the FMU's own message."""
-
-    def __init__(
-        self, name: str, status: str, t_s: float, message: str, call: str = "doStep"
-    ) -> None:
-        super().__init__(f"{name}: {call} at t = {t_s:.6f} s returned {status}: {message}")
-        self.status, self.t_s, self.message = status, t_s, message
 
 
 class Port:

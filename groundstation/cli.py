@@ -195,7 +195,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
             f"{mission.trajectory.transport_s:g} s of eq. (45)"
         )
         for v in mission.vehicles:
-            print(f"vehicle {v.system_id:<6d} radio {v.radio_uri}")
+            print(f"vehicle {v.system_id:<6d} radio {v.radio}")
         print(f"mocap          {mission.mocap_uri} (forwarded: {mission.forward_mocap})")
         print(f"signing        {mission.key_path or 'off (no key: the radio is unsigned)'}")
         print("ok")

@@ -15,20 +15,14 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from groundstation.mission import Mission
-from groundstation.station import GroundStation
-from onboard.links.uri import LinkError, open_link
+from groundstation.station import GroundStation, Stage
+from onboard.links.transport import Link, LinkError
 from onboard.mode import Phase
-from onboard.protocol.signing import Signing, read_key, timestamp_from_unix_ns
-from onboard.runtime import Clock, RealtimeLoop
+from onboard.periodic import Periodic, period_ns
+from onboard.runner import Runner
+from onboard.runtime import Clock
 
-PHASE_NAMES = {
-    Phase.PREFLIGHT: "preflight",
-    Phase.HOVER: "hover",
-    Phase.TRANSPORT: "transport",
-    Phase.HOLD: "hold",
-    Phase.DONE: "done",
-    Phase.LANDING: "landing",
-}
+PHASE_NAMES = {p.value: p.name.lower() for p in Phase}  # a vehicle's reported phase
 
 
 def pid_file() -> Path:
@@ -81,24 +75,20 @@ class Flight:
     def __init__(self, mission: Mission, clock: Clock, unix_now_ns: int) -> None:
         self.mission = mission
         self.clock = clock
-        self.links: list[Any] = []
+        self.runner = Runner(clock, period_ns(mission.setup.vehicle.planner.rate_hz))
+        self.loop = self.runner.loop
         try:
             radios = [
-                self._open(v.radio_uri, f"{mission.path}: vehicle {v.system_id} radio")
+                self._open(v.radio, f"{mission.path}: vehicle {v.system_id} radio")
                 for v in mission.vehicles
             ]
             self.mocap = self._open(mission.mocap_uri, f"{mission.path}: mocap.uri")
         except LinkError:
             self.close()
             raise
-        self.signing = None
-        if mission.key_path is not None:
-            self.signing = Signing(
-                read_key(mission.key_path),
-                link_id=0,
-                state_path=mission.signing_state_path,
-                initial_timestamp=timestamp_from_unix_ns(unix_now_ns),
-            )
+        self.signing = self.runner.sign(
+            mission.key_path, 0, mission.signing_state_path, unix_now_ns
+        )
         self.gs = GroundStation(
             mission.setup,
             radios,
@@ -108,18 +98,14 @@ class Flight:
             rules=mission.rules,
             signing=self.signing,
         )
-        self.loop = RealtimeLoop(clock, round(1e9 / mission.setup.vehicle.planner.rate_hz), 0)
         self.abort_reason = ""
         self.interrupts = 0
         self._out: TextIO | None = None
-        self._status_every_ns = 1_000_000_000
-        self._next_print_ns = 0
+        self._table = Periodic(1_000_000_000)  # the live table
         self._last_stage = ""
 
-    def _open(self, uri: str, where: str) -> Any:
-        link = open_link(uri, where)
-        self.links.append(link)
-        return link
+    def _open(self, uri: str, where: str) -> Link:
+        return self.runner.open(uri, where)
 
     def interrupt(self, reason: str) -> None:
         self.interrupts += 1
@@ -128,14 +114,12 @@ class Flight:
     def run(self, out: TextIO | None, status_every_s: float = 1.0) -> FlyResult:
         """Fly until the mission has landed or failed (or a second interrupt); the live
         table to out every status_every_s (None: quiet)."""
-        self._out, self._status_every_ns = out, round(status_every_s * 1e9)
-        self._next_print_ns, self._last_stage = 0, ""
+        self._out, self._last_stage = out, ""
+        self._table = Periodic(round(status_every_s * 1e9))
         gs = self.gs
-        self.loop.run(self._step, lambda: gs.state.finished or self.interrupts > 1)
-        if self.signing is not None:
-            self.signing.save()
+        self.runner.run(self._step, lambda: gs.state.finished or self.interrupts > 1)
         st = gs.state
-        ok = st.stage == "landed" and not (st.failure or st.refusal or st.abort_reason)
+        ok = st.stage == Stage.LANDED and not (st.failure or st.refusal or st.abort_reason)
         status = {
             "stage": st.stage,
             "failure": st.failure,
@@ -168,14 +152,12 @@ class Flight:
         if gs.state.stage != self._last_stage:
             self._last_stage = gs.state.stage
             print(f"groundstation: {gs.state.stage}", file=out, flush=True)
-        if t_ns >= self._next_print_ns:
-            self._next_print_ns = t_ns + self._status_every_ns
+        if self._table.due(t_ns):
             print(status_table(gs), file=out)
             print(_progress(gs, now), file=out, flush=True)
 
     def close(self) -> None:
-        for link in self.links:
-            link.close()
+        self.runner.close()
 
 
 def install_abort_handlers(flight: Flight) -> None:

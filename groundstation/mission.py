@@ -1,108 +1,124 @@
 """The mission file of `groundstation fly`: the setup, the trajectory's timing,
 one radio per vehicle, the mocap input, the signing key and the rules of the
-sequence. Paths are relative to the mission file's folder."""
+sequence. Paths are relative to the mission file's folder. Each table is a
+dataclass whose fields carry their ranges (`onboard.config`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, Strict
 
 from groundstation.station import MissionRules
 from groundstation.trajectory import PaperTrajectory
+from onboard.config import TABLE, In, load
 from onboard.errors import ConfigError
 from onboard.links.uri import parse_uri
-from onboard.model.params import Setup, TomlTable, read_toml, resolve_setup
-from onboard.protocol.signing import read_signing_table
+from onboard.model.params import Setup, resolve_setup
+from onboard.protocol.signing import SigningTable, signing_paths
 
-RULE_RANGES: dict[str, tuple[float, float]] = {
-    "connect_timeout_s": (0.5, 600.0),
-    "checks_timeout_s": (0.5, 600.0),
-    "arm_timeout_s": (0.5, 60.0),
-    "hold_s": (0.0, 60.0),
-    "link_max_age_ms": (50, 10_000),
-    "mocap_max_age_ms": (20, 10_000),
-    "max_thrust_fraction": (0.3, 1.0),
-    "land_speed_m_s": (0.02, 1.0),
-    "land_height_m": (-10.0, 100.0),
-}
+__all__ = ["Mission", "MissionFile", "VehicleEntry", "load_mission"]
+
+Text = Annotated[str, Strict()]
+
+
+@dataclass(frozen=True)
+class MissionTable:
+    __pydantic_config__ = TABLE
+    setup: Text  # a built-in setup name, or a setup TOML path
+    hover_s: Annotated[float, In(1.0, 600.0)] = 22.0  # the estimation hover
+    transport_s: Annotated[float, In(0.0, 600.0)] = 40.0  # eq. (45)
 
 
 @dataclass(frozen=True)
 class VehicleEntry:
-    system_id: int
-    radio_uri: str
+    __pydantic_config__ = TABLE
+    system_id: Annotated[int, In(1, 250)]
+    radio: Text  # a link URI
+
+
+@dataclass(frozen=True)
+class MocapTable:
+    __pydantic_config__ = TABLE
+    uri: Text  # where the Vicon-to-MAVLink bridge sends ATT_POS_MOCAP
+    forward: Annotated[bool, Strict()] = True  # each vehicle's pose over its radio
+
+
+@dataclass(frozen=True)
+class OutputTable:
+    __pydantic_config__ = TABLE
+    dir: Text = ""  # status.json at the end ("": none)
+
+
+@dataclass(frozen=True)
+class MissionFile:
+    """A mission TOML (groundstation/configs/paper-i-rod-mission.toml is an example)."""
+
+    __pydantic_config__ = TABLE
+    mission: MissionTable
+    vehicles: Annotated[tuple[VehicleEntry, ...], Field(min_length=1, max_length=16)]
+    mocap: MocapTable
+    signing: SigningTable = field(default_factory=SigningTable)
+    rules: MissionRules = field(default_factory=MissionRules)
+    output: OutputTable = field(default_factory=OutputTable)
 
 
 @dataclass(frozen=True)
 class Mission:
+    """A mission file and what it names, resolved."""
+
     path: Path
+    file: MissionFile
     setup: Setup
-    trajectory: PaperTrajectory
-    vehicles: tuple[VehicleEntry, ...]
-    mocap_uri: str
-    forward_mocap: bool
     key_path: Path | None
     signing_state_path: Path | None
-    rules: MissionRules
-    out_dir: Path | None
+
+    @property
+    def trajectory(self) -> PaperTrajectory:
+        m = self.file.mission
+        return PaperTrajectory(hover_s=m.hover_s, transport_s=m.transport_s)
+
+    @property
+    def vehicles(self) -> tuple[VehicleEntry, ...]:
+        return self.file.vehicles
+
+    @property
+    def mocap_uri(self) -> str:
+        return self.file.mocap.uri
+
+    @property
+    def forward_mocap(self) -> bool:
+        return self.file.mocap.forward
+
+    @property
+    def rules(self) -> MissionRules:
+        return self.file.rules
+
+    @property
+    def out_dir(self) -> Path | None:
+        d = self.file.output.dir
+        return self.path.parent / d if d else None
 
 
 def load_mission(path: str | Path) -> Mission:
     """Read and check a mission TOML (a ConfigError names the file, field and range)."""
     path = Path(path)
-    root = TomlTable(read_toml(path), path, "")
     base = path.parent
-    m = root.table("mission")
-    setup_name = m.text("setup")
-    setup = resolve_setup(str(base / setup_name) if setup_name.endswith(".toml") else setup_name)
-    hover = m.real("hover_s", 1.0, 600.0, 22.0)
-    transport = m.real("transport_s", 0.0, 600.0, 40.0)
-    m.done()
-    entries = []
-    for t in root.tables("vehicles", 1, 16):
-        sid = t.integer("system_id", 1, 250)
-        radio = t.text("radio")
-        parse_uri(radio, t.where("radio"))
-        t.done()
-        entries.append(VehicleEntry(sid, radio))
-    if len(entries) != setup.n_vehicles:
+    f = load(MissionFile, path)
+    name = f.mission.setup
+    setup = resolve_setup(str(base / name) if name.endswith(".toml") else name)
+    for i, v in enumerate(f.vehicles):
+        parse_uri(v.radio, f"{path}: field 'vehicles[{i}].radio'")
+    if len(f.vehicles) != setup.n_vehicles:
         raise ConfigError(
-            f"{path}: field 'vehicles': {len(entries)} listed, the setup "
+            f"{path}: field 'vehicles': {len(f.vehicles)} listed, the setup "
             f"{setup.name!r} has {setup.n_vehicles} grasps"
         )
-    ids = [e.system_id for e in entries]
+    ids = [e.system_id for e in f.vehicles]
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{path}: field 'vehicles': system_id repeated ({ids})")
-    mc = root.table("mocap")
-    mocap = mc.text("uri")
-    parse_uri(mocap, f"{path}: field 'mocap.uri'")
-    forward = mc.boolean("forward", True)
-    mc.done()
-    key_path, state_path = read_signing_table(root, base, "groundstation")
-    r = root.optional_table("rules")
-    values: dict[str, float | int | None] = {}
-    for f in fields(MissionRules):
-        lo, hi = RULE_RANGES[f.name]
-        if f.name.endswith("_ms"):
-            values[f.name] = r.integer(f.name, int(lo), int(hi), f.default)  # type: ignore[arg-type]
-        elif f.name == "land_height_m":
-            values[f.name] = r.real(f.name, lo, hi) if r.has(f.name) else None
-        else:
-            values[f.name] = r.real(f.name, lo, hi, f.default)  # type: ignore[arg-type]
-    r.done()
-    o = root.optional_table("output")
-    out = o.text("dir", "")
-    o.done()
-    root.done()
-    return Mission(
-        path=path,
-        setup=setup,
-        trajectory=PaperTrajectory(hover_s=hover, transport_s=transport),
-        vehicles=tuple(entries),
-        mocap_uri=mocap,
-        forward_mocap=forward,
-        key_path=key_path,
-        signing_state_path=state_path,
-        rules=MissionRules(**values),  # type: ignore[arg-type]
-        out_dir=base / out if out else None,
-    )
+    parse_uri(f.mocap.uri, f"{path}: field 'mocap.uri'")
+    key_path, state_path = signing_paths(f.signing, base, "groundstation")
+    return Mission(path, f, setup, key_path, state_path)

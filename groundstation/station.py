@@ -16,21 +16,24 @@ to the others (consensus, eq. 18); the envelope uses the fleet's mean estimate.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from enum import StrEnum
+from typing import Annotated, Any, ClassVar, NamedTuple
 
 import numpy as np
 
 from groundstation.coordination import end_effector_target
 from groundstation.planner import PlannerOutput, VehiclePlanner
 from groundstation.trajectory import LandingTrajectory, ObjectSample, PaperTrajectory
+from onboard.config import TABLE, In
 from onboard.core.allocation import max_collective_thrust_n
 from onboard.links.transport import Link
 from onboard.mode import Phase
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
 from onboard.model.params import GRAVITY_M_S2, Setup
 from onboard.node import GCS_SYSTEM_ID
+from onboard.periodic import Periodic
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
 from onboard.protocol.signing import Signing
@@ -49,17 +52,20 @@ class MocapFrame(NamedTuple):
 
 @dataclass(frozen=True)
 class MissionRules:
-    """Timeouts (s), limits and speeds of the mission's sequence."""
+    """Timeouts (s), limits and speeds of the mission's sequence ([rules] of a mission)."""
 
-    connect_timeout_s: float = 10.0  # every vehicle's first status
-    checks_timeout_s: float = 5.0  # pre-flight checks passing
-    arm_timeout_s: float = 5.0  # every vehicle armed and in offboard
-    hold_s: float = 2.0  # abort: hold this long, then land
-    link_max_age_ms: int = 1000  # flight controller and arm bridge
-    mocap_max_age_ms: int = 500
-    max_thrust_fraction: float = 0.8  # of full thrust, for what the fleet can carry
-    land_speed_m_s: float = 0.15
-    land_height_m: float | None = None  # object height to descend to; None: where it started
+    __pydantic_config__ = TABLE
+    connect_timeout_s: Annotated[float, In(0.5, 600.0)] = 10.0  # every vehicle's first status
+    checks_timeout_s: Annotated[float, In(0.5, 600.0)] = 5.0  # pre-flight checks passing
+    arm_timeout_s: Annotated[float, In(0.5, 60.0)] = 5.0  # every vehicle armed, in offboard
+    hold_s: Annotated[float, In(0.0, 60.0)] = 2.0  # abort: hold this long, then land
+    link_max_age_ms: Annotated[int, In(50, 10_000)] = 1000  # flight controller and arm bridge
+    mocap_max_age_ms: Annotated[int, In(20, 10_000)] = 500
+    # of full thrust, for what the fleet can carry
+    max_thrust_fraction: Annotated[float, In(0.3, 1.0)] = 0.8
+    land_speed_m_s: Annotated[float, In(0.02, 1.0)] = 0.15
+    # object height to descend to; None: where it started
+    land_height_m: Annotated[float, In(-10.0, 100.0)] | None = None
 
 
 @dataclass
@@ -81,14 +87,29 @@ class VehicleLink:
     acked: set[int] = field(default_factory=set)  # commands acknowledged as accepted
 
 
+class Stage(StrEnum):
+    """The mission's stages, in order (hold: the operator's abort; failed: before flight)."""
+
+    CONNECTING = "connecting"
+    CHECKS = "checks"
+    ARMING = "arming"
+    HOVER = "hover"
+    TRANSPORT = "transport"
+    HOLD = "hold"
+    LANDING = "landing"
+    TOUCHDOWN = "touchdown"
+    LANDED = "landed"
+    FAILED = "failed"
+
+
 @dataclass
 class StationState:
     """The mission as the groundstation sees it."""
 
-    stage: str = "connecting"  # connecting checks arming hover transport hold landing landed
+    stage: Stage = Stage.CONNECTING
     stage_ns: int | None = None
     mission_start_ns: int | None = None
-    phase: int = Phase.PREFLIGHT
+    phase: Phase = Phase.PREFLIGHT
     consensus_mass_kg: float = 0.0
     capacity_kg: float = 0.0
     last_plan: list[PlannerOutput] = field(default_factory=list)
@@ -100,20 +121,20 @@ class StationState:
 
     @property
     def finished(self) -> bool:
-        return self.stage in ("landed", "failed")
+        return self.stage in (Stage.LANDED, Stage.FAILED)
 
 
-STAGE_PHASE = {
-    "connecting": Phase.PREFLIGHT,
-    "checks": Phase.PREFLIGHT,
-    "arming": Phase.PREFLIGHT,
-    "failed": Phase.PREFLIGHT,
-    "hover": Phase.HOVER,
-    "transport": Phase.TRANSPORT,
-    "hold": Phase.HOLD,
-    "landing": Phase.LANDING,
-    "touchdown": Phase.LANDING,
-    "landed": Phase.DONE,
+STAGE_PHASE = {  # what the groundstation's AEROCARRY_TRAJECTORY says of each stage
+    Stage.CONNECTING: Phase.PREFLIGHT,
+    Stage.CHECKS: Phase.PREFLIGHT,
+    Stage.ARMING: Phase.PREFLIGHT,
+    Stage.FAILED: Phase.PREFLIGHT,
+    Stage.HOVER: Phase.HOVER,
+    Stage.TRANSPORT: Phase.TRANSPORT,
+    Stage.HOLD: Phase.HOLD,
+    Stage.LANDING: Phase.LANDING,
+    Stage.TOUCHDOWN: Phase.LANDING,
+    Stage.LANDED: Phase.DONE,
 }
 
 
@@ -174,7 +195,7 @@ class GroundStation:
         self.dt_s = 1.0 / setup.vehicle.planner.rate_hz
         self._landing: LandingTrajectory | None = None
         self._last_object: ObjectSample = obj0
-        self._next_command_ns = 0
+        self._commands = Periodic(COMMAND_PERIOD_NS)  # resent until acknowledged
         self._t_ns = 0
 
     # -- inputs -----------------------------------------------------------------
@@ -198,13 +219,13 @@ class GroundStation:
     def abort(self, reason: str = "operator abort") -> None:
         """Coordinated hold where every vehicle is, then landing; before arming: stop."""
         st = self.state
-        if st.finished or st.stage in ("hold", "landing"):
+        if st.finished or st.stage in (Stage.HOLD, Stage.LANDING):
             return
         st.abort_reason = reason
-        if st.stage in ("connecting", "checks", "arming"):
+        if st.stage in (Stage.CONNECTING, Stage.CHECKS, Stage.ARMING):
             self._fail(f"aborted before flight: {reason}")
         else:
-            self._enter("hold")
+            self._enter(Stage.HOLD)
 
     def _read_radio(self) -> list[tuple[int, bytes]]:
         relays: list[tuple[int, bytes]] = []
@@ -238,13 +259,13 @@ class GroundStation:
         start = self.state.mission_start_ns
         return 0.0 if start is None else (t_ns - start) * 1e-9
 
-    def _enter(self, stage: str) -> None:
+    def _enter(self, stage: Stage) -> None:
         self.state.stage = stage
         self.state.stage_ns = self._t_ns
-        self._next_command_ns = self._t_ns
+        self._commands.restart(self._t_ns)
         for v in self.vehicles:
             v.acked.clear()
-        if stage == "landing":
+        if stage == Stage.LANDING:
             land_z = self.rules.land_height_m
             if land_z is None:
                 land_z = float(self.trajectory.sample(0.0).p_WO_m[2])
@@ -252,48 +273,43 @@ class GroundStation:
 
     def _fail(self, reason: str) -> None:
         self.state.failure = reason
-        self._enter("failed")
+        self._enter(Stage.FAILED)
 
     def _stage_s(self, t_ns: int) -> float:
         return 0.0 if self.state.stage_ns is None else (t_ns - self.state.stage_ns) * 1e-9
 
     def preflight_problems(self, t_ns: int) -> list[str]:
         """Every pre-flight check that does not pass, named by vehicle ([] when ready)."""
-        r, out = self.rules, []
-        for v in self.vehicles:
-            name = f"vehicle {v.system_id}"
-            s = v.status
-            if s is None:
-                out.append(f"{name}: no status on its radio")
-                continue
-            if s.fc_age_ms > r.link_max_age_ms:
-                out.append(f"{name}: flight controller silent for {s.fc_age_ms} ms")
-            elif s.fc_armed:
-                out.append(f"{name}: flight controller already armed")
-            if s.arm_age_ms > r.link_max_age_ms:
-                out.append(f"{name}: arm bridge offline (no CAN heartbeat for {s.arm_age_ms} ms)")
-            if s.arm_hardware_error:
-                out.append(f"{name}: arm servo hardware error 0x{s.arm_hardware_error:02x}")
-            if s.mocap_age_ms > r.mocap_max_age_ms:
-                out.append(f"{name}: no mocap pose at the vehicle for {s.mocap_age_ms} ms")
-            if v.pose_rx_ns is None or t_ns - v.pose_rx_ns > r.mocap_max_age_ms * 1_000_000:
-                out.append(f"{name}: mocap does not see the vehicle")
-            m = v.mass_estimate_kg
-            if m is None:
-                out.append(f"{name}: no mass estimate yet (estimator not running)")
-            elif not math.isfinite(m) or abs(m) > self.state.capacity_kg:
-                out.append(
-                    f"{name}: mass estimate {m:.3f} kg not sane "
-                    f"(|m| <= {self.state.capacity_kg:.3f} kg)"
-                )
+        return [p for v in self.vehicles for p in self._vehicle_problems(v, t_ns)]
+
+    def _vehicle_problems(self, v: VehicleLink, t_ns: int) -> list[str]:
+        r, name, s, out = self.rules, f"vehicle {v.system_id}", v.status, []
+        if s is None:
+            return [f"{name}: no status on its radio"]
+        if s.fc_age_ms > r.link_max_age_ms:
+            out.append(f"{name}: flight controller silent for {s.fc_age_ms} ms")
+        elif s.fc_armed:
+            out.append(f"{name}: flight controller already armed")
+        if s.arm_age_ms > r.link_max_age_ms:
+            out.append(f"{name}: arm bridge offline (no CAN heartbeat for {s.arm_age_ms} ms)")
+        if s.arm_hardware_error:
+            out.append(f"{name}: arm servo hardware error 0x{s.arm_hardware_error:02x}")
+        if s.mocap_age_ms > r.mocap_max_age_ms:
+            out.append(f"{name}: no mocap pose at the vehicle for {s.mocap_age_ms} ms")
+        if v.pose_rx_ns is None or t_ns - v.pose_rx_ns > r.mocap_max_age_ms * 1_000_000:
+            out.append(f"{name}: mocap does not see the vehicle")
+        m, cap = v.mass_estimate_kg, self.state.capacity_kg
+        if m is None:
+            out.append(f"{name}: no mass estimate yet (estimator not running)")
+        elif not math.isfinite(m) or abs(m) > cap:
+            out.append(f"{name}: mass estimate {m:.3f} kg not sane (|m| <= {cap:.3f} kg)")
         return out
 
     def _command_all(self, t_ns: int, command: int, *params: float) -> list[list[Any]]:
         """COMMAND_LONG to every vehicle that has not acknowledged it, at COMMAND_PERIOD_NS."""
         out: list[list[Any]] = [[] for _ in self.vehicles]
-        if t_ns < self._next_command_ns:
+        if not self._commands.due(t_ns):
             return out
-        self._next_command_ns = t_ns + COMMAND_PERIOD_NS
         for i, v in enumerate(self.vehicles):
             if command not in v.acked:
                 out[i].append(mavproto.command_long(v.system_id, 191, command, *params))
@@ -301,71 +317,96 @@ class GroundStation:
 
     def _sequence(self, t_ns: int) -> list[list[Any]]:
         """Advance the mission's stages; the commands to send to each vehicle."""
-        st, r, d = self.state, self.rules, self.dialect
-        none: list[list[Any]] = [[] for _ in self.vehicles]
+        st = self.state
         if st.stage_ns is None:
             st.stage_ns = t_ns
-        if st.stage == "connecting":
-            if all(v.status is not None for v in self.vehicles):
-                self._enter("checks")
-            elif self._stage_s(t_ns) > r.connect_timeout_s:
-                silent = [str(v.system_id) for v in self.vehicles if v.status is None]
-                self._fail(
-                    f"vehicle {', '.join(silent)} never appeared on its radio "
-                    f"(no status in {r.connect_timeout_s:g} s)"
-                )
-            return none
-        if st.stage == "checks":
-            st.problems = self.preflight_problems(t_ns)
-            if not st.problems:
-                self._enter("arming")
-            elif self._stage_s(t_ns) > r.checks_timeout_s:
-                self._fail("pre-flight checks failed: " + "; ".join(st.problems))
-            return none
-        if st.stage == "arming":
-            if all(v.phase in (Phase.HOVER, Phase.TRANSPORT) for v in self.vehicles):
-                st.mission_start_ns = t_ns
-                self._enter("hover")
-                return none
-            st.armed_any = st.armed_any or any(
-                v.status is not None and v.status.fc_armed for v in self.vehicles
+        handler = self._STAGES.get(st.stage)
+        out = handler(self, t_ns) if handler is not None else None
+        return out if out is not None else [[] for _ in self.vehicles]
+
+    def _connecting(self, t_ns: int) -> None:
+        r = self.rules
+        if all(v.status is not None for v in self.vehicles):
+            self._enter(Stage.CHECKS)
+        elif self._stage_s(t_ns) > r.connect_timeout_s:
+            silent = [str(v.system_id) for v in self.vehicles if v.status is None]
+            self._fail(
+                f"vehicle {', '.join(silent)} never appeared on its radio "
+                f"(no status in {r.connect_timeout_s:g} s)"
             )
-            if self._stage_s(t_ns) > r.arm_timeout_s:
-                late = [str(v.system_id) for v in self.vehicles if v.phase != Phase.HOVER]
-                self._fail(
-                    f"vehicle {', '.join(late)} not armed in offboard after {r.arm_timeout_s:g} s"
-                )
-                return self._disarm_or_land()
-            return self._command_all(t_ns, d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        t_m = self.mission_time_s(t_ns)
-        if st.stage == "hover" and t_m >= self.trajectory.hover_s:
-            if st.consensus_mass_kg > st.capacity_kg:
-                st.refusal = (
-                    f"transport refused: consensus mass {st.consensus_mass_kg:.3f} kg exceeds the "
-                    f"{st.capacity_kg:.3f} kg the fleet can carry "
-                    f"({self.setup.n_vehicles} vehicles at "
-                    f"{100 * r.max_thrust_fraction:.0f} % thrust)"
-                )
-                self._enter("landing")
-            else:
-                self._enter("transport")
-        elif st.stage == "transport" and t_m > self.trajectory.duration_s:
-            self._enter("landing")
-        elif st.stage == "hold":
-            if self._stage_s(t_ns) >= r.hold_s:
-                self._enter("landing")
-            else:
-                return self._command_all(t_ns, d.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
-        elif st.stage == "landing":
-            assert self._landing is not None
-            if self._stage_s(t_ns) >= self._landing.duration_s:
-                self._enter("touchdown")
-        elif st.stage == "touchdown":
-            if all(d.MAV_CMD_NAV_LAND in v.acked for v in self.vehicles):
-                self._enter("landed")
-                return none
-            return self._command_all(t_ns, d.MAV_CMD_NAV_LAND)
-        return none
+
+    def _checks(self, t_ns: int) -> None:
+        st = self.state
+        st.problems = self.preflight_problems(t_ns)
+        if not st.problems:
+            self._enter(Stage.ARMING)
+        elif self._stage_s(t_ns) > self.rules.checks_timeout_s:
+            self._fail("pre-flight checks failed: " + "; ".join(st.problems))
+
+    def _arming(self, t_ns: int) -> list[list[Any]] | None:
+        st, r = self.state, self.rules
+        if all(v.phase in (Phase.HOVER, Phase.TRANSPORT) for v in self.vehicles):
+            st.mission_start_ns = t_ns
+            self._enter(Stage.HOVER)
+            return None
+        st.armed_any = st.armed_any or any(
+            v.status is not None and v.status.fc_armed for v in self.vehicles
+        )
+        if self._stage_s(t_ns) > r.arm_timeout_s:
+            late = [str(v.system_id) for v in self.vehicles if v.phase != Phase.HOVER]
+            self._fail(
+                f"vehicle {', '.join(late)} not armed in offboard after {r.arm_timeout_s:g} s"
+            )
+            return self._disarm_or_land()
+        return self._command_all(t_ns, self.dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+    def _hover(self, t_ns: int) -> None:
+        st = self.state
+        if self.mission_time_s(t_ns) < self.trajectory.hover_s:
+            return
+        if st.consensus_mass_kg > st.capacity_kg:
+            st.refusal = (
+                f"transport refused: consensus mass {st.consensus_mass_kg:.3f} kg exceeds the "
+                f"{st.capacity_kg:.3f} kg the fleet can carry "
+                f"({self.setup.n_vehicles} vehicles at "
+                f"{100 * self.rules.max_thrust_fraction:.0f} % thrust)"
+            )
+            self._enter(Stage.LANDING)
+        else:
+            self._enter(Stage.TRANSPORT)
+
+    def _transport(self, t_ns: int) -> None:
+        if self.mission_time_s(t_ns) > self.trajectory.duration_s:
+            self._enter(Stage.LANDING)
+
+    def _hold(self, t_ns: int) -> list[list[Any]] | None:
+        if self._stage_s(t_ns) >= self.rules.hold_s:
+            self._enter(Stage.LANDING)
+            return None
+        return self._command_all(t_ns, self.dialect.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
+
+    def _descend(self, t_ns: int) -> None:
+        assert self._landing is not None
+        if self._stage_s(t_ns) >= self._landing.duration_s:
+            self._enter(Stage.TOUCHDOWN)
+
+    def _touchdown(self, t_ns: int) -> list[list[Any]] | None:
+        land = self.dialect.MAV_CMD_NAV_LAND
+        if all(land in v.acked for v in self.vehicles):
+            self._enter(Stage.LANDED)
+            return None
+        return self._command_all(t_ns, land)
+
+    _STAGES: ClassVar[dict[Stage, Callable[[GroundStation, int], list[list[Any]] | None]]] = {
+        Stage.CONNECTING: _connecting,
+        Stage.CHECKS: _checks,
+        Stage.ARMING: _arming,
+        Stage.HOVER: _hover,
+        Stage.TRANSPORT: _transport,
+        Stage.HOLD: _hold,
+        Stage.LANDING: _descend,
+        Stage.TOUCHDOWN: _touchdown,
+    }
 
     def _disarm_or_land(self) -> list[list[Any]]:
         """After a failed arming: disarm who is still on the ground, land who is flying."""
@@ -377,9 +418,9 @@ class GroundStation:
 
     def _object_target(self, t_ns: int) -> ObjectSample:
         st = self.state
-        if st.stage in ("landing", "touchdown", "landed") and self._landing is not None:
-            return self._landing.sample(self._stage_s(t_ns) if st.stage == "landing" else 1e9)
-        if st.stage == "hold":
+        if st.stage in (Stage.LANDING, Stage.TOUCHDOWN, Stage.LANDED) and self._landing is not None:
+            return self._landing.sample(self._stage_s(t_ns) if st.stage == Stage.LANDING else 1e9)
+        if st.stage == Stage.HOLD:
             return self._last_object
         return self.trajectory.sample(min(self.mission_time_s(t_ns), self.trajectory.duration_s))
 

@@ -8,10 +8,11 @@ import heapq
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Annotated, Generic, TypeVar
 
 import numpy as np
 
+from onboard.config import TABLE, In, check
 from onboard.links.transport import Link
 
 T = TypeVar("T")
@@ -21,21 +22,17 @@ T = TypeVar("T")
 class Impairment:
     """A channel's impairments: latency and jitter (s), loss (0..1), budget (bytes/s, 0 = none)."""
 
-    latency_s: float = 0.0
-    jitter_s: float = 0.0
-    loss: float = 0.0
-    bytes_per_s: float = 0.0
-    queue_s: float = 0.5  # a packet that would wait longer for the budget is dropped
+    __pydantic_config__ = TABLE
+    latency_s: Annotated[float, In(0.0, 10.0)] = 0.0
+    jitter_s: Annotated[float, In(0.0, 10.0)] = 0.0
+    loss: Annotated[float, In(0.0, 1.0)] = 0.0
+    bytes_per_s: Annotated[float, In(0.0, 1e9)] = 0.0
+    # a packet that would wait longer for the budget is dropped
+    queue_s: Annotated[float, In(0.0, 60.0)] = 0.5
 
     def check(self, name: str) -> None:
-        for field_name, value, lo, hi in (
-            ("latency_s", self.latency_s, 0.0, 10.0),
-            ("jitter_s", self.jitter_s, 0.0, 10.0),
-            ("loss", self.loss, 0.0, 1.0),
-            ("bytes_per_s", self.bytes_per_s, 0.0, 1e9),
-        ):
-            if not lo <= value <= hi:
-                raise ValueError(f"{name}.{field_name} = {value}: must be in [{lo}, {hi}]")
+        """ValueError "NAME.FIELD = VALUE: must be in [lo, hi]" for a value off its range."""
+        check(self, name)
 
 
 @dataclass

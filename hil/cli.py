@@ -15,8 +15,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from hil.errors import FmuInterfaceError
 from hil.plants import PLANTS, PlantStopped
-from hil.plants.fmu_plant import FmuInterfaceError, FmuOptions
+from hil.plants.fmu_plant import FmuOptions
 from onboard.cli import run_command
 from onboard.errors import ConfigError
 
@@ -237,6 +238,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
     if args.realtime:
+        from hil.realtime import ProcessOptions
         from hil.run import run_realtime
 
         if not 0 <= args.rt_priority <= 99 or not 0 <= args.rt_spin_us <= 1000:
@@ -247,8 +249,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             out,
             progress,
             not args.no_log,
-            args.rt_priority,
-            spin_us=args.rt_spin_us,
+            ProcessOptions(fifo_priority=args.rt_priority, spin_us=args.rt_spin_us),
         )
     else:
         try:

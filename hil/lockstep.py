@@ -27,6 +27,7 @@ from hil.scenarios import Scenario
 from onboard.links.transport import Link
 from onboard.links.uri import open_link
 from onboard.node import NodeConfig, VehicleNode
+from onboard.periodic import Periodic
 from onboard.protocol.signing import Signing
 
 __all__ = ["InProcessWiring", "Lockstep", "RunOptions", "RunResult", "SimClock"]
@@ -167,15 +168,15 @@ class Lockstep:
         side, clock, view = self.side, self.clock, self.programs
         total_s = self.scenario.duration_s
         outcome = "completed"
-        next_gs = next_progress = 0
+        gs_task = Periodic(self.gs_period_ns, grid=True)  # the groundstation, 25 Hz
+        progress_task = Periodic(1_000_000_000, grid=True)
         end_ns: int | None = None
         k = 0
         try:
             while True:
                 t = clock.t_ns = k * side.dt_ns
                 side.sense(t)
-                if t >= next_gs:
-                    next_gs += self.gs_period_ns
+                if gs_task.due(t):
                     self.gs.step(t)
                 for node in self.nodes:
                     node.step(t)
@@ -190,8 +191,7 @@ class Lockstep:
                     end_ns = start + round(total_s * 1e9)
                 if end_ns is not None and t >= end_ns:
                     break
-                if progress is not None and t >= next_progress:
-                    next_progress += 1_000_000_000
+                if progress is not None and progress_task.due(t):
                     progress(mission_time_s(view, t), total_s)
                 k += 1
         finally:

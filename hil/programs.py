@@ -13,7 +13,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from groundstation.station import GroundStation
+from groundstation.station import GroundStation, Stage
 from onboard.mode import Phase
 from onboard.model.frames import Array
 from onboard.node import VehicleNode
@@ -101,7 +101,7 @@ class InProcessPrograms:
     @property
     def preflight_failure(self) -> str:
         st = self.gs.state
-        return st.failure if st.stage == "failed" else ""
+        return st.failure if st.stage == Stage.FAILED else ""
 
     def plan(self, i: int) -> PlanView | None:
         plans = self.gs.state.last_plan

@@ -19,7 +19,7 @@ import socket
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,8 @@ import can
 import numpy as np
 import tomli_w
 
+from groundstation.mission import MissionFile, MissionTable, MocapTable, OutputTable, VehicleEntry
+from groundstation.station import MissionRules
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.emulators.slcan import SlcanDevice
 from hil.plant_side import PlantSide, RunOptions, SeedStreams
@@ -34,12 +36,30 @@ from hil.processes import Supervisor
 from hil.programs import RadioTap, mission_time_s
 from hil.recorder import Recorder
 from hil.scenarios import Scenario
+from onboard.config import as_table
+from onboard.daemon import (
+    CanTable,
+    DaemonFile,
+    LinksTable,
+    LogTable,
+    RealtimeTable,
+    ShutdownTable,
+    VehicleTable,
+)
 from onboard.links.transport import Link
 from onboard.links.uri import LinkUri, UdpLink
+from onboard.periodic import Periodic
 from onboard.protocol import px4, signing
+from onboard.protocol.signing import SigningTable
 from onboard.runtime import MonotonicClock
 
-__all__ = ["MAVSDK_PORT_BASE", "MAX_VALID_LAG_S", "RealtimeBench", "RealtimeResult"]
+__all__ = [
+    "MAVSDK_PORT_BASE",
+    "MAX_VALID_LAG_S",
+    "ProcessOptions",
+    "RealtimeBench",
+    "RealtimeResult",
+]
 
 MAVSDK_PORT_BASE = 14540
 # A run in which the plant fell further behind the wall clock than this in flight is
@@ -49,6 +69,8 @@ MAX_VALID_LAG_S = 0.5
 GCS_TELEMETRY_HZ = 20.0
 MAX_CATCH_UP_STEPS = 20  # plant steps in one iteration of the loop at the most
 SHUTDOWN_GRACE_NS = 10_000_000_000  # the processes' time to land and exit after SIGTERM
+KEY_FILE = "keys/fleet.key"  # in the work directory
+HEADER = "# written by `hil run --realtime`: the typed config, serialised\n"
 
 
 class BenchClock:
@@ -91,7 +113,7 @@ class SitlPort(Link):
     ) -> None:
         super().__init__(f"flight controller {fc.system_id}")
         self.companion, self.gcs, self.fc, self.now_ns = companion, gcs, fc, now_ns
-        self._next_beacon_ns = 0
+        self._beacon = Periodic(1_000_000_000)
 
     def _receive(self) -> bytes:
         gcs_in = self.gcs.receive()
@@ -100,9 +122,7 @@ class SitlPort(Link):
 
     def _send(self, data: bytes) -> None:
         self.companion.send(data)
-        now = self.now_ns()
-        if self.fc.gcs_connected or now >= self._next_beacon_ns:
-            self._next_beacon_ns = now + 1_000_000_000
+        if self.fc.gcs_connected or self._beacon.due(self.now_ns()):
             self.gcs.send(data)
 
 
@@ -178,6 +198,17 @@ class RealtimeResult:
 
 
 @dataclass
+class ProcessOptions:
+    """How the real-time bench runs the programs' processes."""
+
+    fifo_priority: int = 10  # the daemons' SCHED_FIFO priority (0: do not ask)
+    spin_us: int = 0  # the daemons' spin before a deadline (SCHED_FIFO wakes on time)
+    abort_at_s: float | None = None  # Ctrl-C to the groundstation at this mission time
+    mavsdk_port_base: int = MAVSDK_PORT_BASE  # flight controller i on UDP BASE + i
+    python: str = sys.executable
+
+
+@dataclass
 class LagStats:
     """How far the plant fell behind the wall clock, in flight."""
 
@@ -197,6 +228,16 @@ class LagStats:
         )
 
 
+@dataclass
+class _LoopState:
+    k: int = 0  # the next plant step
+    now_ns: int = 0
+    outcome: str = "completed"
+    shutdown_ns: int | None = None
+    next_progress_ns: int = 0
+    lag: LagStats = field(default_factory=LagStats)
+
+
 class RealtimeBench:
     """The plant side of a real-time run, the processes it starts and its pacing."""
 
@@ -206,12 +247,9 @@ class RealtimeBench:
         options: RunOptions,
         work_dir: Path,
         spawn: bool = True,
-        mavsdk_port_base: int = MAVSDK_PORT_BASE,
-        fifo_priority: int = 10,
-        spin_us: int = 0,
-        abort_at_s: float | None = None,
-        python: str = sys.executable,
+        processes: ProcessOptions | None = None,
     ) -> None:
+        procs = processes or ProcessOptions()
         if options.duration_s is not None:
             scenario = scenario.with_duration(options.duration_s)
         self.scenario, self.options, self.spawn = scenario, options, spawn
@@ -224,13 +262,13 @@ class RealtimeBench:
         )
         side.jig_auto = spawn  # without the daemons, nobody flies: the jig stays shut
         self.setup, self.trajectory = side.setup, side.trajectory
-        self.wiring = RealtimeWiring(side, self.clock, mavsdk_port_base)
+        self.wiring = RealtimeWiring(side, self.clock, procs.mavsdk_port_base)
         self.tap = self.wiring.tap
         side.connect(self.wiring, self.tap)
-        self.supervisor = Supervisor(work_dir, python)
-        self.fifo_priority = fifo_priority
-        self.spin_us = spin_us  # SCHED_FIFO wakes on time: no need to spin
-        self.abort_at_s = abort_at_s  # Ctrl-C to the groundstation at this mission time
+        self.supervisor = Supervisor(work_dir, procs.python)
+        self.fifo_priority = procs.fifo_priority
+        self.spin_us = procs.spin_us
+        self.abort_at_s = procs.abort_at_s
         self.phases_seen: set[int] = set()
         self.plant_cpu: int | None = None
 
@@ -245,73 +283,57 @@ class RealtimeBench:
 
     # -- the processes' files ---------------------------------------------------------
 
-    def daemon_config(self, i: int) -> dict[str, Any]:
+    def daemon_config(self, i: int) -> DaemonFile:
         """Vehicle i's daemon file (see onboard/configs/daemon-vehicle1.toml)."""
-        sid = i + 1
-        return {
-            "vehicle": {
-                "setup": self.scenario.setup_name,
-                "system_id": sid,
-                "index": i,
-                "consensus": self.options.consensus,
-            },
-            "links": {
-                "flight_controller": f"udpout://127.0.0.1:{self.wiring.fc_links[i].local_port}",
-                "radio": f"udpout://127.0.0.1:{self.wiring.radio_vehicle[i].local_port}",
-            },
-            "can": {
-                "interface": "slcan",
-                "channel": self.wiring.slcan[i].tty_path,
-                "bitrate": 1_000_000,
-            },
-            "signing": {"key": "keys/fleet.key"},
-            "realtime": {
-                "rate_hz": 1000.0,
-                "spin_us": self.spin_us,
-                "fifo_priority": self.fifo_priority,
-                "cpu": i % (os.cpu_count() or 1),
-            },
-            "log": {"dir": f"vehicle{sid}"},
-            "shutdown": {"action": "land", "timeout_s": 2.0},
-        }
+        sid, w = i + 1, self.wiring
+        return DaemonFile(
+            vehicle=VehicleTable(self.scenario.setup_name, sid, i, self.options.consensus),
+            links=LinksTable(
+                flight_controller=f"udpout://127.0.0.1:{w.fc_links[i].local_port}",
+                radio=f"udpout://127.0.0.1:{w.radio_vehicle[i].local_port}",
+            ),
+            can=CanTable("slcan", w.slcan[i].tty_path, 1_000_000),
+            signing=SigningTable(key=KEY_FILE),
+            realtime=RealtimeTable(
+                rate_hz=1000.0,
+                spin_us=self.spin_us,
+                fifo_priority=self.fifo_priority,
+                cpu=i % (os.cpu_count() or 1),
+            ),
+            log=LogTable(f"vehicle{sid}"),
+            shutdown=ShutdownTable("land", 2.0),
+        )
 
-    def mission_config(self) -> dict[str, Any]:
+    def mission_config(self) -> MissionFile:
         """The groundstation's mission file (see groundstation/configs/)."""
-        sc = self.scenario
-        return {
-            "mission": {
-                "setup": sc.setup_name,
-                "hover_s": sc.hover_s,
-                "transport_s": sc.transport_s,
-            },
-            "vehicles": [
-                {"system_id": i + 1, "radio": f"udpout://127.0.0.1:{link.local_port}"}
-                for i, link in enumerate(self.wiring.radio_gs)
-            ],
-            "mocap": {
-                "uri": f"udpin://127.0.0.1:{self.wiring.mocap_port}",
-                "forward": sc.mocap_path == "radio",
-            },
-            "signing": {"key": "keys/fleet.key"},
-            "rules": {"connect_timeout_s": 60.0, "checks_timeout_s": 30.0},
-            "output": {"dir": "groundstation"},
-        }
+        sc, w = self.scenario, self.wiring
+        return MissionFile(
+            mission=MissionTable(sc.setup_name, sc.hover_s, sc.transport_s),
+            vehicles=tuple(
+                VehicleEntry(i + 1, f"udpout://127.0.0.1:{link.local_port}")
+                for i, link in enumerate(w.radio_gs)
+            ),
+            mocap=MocapTable(f"udpin://127.0.0.1:{w.mocap_port}", sc.mocap_path == "radio"),
+            signing=SigningTable(key=KEY_FILE),
+            rules=MissionRules(connect_timeout_s=60.0, checks_timeout_s=30.0),
+            output=OutputTable("groundstation"),
+        )
 
     def write_configs(self) -> tuple[list[Path], Path]:
         """A key, a daemon TOML per vehicle and the mission TOML, in work_dir."""
         w = self.work_dir
         w.mkdir(parents=True, exist_ok=True)
-        key_path = w / "keys" / "fleet.key"
+        key_path = w / KEY_FILE
         for old in (w / "keys").glob("*") if (w / "keys").exists() else ():
             old.unlink()
         signing.write_key(key_path, self.key)
         daemons = []
         for i in range(self.setup.n_vehicles):
             path = w / f"vehicle{i + 1}.toml"
-            path.write_text(tomli_w.dumps(self.daemon_config(i)))
+            path.write_text(HEADER + tomli_w.dumps(as_table(self.daemon_config(i))))
             daemons.append(path)
         mission = w / "mission.toml"
-        mission.write_text(tomli_w.dumps(self.mission_config()))
+        mission.write_text(HEADER + tomli_w.dumps(as_table(self.mission_config())))
         return daemons, mission
 
     def start_processes(self) -> None:
@@ -400,47 +422,49 @@ class RealtimeBench:
         self.warm_up()
         if self.spawn:
             self.start_processes()
-        clock, side = self.clock, self.side
-        outcome = "completed"
-        k = 0
-        lag = LagStats()
-        next_progress = 0
-        shutdown_ns: int | None = None
+        loop = _LoopState()
         sleeper = MonotonicClock()
         if self.plant_cpu is not None:
             os.sched_setaffinity(0, {self.plant_cpu})
         gc.collect()
         gc.freeze()  # no full collections over MuJoCo's and numba's objects mid-run
-        clock.t0_ns = self.tap.t0_ns = time.monotonic_ns()  # plant time 0: now
+        self.clock.t0_ns = self.tap.t0_ns = time.monotonic_ns()  # plant time 0: now
         try:
-            while True:
-                now = clock.now_ns()
-                k_before = k
-                k, reason = self._advance(now, k)
-                if side.release_ns is not None:  # in flight: the figure that matters
-                    lag.record(now - k * side.dt_ns, k - k_before)
-                if reason and outcome == "completed":
-                    outcome = reason
-                self.wiring.relay()
-                if outcome != "completed" and shutdown_ns is None:
-                    shutdown_ns = now
-                    self.supervisor.terminate_all()
-                if stop is not None and stop():
-                    break
-                self.phases_seen.add(int(self.tap.phase))
-                if self.spawn:
-                    shutdown_ns, why, done = self._supervise(now, shutdown_ns, startup_timeout_s)
-                    outcome = why or outcome
-                    if done:
-                        break
-                if progress is not None and now >= next_progress:
-                    next_progress = now + 1_000_000_000
-                    progress(mission_time_s(self.tap, now), self.scenario.duration_s)
-                sleeper.sleep_ns(k * side.dt_ns - clock.now_ns() - 100_000)
+            while not self._iteration(loop, stop, startup_timeout_s):
+                if progress is not None and loop.now_ns >= loop.next_progress_ns:
+                    loop.next_progress_ns = loop.now_ns + 1_000_000_000
+                    progress(mission_time_s(self.tap, loop.now_ns), self.scenario.duration_s)
+                sleeper.sleep_ns(loop.k * self.side.dt_ns - self.clock.now_ns() - 100_000)
         finally:
             self.supervisor.reap()
-            side.close()
-        return self._result(outcome, k, lag)
+            self.side.close()
+        return self._result(loop.outcome, loop.k, loop.lag)
+
+    def _iteration(
+        self, loop: _LoopState, stop: Callable[[], bool] | None, startup_timeout_s: float
+    ) -> bool:
+        """One pass: the plant up to the wall clock, the radio relay, the processes.
+        Whether the run is over."""
+        side = self.side
+        now = loop.now_ns = self.clock.now_ns()
+        k_before = loop.k
+        loop.k, reason = self._advance(now, loop.k)
+        if side.release_ns is not None:  # in flight: the figure that matters
+            loop.lag.record(now - loop.k * side.dt_ns, loop.k - k_before)
+        if reason and loop.outcome == "completed":
+            loop.outcome = reason
+        self.wiring.relay()
+        if loop.outcome != "completed" and loop.shutdown_ns is None:
+            loop.shutdown_ns = now
+            self.supervisor.terminate_all()
+        if stop is not None and stop():
+            return True
+        self.phases_seen.add(int(self.tap.phase))
+        if not self.spawn:
+            return False
+        loop.shutdown_ns, why, done = self._supervise(now, loop.shutdown_ns, startup_timeout_s)
+        loop.outcome = why or loop.outcome
+        return done
 
     def _result(self, outcome: str, k: int, lag: LagStats) -> RealtimeResult:
         daemons, gs_status = self._collect() if self.spawn else ([], {})

@@ -12,6 +12,7 @@ from groundstation.trajectory import PaperTrajectory
 from hil.plants.base import Plant, VehicleTruth
 from hil.programs import ProgramsView, mission_time_s
 from onboard.model.frames import Array, euler_zyx, rotation_zyx
+from onboard.periodic import Periodic
 
 RECORD_PERIOD_NS = 10_000_000
 
@@ -65,7 +66,7 @@ class Recorder:
         self.series = Series(vehicles=[VehicleSeries() for _ in range(n_vehicles)])
         self.rotor_rpm_min = np.inf
         self.rotor_rpm_max = -np.inf
-        self._next_ns = 0
+        self._task = Periodic(RECORD_PERIOD_NS, grid=True)
 
     def tick(
         self, t_ns: int, truths: list[VehicleTruth], plant: Plant, release_ns: int | None
@@ -74,9 +75,8 @@ class Recorder:
             for tr in truths:
                 self.rotor_rpm_min = min(self.rotor_rpm_min, float(tr.rotor_speed_rpm.min()))
                 self.rotor_rpm_max = max(self.rotor_rpm_max, float(tr.rotor_speed_rpm.max()))
-        if t_ns < self._next_ns:
+        if not self._task.due(t_ns):
             return
-        self._next_ns += RECORD_PERIOD_NS
         s, view = self.series, self.view
         s.t_s.append(t_ns * 1e-9)
         t_m = mission_time_s(view, t_ns)

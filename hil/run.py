@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hil import metrics
 from hil.lockstep import Lockstep
@@ -16,6 +16,9 @@ from hil.plant_side import PlantSide, RunOptions
 from hil.recorder import RECORD_PERIOD_NS, Recorder
 from hil.rosbag_log import write_bag
 from hil.scenarios import Scenario
+
+if TYPE_CHECKING:
+    from hil.realtime import ProcessOptions
 
 WALL_CLOCK_KEYS = ("wall_s", "realtime_factor", "log_write_s")
 REALTIME_WORK_DIR = "realtime"  # under the run's output directory: configs, keys, process logs
@@ -135,22 +138,13 @@ def run_realtime(
     out_dir: Path,
     progress: Callable[[float, float], None] | None = None,
     write_log: bool = True,
-    fifo_priority: int = 10,
-    spin_us: int = 0,
-    abort_at_s: float | None = None,
+    processes: ProcessOptions | None = None,
 ) -> RunOutput:
     """The real-time, multi-process run: metrics.json as run_scenario's, plus each
     daemon's loop statistics, the groundstation's outcome and the plant loop's lag."""
     from hil.realtime import RealtimeBench
 
-    bench = RealtimeBench(
-        scenario,
-        options,
-        out_dir / REALTIME_WORK_DIR,
-        fifo_priority=fifo_priority,
-        spin_us=spin_us,
-        abort_at_s=abort_at_s,
-    )
+    bench = RealtimeBench(scenario, options, out_dir / REALTIME_WORK_DIR, processes=processes)
     t0, cpu0 = time.perf_counter(), time.process_time()
     result = bench.run(progress)
     wall_s = time.perf_counter() - t0

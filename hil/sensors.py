@@ -5,34 +5,31 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
 from groundstation.station import MocapFrame
 from hil.channels import DelayLine
+from onboard.config import TABLE, In, check
 from onboard.model.frames import Array
+from onboard.periodic import Periodic
 
 
 @dataclass(frozen=True)
 class MocapModel:
     """Rate (Hz), noise (m, deg), latency (s), probability that a frame is dropped."""
 
-    rate_hz: float = 100.0
-    position_noise_m: float = 1e-3
-    attitude_noise_deg: float = 0.2
-    latency_s: float = 0.010
-    dropout: float = 0.01
+    __pydantic_config__ = TABLE
+    rate_hz: Annotated[float, In(1.0, 1000.0)] = 100.0
+    position_noise_m: Annotated[float, In(0.0, 1.0)] = 1e-3
+    attitude_noise_deg: Annotated[float, In(0.0, 45.0)] = 0.2
+    latency_s: Annotated[float, In(0.0, 10.0)] = 0.010
+    dropout: Annotated[float, In(0.0, 1.0)] = 0.01
 
     def check(self) -> None:
-        for name, value, lo, hi in (
-            ("rate_hz", self.rate_hz, 1.0, 1000.0),
-            ("position_noise_m", self.position_noise_m, 0.0, 1.0),
-            ("attitude_noise_deg", self.attitude_noise_deg, 0.0, 45.0),
-            ("latency_s", self.latency_s, 0.0, 10.0),
-            ("dropout", self.dropout, 0.0, 1.0),
-        ):
-            if not lo <= value <= hi:
-                raise ValueError(f"mocap.{name} = {value}: must be in [{lo}, {hi}]")
+        """ValueError "mocap.FIELD = VALUE: must be in [lo, hi]" for a value off its range."""
+        check(self, "mocap")
 
 
 def small_rotation(v: Array) -> Array:
@@ -57,16 +54,16 @@ class MocapSimulator:
         self.out = out
         self.period_ns = round(1e9 / model.rate_hz)
         self.latency_ns = round(model.latency_s * 1e9)
-        self._next_ns = 0
+        self._task = Periodic(self.period_ns, grid=True)
         self.frames = 0
         self.dropped = 0
 
     def due(self, t_ns: int) -> bool:
-        return t_ns >= self._next_ns
+        """Whether a frame is captured at t_ns (call once a step, then sample())."""
+        return self._task.due(t_ns)
 
     def sample(self, t_ns: int, bodies: dict[str, tuple[Array, Array]]) -> None:
         """Capture every body (name -> (p_W, R_W)) at t_ns."""
-        self._next_ns += self.period_ns
         m, rng = self.model, self.rng
         frames = []
         sd_att = math.radians(m.attitude_noise_deg)

@@ -51,11 +51,13 @@ def cmd_check(args: argparse.Namespace) -> int:
                 [
                     f"daemon         vehicle {cfg.system_id} (grasp {cfg.vehicle_index}) of "
                     f"{cfg.setup}",
-                    f"links          fc {cfg.fc_uri}, radio {cfg.radio_uri}"
-                    + (f", mocap {cfg.mocap_uri}" if cfg.mocap_uri else ""),
-                    f"can            {cfg.can_interface} {cfg.can_channel}",
+                    f"links          fc {cfg.file.links.flight_controller}, "
+                    f"radio {cfg.file.links.radio}"
+                    + (f", mocap {cfg.file.links.mocap}" if cfg.file.links.mocap else ""),
+                    f"can            {cfg.file.can.interface} {cfg.file.can.channel}",
                     f"signing        {cfg.key_path or 'off (no key: the radio is unsigned)'}",
-                    f"realtime       {cfg.rate_hz:g} Hz, SCHED_FIFO {cfg.fifo_priority or 'off'}, "
+                    f"realtime       {cfg.file.realtime.rate_hz:g} Hz, "
+                    f"SCHED_FIFO {cfg.file.realtime.fifo_priority or 'off'}, "
                     f"cpu {cfg.cpu if cfg.cpu is not None else 'any'}",
                     "ok",
                 ]
@@ -93,11 +95,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     logging.getLogger("onboard").info(
         "vehicle %d: fc %s, radio %s, can %s:%s, %.0f Hz",
         cfg.system_id,
-        cfg.fc_uri,
-        cfg.radio_uri,
-        cfg.can_interface,
-        cfg.can_channel,
-        cfg.rate_hz,
+        cfg.file.links.flight_controller,
+        cfg.file.links.radio,
+        cfg.file.can.interface,
+        cfg.file.can.channel,
+        cfg.file.realtime.rate_hz,
     )
     try:
         daemon.run(args.duration)

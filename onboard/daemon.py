@@ -12,58 +12,145 @@ import logging
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import can
 import numpy as np
+from pydantic import Strict
 
+from onboard.config import TABLE, FieldProblem, In, load
 from onboard.errors import ConfigError
 from onboard.links.can_bus import open_can
-from onboard.links.uri import LinkError, open_link, parse_uri
+from onboard.links.transport import Link, LinkError
+from onboard.links.uri import parse_uri
 from onboard.mode import ShutdownAction, ShutdownStage
-from onboard.model.params import N_DOF, Setup, TomlTable, read_toml, resolve_setup
+from onboard.model.params import N_DOF, Setup, resolve_setup
 from onboard.node import NodeConfig, VehicleNode
-from onboard.periodic import Periodic
+from onboard.periodic import Periodic, period_ns
 from onboard.protocol import px4
 from onboard.protocol.signing import (
-    Signing,
-    read_key,
-    read_signing_table,
-    timestamp_from_unix_ns,
+    SigningTable,
+    signing_paths,
 )
-from onboard.runtime import Clock, LoopStats, RealtimeLoop, request_realtime
+from onboard.runner import Runner
+from onboard.runtime import Clock, LoopStats, request_realtime
 
 log = logging.getLogger("onboard")
 
 SHUTDOWN_ACTIONS = ("land", "hold")
+Text = Annotated[str, Strict()]
+Flag = Annotated[bool, Strict()]
+
+
+@dataclass(frozen=True)
+class VehicleTable:
+    __pydantic_config__ = TABLE
+    setup: Text  # a built-in setup name, or a setup TOML path (relative to the file)
+    system_id: Annotated[int, In(1, 250)]
+    index: Annotated[int, In(0, 15)]  # which [[grasp]] of the setup
+    consensus: Flag = True
+
+
+@dataclass(frozen=True)
+class LinksTable:
+    __pydantic_config__ = TABLE
+    flight_controller: Text  # link URIs (onboard.links.uri)
+    radio: Text
+    mocap: Text = ""  # a direct mocap link, if any
+
+
+@dataclass(frozen=True)
+class CanTable:
+    __pydantic_config__ = TABLE
+    interface: Text  # any python-can interface: socketcan on a vehicle, slcan, virtual, ...
+    channel: Text
+    bitrate: Annotated[int, In(0, 8_000_000)] = 1_000_000  # 0: the interface's own
+
+    def __post_init__(self) -> None:
+        if self.interface not in can.VALID_INTERFACES:
+            choices = ", ".join(sorted(can.VALID_INTERFACES))
+            raise FieldProblem("interface", f"must be one of {choices}; got {self.interface!r}")
+
+
+@dataclass(frozen=True)
+class RealtimeTable:
+    __pydantic_config__ = TABLE
+    rate_hz: Annotated[float, In(50.0, 2000.0)] = 1000.0
+    spin_us: Annotated[int, In(0, 1000)] = 150  # sleep until this long before, then spin
+    fifo_priority: Annotated[int, In(0, 99)] = 50  # SCHED_FIFO when permitted; 0: do not ask
+    cpu: Annotated[int, In(-1, 1023)] = -1  # pin to this CPU; -1: any
+
+
+@dataclass(frozen=True)
+class LogTable:
+    __pydantic_config__ = TABLE
+    dir: Text = ""  # loop.json and a rosbag2 log at exit ("": none)
+
+
+@dataclass(frozen=True)
+class ShutdownTable:
+    __pydantic_config__ = TABLE
+    action: Literal["land", "hold"] = "land"  # after the flight controller's hold
+    timeout_s: Annotated[float, In(0.1, 30.0)] = 2.0  # per step
+
+
+@dataclass(frozen=True)
+class DaemonFile:
+    """A daemon TOML (onboard/configs/daemon-vehicle1.toml is a commented example)."""
+
+    __pydantic_config__ = TABLE
+    vehicle: VehicleTable
+    links: LinksTable
+    can: CanTable
+    signing: SigningTable = field(default_factory=SigningTable)
+    realtime: RealtimeTable = field(default_factory=RealtimeTable)
+    log: LogTable = field(default_factory=LogTable)
+    shutdown: ShutdownTable = field(default_factory=ShutdownTable)
 
 
 @dataclass(frozen=True)
 class DaemonConfig:
-    """One vehicle daemon's settings (see examples/vehicle1.toml)."""
+    """One vehicle daemon's file, and the paths in it resolved against its folder."""
 
     path: Path
-    setup: str
-    system_id: int
-    vehicle_index: int
-    consensus: bool
-    fc_uri: str
-    radio_uri: str
-    mocap_uri: str
-    can_interface: str
-    can_channel: str
-    can_bitrate: int | None
-    key_path: Path | None
-    signing_state_path: Path | None
-    rate_hz: float
-    spin_us: int
-    fifo_priority: int
-    cpu: int | None
-    log_dir: Path | None
-    shutdown_action: str
-    shutdown_timeout_s: float
+    file: DaemonFile
+
+    @property
+    def base(self) -> Path:
+        return self.path.parent
+
+    @property
+    def setup(self) -> str:
+        s = self.file.vehicle.setup
+        return str(self.base / s) if s.endswith(".toml") else s
+
+    @property
+    def system_id(self) -> int:
+        return self.file.vehicle.system_id
+
+    @property
+    def vehicle_index(self) -> int:
+        return self.file.vehicle.index
+
+    @property
+    def key_path(self) -> Path | None:
+        return signing_paths(self.file.signing, self.base, f"vehicle{self.system_id}")[0]
+
+    @property
+    def signing_state_path(self) -> Path | None:
+        return signing_paths(self.file.signing, self.base, f"vehicle{self.system_id}")[1]
+
+    @property
+    def cpu(self) -> int | None:
+        cpu = self.file.realtime.cpu
+        return None if cpu < 0 else cpu
+
+    @property
+    def log_dir(self) -> Path | None:
+        d = self.file.log.dir
+        return self.base / d if d else None
 
     def load_setup(self) -> Setup:
         return resolve_setup(self.setup)
@@ -72,68 +159,12 @@ class DaemonConfig:
 def load_daemon_config(path: str | Path) -> DaemonConfig:
     """Read and check a daemon TOML (a ConfigError names the file, field and range)."""
     path = Path(path)
-    root = TomlTable(read_toml(path), path, "")
-    base = path.parent
-
-    def rel(p: str) -> Path | None:
-        return (base / p) if p else None
-
-    v = root.table("vehicle")
-    setup = v.text("setup")
-    system_id = v.integer("system_id", 1, 250)
-    index = v.integer("index", 0, 15)
-    consensus = v.boolean("consensus", True)
-    v.done()
-    links = root.table("links")
-    fc = links.text("flight_controller")
-    radio = links.text("radio")
-    mocap = links.text("mocap", "")
-    links.done()
-    for name, uri in (("flight_controller", fc), ("radio", radio), ("mocap", mocap)):
+    cfg = DaemonConfig(path, load(DaemonFile, path))
+    links = cfg.file.links
+    for name in ("flight_controller", "radio", "mocap"):
+        uri = getattr(links, name)
         if uri:
-            parse_uri(uri, links.where(name))
-    c = root.table("can")
-    can_interface = c.choice("interface", tuple(sorted(can.VALID_INTERFACES)))
-    can_channel = c.text("channel")
-    bitrate = c.integer("bitrate", 0, 8_000_000, 1_000_000)
-    c.done()
-    key_path, state_path = read_signing_table(root, base, f"vehicle{system_id}")
-    rt = root.optional_table("realtime")
-    rate_hz = rt.real("rate_hz", 50.0, 2000.0, 1000.0)
-    spin_us = rt.integer("spin_us", 0, 1000, 150)
-    fifo = rt.integer("fifo_priority", 0, 99, 50)
-    cpu = rt.integer("cpu", -1, 1023, -1)
-    rt.done()
-    lg = root.optional_table("log")
-    log_dir = lg.text("dir", "")
-    lg.done()
-    sh = root.optional_table("shutdown")
-    action = sh.choice("action", SHUTDOWN_ACTIONS, "land")
-    timeout = sh.real("timeout_s", 0.1, 30.0, 2.0)
-    sh.done()
-    root.done()
-    cfg = DaemonConfig(
-        path=path,
-        setup=setup if not setup.endswith(".toml") else str(base / setup),
-        system_id=system_id,
-        vehicle_index=index,
-        consensus=consensus,
-        fc_uri=fc,
-        radio_uri=radio,
-        mocap_uri=mocap,
-        can_interface=can_interface,
-        can_channel=can_channel,
-        can_bitrate=bitrate or None,
-        key_path=key_path,
-        signing_state_path=state_path,
-        rate_hz=rate_hz,
-        spin_us=spin_us,
-        fifo_priority=fifo,
-        cpu=None if cpu < 0 else cpu,
-        log_dir=rel(log_dir),
-        shutdown_action=action,
-        shutdown_timeout_s=timeout,
-    )
+            parse_uri(uri, f"{path}: field 'links.{name}'")
     n = cfg.load_setup().n_vehicles
     if not cfg.vehicle_index < n:
         raise ConfigError(f"{path}: field 'vehicle.index': must be in [0, {n - 1}] for its setup")
@@ -147,24 +178,21 @@ class Daemon:
         self.cfg = cfg
         self.clock = clock
         self.setup = cfg.load_setup()
-        self.links: list[Any] = []
         self.stop_requested = False
         self.stop_reason = ""
-        signing = None
-        if cfg.key_path is not None:
-            key = read_key(cfg.key_path)
-            signing = Signing(
-                key,
-                link_id=cfg.system_id,
-                state_path=cfg.signing_state_path,
-                initial_timestamp=timestamp_from_unix_ns(unix_now_ns()),
-            )
+        f = cfg.file
+        rt = f.realtime
+        self.runner = Runner(clock, period_ns(rt.rate_hz), rt.spin_us * 1000)
+        self.loop = self.runner.loop
+        signing = self.runner.sign(
+            cfg.key_path, cfg.system_id, cfg.signing_state_path, unix_now_ns()
+        )
         self.signing = signing
         try:
-            fc = self._open(cfg.fc_uri, "links.flight_controller")
-            radio = self._open(cfg.radio_uri, "links.radio")
-            mocap = self._open(cfg.mocap_uri, "links.mocap") if cfg.mocap_uri else None
-            self.bus = open_can(cfg.can_interface, cfg.can_channel, cfg.can_bitrate)
+            fc = self._open(f.links.flight_controller, "links.flight_controller")
+            radio = self._open(f.links.radio, "links.radio")
+            mocap = self._open(f.links.mocap, "links.mocap") if f.links.mocap else None
+            self.bus = open_can(f.can.interface, f.can.channel, f.can.bitrate or None)
         except (LinkError, ConfigError):
             self.close()
             raise
@@ -173,8 +201,8 @@ class Daemon:
             NodeConfig(
                 cfg.system_id,
                 cfg.vehicle_index,
-                consensus=cfg.consensus,
-                control_period_ns=round(1e9 / cfg.rate_hz),
+                consensus=f.vehicle.consensus,
+                control_period_ns=period_ns(f.realtime.rate_hz),
             ),
             fc,
             radio,
@@ -185,7 +213,6 @@ class Daemon:
         q0 = np.zeros(N_DOF)
         q0[2], q0[6:8] = 1.0, np.radians(self.setup.grasps[cfg.vehicle_index].initial_arm_deg)
         self.node.warm_up(q0)
-        self.loop = RealtimeLoop(clock, round(1e9 / cfg.rate_hz), cfg.spin_us * 1000)
         self.log_rows: list[dict[str, Any]] = []
         self._log_task = Periodic(40_000_000, 23_000_000)  # 25 Hz, between the node's tasks
         self._p99_task = Periodic(1_000_000_000)
@@ -193,10 +220,8 @@ class Daemon:
         self._shutdown_started_ns: int | None = None
         self._duration_ns: int | None = None
 
-    def _open(self, uri: str, where: str) -> Any:
-        link = open_link(uri, f"{self.cfg.path}: field '{where}'")
-        self.links.append(link)
-        return link
+    def _open(self, uri: str, where: str) -> Link:
+        return self.runner.open(uri, f"{self.cfg.path}: field '{where}'")
 
     def request_stop(self, reason: str) -> None:
         """From a signal handler: hold, then the configured action, then exit."""
@@ -209,7 +234,7 @@ class Daemon:
         the flight controller, then the configured action (each until acknowledged)."""
         if self.stop_requested and self._shutdown_started_ns is None:
             self._shutdown_started_ns = t_ns
-            self.node.mode.request_shutdown(ShutdownAction(self.cfg.shutdown_action))
+            self.node.mode.request_shutdown(ShutdownAction(self.cfg.file.shutdown.action))
         self.node.step(t_ns)
         if self._log_task.due(t_ns):
             self._record(t_ns)
@@ -243,11 +268,11 @@ class Daemon:
         if self._shutdown_started_ns is None:  # the next step begins the shutdown
             return False
         elapsed = self.clock.now_ns() - (self.loop.start_ns or 0) - self._shutdown_started_ns
-        if elapsed > self.cfg.shutdown_timeout_s * 1e9:
+        if elapsed > self.cfg.file.shutdown.timeout_s * 1e9:
             log.warning(
                 "shutdown: flight controller did not acknowledge %s in %.1f s; exiting",
                 self.node.fc_request.value,
-                self.cfg.shutdown_timeout_s,
+                self.cfg.file.shutdown.timeout_s,
             )
             return True
         return False
@@ -255,13 +280,9 @@ class Daemon:
     def run(self, duration_s: float | None = None) -> LoopStats:
         """Until a signal (or duration_s); then hold, the action, and return."""
         self._duration_ns = None if duration_s is None else round(duration_s * 1e9)
-        for w in request_realtime(self.cfg.fifo_priority, self.cfg.cpu):
+        for w in request_realtime(self.cfg.file.realtime.fifo_priority, self.cfg.cpu):
             log.warning("%s", w)
-        try:
-            return self.loop.run(self._step, self._done)
-        finally:
-            if self.signing is not None:
-                self.signing.save()
+        return self.runner.run(self._step, self._done)
 
     def summary(self) -> dict[str, Any]:
         n = self.node
@@ -292,8 +313,7 @@ class Daemon:
         return write_daemon_bag(self.cfg.log_dir / "bag", self.log_rows, self.summary())
 
     def close(self) -> None:
-        for link in self.links:
-            link.close()
+        self.runner.close()
         bus = getattr(self, "bus", None)
         if bus is not None:
             bus.shutdown()

@@ -171,7 +171,8 @@ class VehicleNode:
         return self.window.overruns
 
     def period_stats_us(self) -> tuple[float, float, float]:
-        """Median, 99th percentile and largest of the last 1,000 step periods (us)."""
+        """Median, 99th percentile and largest step period (us) since the last health
+        report (1 Hz)."""
         return self.window.stats_us()
 
     # -- links in -----------------------------------------------------------------------
@@ -377,37 +378,39 @@ class VehicleNode:
             retry.restart()
         if t_ns < retry.next_ns:
             return []
-        d, sid = self.dialect, self.config.system_id
-        request = mode.fc_request
-        if request != FcRequest.NONE:
+        if mode.fc_request != FcRequest.NONE:
             retry.due(t_ns)
-            if request == FcRequest.DISARM:
-                return [mavproto.command_long(sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)]
-            if request == FcRequest.LAND:
-                return [mavproto.command_long(sid, 1, d.MAV_CMD_NAV_LAND)]
-            return [
-                mavproto.command_long(
-                    sid,
-                    1,
-                    d.MAV_CMD_DO_SET_MODE,
-                    float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-                    float(px4.MAIN_AUTO),
-                    float(px4.SUB_AUTO_LOITER),
-                )
-            ]
+            return [self._request_command(mode.fc_request)]
         if self.phase != Phase.PREFLIGHT or not mode.arm_requested or self.core is None:
             return []
         retry.due(t_ns)
+        return self._arming_commands()
+
+    def _request_command(self, request: FcRequest) -> Any:
+        d, sid = self.dialect, self.config.system_id
+        if request == FcRequest.DISARM:
+            return mavproto.command_long(sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+        if request == FcRequest.LAND:
+            return mavproto.command_long(sid, 1, d.MAV_CMD_NAV_LAND)
+        return mavproto.command_long(  # LOITER: PX4's AUTO.LOITER
+            sid,
+            1,
+            d.MAV_CMD_DO_SET_MODE,
+            float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+            float(px4.MAIN_AUTO),
+            float(px4.SUB_AUTO_LOITER),
+        )
+
+    def _arming_commands(self) -> list[Any]:
+        """Arm, then offboard (the groundstation asked to arm)."""
+        d, sid, mode = self.dialect, self.config.system_id, self.mode
         if not mode.fc_armed:
             return [mavproto.command_long(sid, 1, d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)]
         if mode.fc_mode != px4.MODE_OFFBOARD:
+            mode_flag = float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
             return [
                 mavproto.command_long(
-                    sid,
-                    1,
-                    d.MAV_CMD_DO_SET_MODE,
-                    float(d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-                    float(px4.MAIN_OFFBOARD),
+                    sid, 1, d.MAV_CMD_DO_SET_MODE, mode_flag, float(px4.MAIN_OFFBOARD)
                 )
             ]
         return []
@@ -442,5 +445,6 @@ class VehicleNode:
         self._acks.clear()
         if sch.health.due(t_ns):
             frames += health_frames(d, t_ns, phase, self.window, self.counters)
+            self.window.periods.clear()  # the next report: the periods since this one
         for f in frames:  # one radio packet per frame
             self.radio.send(mavproto.pack(self.radio_mav, f))

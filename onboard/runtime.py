@@ -11,7 +11,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -38,9 +38,41 @@ class MonotonicClock:
             time.sleep(ns * 1e-9)
 
 
+class Histogram:
+    """Counts of values in 1 us bins from 0 to HIST_MAX_US (beyond: the last bin):
+    percentiles, the largest, the nonzero bins. The one loop statistic of the
+    packages: the daemon's period errors and work, the node's periods."""
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(HIST_MAX_US + 1, dtype=np.int64)
+        self.n = 0
+
+    def record_ns(self, ns: int) -> None:
+        self.counts[min(abs(ns) // 1000, HIST_MAX_US)] += 1
+        self.n += 1
+
+    def percentile_us(self, q: float) -> float:
+        if self.n == 0:
+            return 0.0
+        return float(np.searchsorted(np.cumsum(self.counts), q / 100.0 * self.n))
+
+    def max_us(self) -> float:
+        nz = np.nonzero(self.counts)[0]
+        return float(nz[-1]) if len(nz) else 0.0
+
+    def bins(self) -> list[list[int]]:
+        """The nonzero bins, [us, count]."""
+        return [[int(k), int(self.counts[k])] for k in np.nonzero(self.counts)[0]]
+
+    def clear(self) -> None:
+        self.counts[:] = 0
+        self.n = 0
+
+
 @dataclass
 class LoopStats:
-    """Period errors |actual period - nominal| (us, 1 us bins) and deadline misses."""
+    """Period errors |actual period - nominal| and step work (us histograms), and
+    deadline misses."""
 
     period_ns: int
     steps: int = 0
@@ -48,15 +80,8 @@ class LoopStats:
     skipped: int = 0  # periods left out to catch up after a miss
     late_start_misses: int = 0  # misses of steps that began more than LATE_START_NS late
     max_work_ns: int = 0
-    hist: Any = field(default=None)
-
-    work_hist: Any = field(default=None)
-
-    def __post_init__(self) -> None:
-        if self.hist is None:
-            self.hist = np.zeros(HIST_MAX_US + 1, dtype=np.int64)
-        if self.work_hist is None:
-            self.work_hist = np.zeros(HIST_MAX_US + 1, dtype=np.int64)
+    period_error: Histogram = field(default_factory=Histogram)
+    work: Histogram = field(default_factory=Histogram)
 
     def record(self, period_error_ns: int, work_ns: int, missed: bool, late_ns: int = 0) -> None:
         """One step: its period error, its work, whether it ended past its period, and how
@@ -64,28 +89,21 @@ class LoopStats:
         self.steps += 1
         if missed and late_ns > LATE_START_NS:
             self.late_start_misses += 1
-        self.hist[min(abs(period_error_ns) // 1000, HIST_MAX_US)] += 1
-        self.work_hist[min(work_ns // 1000, HIST_MAX_US)] += 1
+        self.period_error.record_ns(period_error_ns)
+        self.work.record_ns(work_ns)
         self.max_work_ns = max(self.max_work_ns, work_ns)
         self.misses += int(missed)
 
-    def percentile_us(self, q: float, hist: Any = None) -> float:
-        h = self.hist if hist is None else hist
-        n = int(h.sum())
-        if n == 0:
-            return 0.0
-        return float(np.searchsorted(np.cumsum(h), q / 100.0 * n))
+    def percentile_us(self, q: float) -> float:
+        """A percentile of the period error (us)."""
+        return self.period_error.percentile_us(q)
 
     def histograms(self) -> dict[str, list[list[int]]]:
         """The nonzero bins, [us, count], of the period error and the work time."""
-        return {
-            name: [[int(k), int(h[k])] for k in np.nonzero(h)[0]]
-            for name, h in (("period_error_us", self.hist), ("work_us", self.work_hist))
-        }
+        return {"period_error_us": self.period_error.bins(), "work_us": self.work.bins()}
 
     def max_us(self) -> float:
-        nz = np.nonzero(self.hist)[0]
-        return float(nz[-1]) if len(nz) else 0.0
+        return self.period_error.max_us()
 
     def summary(self) -> dict[str, float]:
         return {
@@ -98,8 +116,8 @@ class LoopStats:
             "deadline_miss_pct": 100.0 * self.misses / self.steps if self.steps else 0.0,
             "skipped_periods": self.skipped,
             "late_start_misses": self.late_start_misses,
-            "work_p50_us": self.percentile_us(50, self.work_hist),
-            "work_p99_us": self.percentile_us(99, self.work_hist),
+            "work_p50_us": self.work.percentile_us(50),
+            "work_p99_us": self.work.percentile_us(99),
             "max_work_us": self.max_work_ns / 1000,
         }
 

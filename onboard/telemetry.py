@@ -6,21 +6,18 @@ vehicle status, heartbeat and loop health)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from onboard.periodic import Periodic
+from onboard.runtime import Histogram
 
 if TYPE_CHECKING:
     from onboard.core.step import OnboardOutput
     from onboard.node import LinkCounters, NodeConfig
 
-__all__ = ["COMMAND_RETRY_NS", "PERIOD_WINDOW", "STAGGER_NS", "PeriodWindow", "Schedule", "age_ms"]
+__all__ = ["COMMAND_RETRY_NS", "STAGGER_NS", "PeriodWindow", "Schedule", "age_ms"]
 
 COMMAND_RETRY_NS = 200_000_000  # a command to the flight controller, until acknowledged
-PERIOD_WINDOW = 1000
 # first times (ns) of the periodic tasks, apart from the 250 Hz attitude setpoints at 0 mod 4 ms
 STAGGER_NS = {
     "arm_goal": 1_000_000,
@@ -45,36 +42,30 @@ class Schedule:
         self.fc_command = Periodic(COMMAND_RETRY_NS)  # resend until acknowledged
 
 
-@dataclass
 class PeriodWindow:
-    """The last PERIOD_WINDOW step periods (us), and the overruns (a step later than
-    1.5 nominal periods)."""
+    """The node's step periods since the last health report (a 1 us histogram), the
+    steps and the overruns (a step later than 1.5 nominal periods)."""
 
-    nominal_ns: int
-    loops: int = 0
-    overruns: int = 0
-
-    def __post_init__(self) -> None:
-        self._us = np.zeros(PERIOD_WINDOW)
-        self._n = 0
+    def __init__(self, nominal_ns: int) -> None:
+        self.nominal_ns = nominal_ns
+        self.loops = 0
+        self.overruns = 0
+        self.periods = Histogram()
         self._last_ns: int | None = None
 
     def step(self, t_ns: int) -> None:
         self.loops += 1
         if self._last_ns is not None:
             period = t_ns - self._last_ns
-            self._us[self._n % PERIOD_WINDOW] = period * 1e-3
-            self._n += 1
+            self.periods.record_ns(period)
             if period > 1.5 * self.nominal_ns:
                 self.overruns += 1
         self._last_ns = t_ns
 
     def stats_us(self) -> tuple[float, float, float]:
-        """Median, 99th percentile and largest of the window's periods (us)."""
-        if not self._n:
-            return 0.0, 0.0, 0.0
-        p = self._us[: min(self._n, PERIOD_WINDOW)]
-        return float(np.median(p)), float(np.percentile(p, 99)), float(p.max())
+        """Median, 99th percentile and largest period (us) since the last report."""
+        h = self.periods
+        return h.percentile_us(50), h.percentile_us(99), h.max_us()
 
 
 def age_ms(t_ns: int, then_ns: int | None) -> int:

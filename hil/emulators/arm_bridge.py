@@ -10,6 +10,7 @@ import numpy as np
 from hil.plants.base import VehicleTruth
 from onboard.model.frames import Array
 from onboard.model.params import VehicleParams
+from onboard.periodic import Periodic
 from onboard.protocol import arm_can
 
 
@@ -35,8 +36,8 @@ class ArmBridgeEmulator:
         self.goal_rad: Array | None = None
         self.goal_rate_rad_s = np.zeros(2)
         self.frames_in = 0
-        self._next_state_ns = 0
-        self._next_status_ns = 0
+        self._state = Periodic(self.state_period_ns, grid=True)  # ARM_STATE, ARM_CURRENT
+        self._status = Periodic(100_000_000, grid=True)  # ARM_STATUS, ARM_HEARTBEAT (10 Hz)
         self._counter = 0
         self._goal_id = arm_can.frame_id(arm_can.GOAL)
         self._enable_id = arm_can.frame_id(arm_can.TORQUE_ENABLE)
@@ -64,8 +65,7 @@ class ArmBridgeEmulator:
 
     def tick(self, t_ns: int, truth: VehicleTruth) -> None:
         """Send what is due at t_ns."""
-        if t_ns >= self._next_state_ns:
-            self._next_state_ns += self.state_period_ns
+        if self._state.due(t_ns):
             eta = truth.eta_rad + self.rng.normal(0.0, self.position_noise_rad, 2)
             rate = truth.eta_dot_rad_s + self.rng.normal(0.0, self.velocity_noise_rad_s, 2)
             current = truth.servo_torque_nm / self.torque_constant
@@ -82,8 +82,7 @@ class ArmBridgeEmulator:
                 arm_can.CURRENT,
                 {"present_current_1": float(current[0]), "present_current_2": float(current[1])},
             )
-        if t_ns >= self._next_status_ns:
-            self._next_status_ns += 100_000_000
+        if self._status.due(t_ns):
             self._counter = (self._counter + 1) % 256
             self._send(
                 arm_can.STATUS,

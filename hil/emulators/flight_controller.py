@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,7 @@ from onboard.model.frames import (
     rotation_zyx,
 )
 from onboard.model.params import VehicleParams
+from onboard.periodic import Periodic
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
 
@@ -53,7 +55,7 @@ class FcNoise:
 
 
 @jit
-def attitude_kernel(
+def attitude_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     R: Array,
     R_sp: Array,
     omega: Array,
@@ -87,7 +89,7 @@ def attitude_kernel(
 
 
 @jit
-def fc_kernel(
+def fc_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     R: Array,
     R_sp: Array,
     omega: Array,
@@ -146,14 +148,14 @@ class FlightControllerEmulator:
         self._thrust = 0.0
         self._setpoint_t_ns: int | None = None
         self._integral = np.zeros(3)
-        self._next_telemetry_ns = 0
-        self._next_slow_ns = 0
+        self._telemetry = Periodic(self.telemetry_period_ns, grid=True)
+        self._slow = Periodic(1_000_000_000, grid=True)  # HEARTBEAT and SYS_STATUS
         self._out: list[bytes] = []
         self.rotor_speed_cmd_rpm = np.zeros(6)
         self.saturated_steps = 0
         # what a ground station (MAVSDK, QGroundControl) reads, at ground_station_hz (0: off)
         self.gcs_period_ns = round(1e9 / ground_station_hz) if ground_station_hz > 0 else 0
-        self._next_gcs_ns = 0
+        self._gcs = Periodic(self.gcs_period_ns) if self.gcs_period_ns else None
         self._home: VehicleTruth | None = None
         self.gcs_connected = False  # set by the runner once a ground station has spoken
 
@@ -177,46 +179,60 @@ class FlightControllerEmulator:
     def _ack(self, command: int, result: int) -> None:
         self._send(self.dialect.MAVLink_command_ack_message(command, result))
 
-    def _command(self, t_ns: int, msg: object) -> None:
+    def _command(self, t_ns: int, msg: Any) -> None:
+        """COMMAND_LONG: each answered with COMMAND_ACK, as PX4 does."""
         d = self.dialect
-        cmd = int(msg.command)  # type: ignore[attr-defined]
-        p1 = float(msg.param1)  # type: ignore[attr-defined]
+        cmd = int(msg.command)
+        requested: int | None = None  # a message asked for, sent after the ack
         if cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = p1 > 0.5
+            self.armed = float(msg.param1) > 0.5
             if not self.armed:
                 self.custom_mode = px4.MODE_MANUAL
-            self._ack(cmd, d.MAV_RESULT_ACCEPTED)
+            result = d.MAV_RESULT_ACCEPTED
         elif cmd == d.MAV_CMD_DO_SET_MODE:
-            main = int(float(msg.param2))  # type: ignore[attr-defined]
-            sub = int(float(msg.param3))  # type: ignore[attr-defined]
-            fresh = (
-                self._setpoint_t_ns is not None
-                and t_ns - self._setpoint_t_ns <= self.setpoint_timeout_ns
-            )
-            if main == px4.MAIN_OFFBOARD and not fresh:
-                self._ack(cmd, d.MAV_RESULT_TEMPORARILY_REJECTED)  # PX4: stream setpoints first
-            elif main in (px4.MAIN_OFFBOARD, px4.MAIN_AUTO):
-                self.custom_mode = px4.custom_mode(main, sub if main == px4.MAIN_AUTO else 0)
-                self._ack(cmd, d.MAV_RESULT_ACCEPTED)
-            else:
-                self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
+            result = self._set_mode(t_ns, int(float(msg.param2)), int(float(msg.param3)))
         elif cmd in (d.MAV_CMD_REQUEST_MESSAGE, d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            wanted = int(p1) if cmd == d.MAV_CMD_REQUEST_MESSAGE else 148
-            if wanted == d.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                self._ack(cmd, d.MAV_RESULT_ACCEPTED)
-                self._send_autopilot_version()
-            elif wanted == d.MAVLINK_MSG_ID_HOME_POSITION and self._home is not None:
-                self._ack(cmd, d.MAV_RESULT_ACCEPTED)
-                self._send_home()
-            else:
-                self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
+            wanted = int(msg.param1) if cmd == d.MAV_CMD_REQUEST_MESSAGE else 148
+            result = self._request(wanted)
+            requested = wanted if result == d.MAV_RESULT_ACCEPTED else None
         elif cmd == d.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._ack(cmd, d.MAV_RESULT_ACCEPTED)  # rates are fixed here; accepted as PX4 does
+            result = d.MAV_RESULT_ACCEPTED  # rates are fixed here; accepted as PX4 does
         elif cmd == d.MAV_CMD_NAV_LAND and self.armed:
             self.custom_mode = px4.MODE_LAND
-            self._ack(cmd, d.MAV_RESULT_ACCEPTED)
+            result = d.MAV_RESULT_ACCEPTED
         else:
-            self._ack(cmd, d.MAV_RESULT_UNSUPPORTED)
+            result = d.MAV_RESULT_UNSUPPORTED
+        self._ack(cmd, result)
+        if requested is not None:
+            self._send_requested(requested)
+
+    def _set_mode(self, t_ns: int, main: int, sub: int) -> int:
+        d = self.dialect
+        fresh = (
+            self._setpoint_t_ns is not None
+            and t_ns - self._setpoint_t_ns <= self.setpoint_timeout_ns
+        )
+        if main == px4.MAIN_OFFBOARD and not fresh:
+            return int(d.MAV_RESULT_TEMPORARILY_REJECTED)  # PX4: stream setpoints first
+        if main in (px4.MAIN_OFFBOARD, px4.MAIN_AUTO):
+            self.custom_mode = px4.custom_mode(main, sub if main == px4.MAIN_AUTO else 0)
+            return int(d.MAV_RESULT_ACCEPTED)
+        return int(d.MAV_RESULT_UNSUPPORTED)
+
+    def _request(self, wanted: int) -> int:
+        """Whether a requested message is one this emulator sends."""
+        d = self.dialect
+        if wanted == d.MAVLINK_MSG_ID_AUTOPILOT_VERSION or (
+            wanted == d.MAVLINK_MSG_ID_HOME_POSITION and self._home is not None
+        ):
+            return int(d.MAV_RESULT_ACCEPTED)
+        return int(d.MAV_RESULT_UNSUPPORTED)
+
+    def _send_requested(self, wanted: int) -> None:
+        if wanted == self.dialect.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._send_autopilot_version()
+        else:
+            self._send_home()
 
     def _send(self, msg: object) -> None:
         self._out.append(mavproto.pack(self.mav, msg))
@@ -261,14 +277,11 @@ class FlightControllerEmulator:
             )
             self.saturated_steps += int(saturated)
             self.rotor_speed_cmd_rpm = speed
-        if t_ns >= self._next_slow_ns:
-            self._next_slow_ns += 1_000_000_000
+        if self._slow.due(t_ns):
             self._send_slow()
-        if t_ns >= self._next_telemetry_ns:
-            self._next_telemetry_ns += self.telemetry_period_ns
+        if self._telemetry.due(t_ns):
             self._send_telemetry(t_ns, truth)
-        if self.gcs_period_ns and self.gcs_connected and t_ns >= self._next_gcs_ns:
-            self._next_gcs_ns = t_ns + self.gcs_period_ns
+        if self._gcs is not None and self.gcs_connected and self._gcs.due(t_ns):
             self._send_ground_station(t_ns, truth)
         out = b"".join(self._out)
         self._out.clear()

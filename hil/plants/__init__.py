@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from hil.plants.base import PayloadTruth, Plant, PlantStopped, VehicleTruth
+from hil.errors import PlantStopped
+from hil.plants.base import PayloadTruth, Plant, VehicleTruth
 
 if TYPE_CHECKING:
     from hil.plants.base import InitialState

@@ -45,10 +45,6 @@ class InitialState:
     R_WO: Array
 
 
-class PlantStopped(RuntimeError):
-    """The plant cannot go on (an FMU returned Discard, Error or Fatal): the reason."""
-
-
 class VehicleTruth(NamedTuple):
     """One vehicle's true state. W: x forward, y left, z up; B: body FLU."""
 

@@ -24,29 +24,21 @@ from pathlib import Path
 import numpy as np
 
 from fmu.build import fmu_path
+from fmu.errors import FmuStopped
 from fmu.interface import check
 from fmu.models import N_ROTORS, PLANT, ROTORS, spec_for
-from fmu.slave import FmuStopped, Slave
+from fmu.slave import Slave
+from hil.errors import FmuInterfaceError, PlantStopped
 from hil.plants.base import (
     GraspModel,
     InitialState,
     PayloadTruth,
-    PlantStopped,
     ServoModel,
     VehicleTruth,
 )
 from onboard.core.allocation import RPM_PER_RAD_S
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
 from onboard.model.params import GRAVITY_M_S2, Setup
-
-
-class FmuInterfaceError(ValueError):
-    """An FMU the plant cannot use: variables of our interface missing or of the wrong
-    kind, or a parameter it does not have."""
-
-    def __init__(self, path: Path, role: str, problems: list[str]) -> None:
-        super().__init__(f"{role} FMU {path}: " + "; ".join(problems))
-        self.path, self.role, self.problems = path, role, problems
 
 
 @dataclass(frozen=True)
@@ -185,6 +177,12 @@ class FmuPlant:
         except BaseException:
             self.close()
             raise
+        self._wire_ports(n)
+        self._start(initial, hover_rpm)
+
+    def _wire_ports(self, n: int) -> None:
+        """The master's ports: numpy buffers over the FMUs' inputs and outputs, and views
+        of them field by field."""
         rpm_cmd = [f"rpm_cmd[{k + 1}]" for k in range(N_ROTORS)]
         self._rpm_in = [s.writer(rpm_cmd) for s in self.rotors]
         inputs = [nm for i in range(n) for nm in _names(f"vehicle[{i + 1}]", VEHICLE_INPUTS)]
@@ -223,7 +221,11 @@ class FmuPlant:
                 self._rotor_rpm[i].values, v["p_WE"]))  # fmt: skip
         pv = views(self._payload_out, po)
         self._payload_views = (pv["p_WO"], pv["R_WO"], pv["v_WO"], pv["omega_W"])
-        for i in range(n):
+
+    def _start(self, initial: InitialState, hover_rpm: float) -> None:
+        """Rotors at hover speed, servos at the start's arm angles, held by the jig."""
+        io = self._io
+        for i in range(self.n_vehicles):
             self._rpm_in[i].values[:] = hover_rpm
             self._rotor_forces[i]()
             self._rotor_rpm[i]()

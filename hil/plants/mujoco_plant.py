@@ -145,7 +145,7 @@ def plant_xml(
 
 
 @jit
-def actuator_kernel(
+def actuator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     omega: Array,
     rpm_cmd: Array,
     blend: float,

@@ -64,7 +64,7 @@ def sliding_kernel(
 
 
 @jit
-def torque_kernel(
+def torque_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     s: Array,
     model_force: Array,
     delta_s: Array,

@@ -50,7 +50,7 @@ def fresh_neighbours(gains: EstimatorGains, neighbours: Sequence[NeighbourEstima
 
 
 @jit
-def estimator_kernel(
+def estimator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     e: Array,
     m: float,
     Y: Array,

@@ -51,7 +51,7 @@ class OnboardOutput(NamedTuple):
 
 
 @jit
-def control_kernel(
+def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     q: Array,
     qd: Array,
     qdd: Array,

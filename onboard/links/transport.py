@@ -9,11 +9,9 @@ from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
 from types import TracebackType
 
+from onboard.errors import LinkError
+
 __all__ = ["Link", "LinkError", "LinkStats"]
-
-
-class LinkError(RuntimeError):
-    """A link that cannot be opened, has gone away or is closed (its URI in the message)."""
 
 
 @dataclass

@@ -255,7 +255,7 @@ class PayloadForces(NamedTuple):
 
 
 @jit
-def payload_kernel(
+def payload_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     R_OW: Array,
     JJdot: Array,
     X: Array,

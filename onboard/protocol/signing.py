@@ -23,10 +23,13 @@ import struct
 import types
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+from pydantic import Strict
+
+from onboard.config import TABLE
 from onboard.errors import ConfigError
-from onboard.model.params import TomlTable
+from onboard.periodic import Periodic
 
 KEY_BYTES = 32
 MAVLINK_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01 00:00 UTC
@@ -109,14 +112,14 @@ class SigningState:
             return SigningState()
         try:
             raw = json.loads(path.read_text())
-            streams = {
-                tuple(int(x) for x in k.split(",")): int(v) + RESTART_MARGIN_TICKS
-                for k, v in raw["streams"].items()
-            }
+            streams: dict[tuple[int, int, int], int] = {}
+            for k, v in raw["streams"].items():
+                a, b, c = (int(x) for x in k.split(","))
+                streams[(a, b, c)] = int(v) + RESTART_MARGIN_TICKS
             tx = int(raw["tx_timestamp"]) + RESTART_MARGIN_TICKS
         except (ValueError, KeyError, TypeError) as exc:
             raise ConfigError(f"{path}: unreadable signing state ({exc})") from None
-        return SigningState(tx, streams)  # type: ignore[arg-type]
+        return SigningState(tx, streams)
 
 
 class Signing:
@@ -139,7 +142,7 @@ class Signing:
         self.state.tx_timestamp = max(self.state.tx_timestamp, initial_timestamp)
         self._base_timestamp = self.state.tx_timestamp
         self._mavs: list[Any] = []
-        self._next_save_ns: int | None = None
+        self._save = Periodic(round(PERSIST_PERIOD_S * 1e9))
         self._t0_ns: int | None = None
         self.rejected = 0  # every frame refused: unsigned, badly signed or replayed
         self.rejected_bad_signature = 0
@@ -176,8 +179,7 @@ class Signing:
             m.signing.timestamp = tx
         if self.state_path is None:
             return
-        if self._next_save_ns is None or t_ns >= self._next_save_ns:
-            self._next_save_ns = t_ns + round(PERSIST_PERIOD_S * 1e9)
+        if self._save.due(t_ns):
             self.save()
 
     def save(self) -> None:
@@ -220,14 +222,22 @@ def _make_check(signing: Signing) -> Any:
     return check_signature
 
 
-def read_signing_table(
-    root: TomlTable, base: Path, state_name: str
+@dataclass(frozen=True)
+class SigningTable:
+    """The optional [signing] table of a daemon or mission file: the fleet key file and
+    where signing timestamps persist ("": beside the key), relative to the file."""
+
+    __pydantic_config__ = TABLE
+    key: Annotated[str, Strict()] = ""
+    state: Annotated[str, Strict()] = ""
+
+
+def signing_paths(
+    table: SigningTable, base: Path, state_name: str
 ) -> tuple[Path | None, Path | None]:
-    """The optional [signing] table of a daemon or mission file: (key, state) paths,
-    relative to base; the state defaults to KEY_STEM.STATE_NAME.state.json beside the key."""
-    t = root.optional_table("signing")
-    key, state = t.text("key", ""), t.text("state", "")
-    t.done()
+    """(key, state) paths relative to base; the state defaults to
+    KEY_STEM.STATE_NAME.state.json beside the key."""
+    key, state = table.key, table.state
     key_path = base / key if key else None
     state_path = base / state if state else None
     if state_path is None and key_path is not None:

@@ -12,9 +12,10 @@ from fmpy import read_model_description
 
 from fmu.__main__ import main
 from fmu.build import build, fmu_path, validate
+from fmu.errors import FmuStopped
 from fmu.interface import check
 from fmu.models import SPECS, plant_spec
-from fmu.slave import FmuStopped, Slave
+from fmu.slave import Slave
 from tests.fmu.foreign import edited_fmu
 
 ROTORS = "aerocarry_rotors"

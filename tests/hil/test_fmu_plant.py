@@ -12,10 +12,11 @@ from fmu.build import fmu_path
 from fmu.models import PLANT, ROTORS
 from hil.cli import main as hil_main
 from hil.crosscheck import crosscheck
+from hil.errors import FmuInterfaceError
 from hil.lockstep import RunOptions
 from hil.plants import PlantStopped, make_plant
 from hil.plants.base import InitialState
-from hil.plants.fmu_plant import FmuInterfaceError, FmuOptions, FmuPlant
+from hil.plants.fmu_plant import FmuOptions, FmuPlant
 from hil.recorder import RECORD_PERIOD_NS
 from hil.run import run_scenario, without_wall_clock
 from hil.scenarios import get_scenario

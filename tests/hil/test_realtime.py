@@ -13,7 +13,7 @@ import pytest
 from groundstation.fc_status import first, read_fc_status
 from hil.cli import TARGETS, main
 from hil.lockstep import RunOptions
-from hil.realtime import MAVSDK_PORT_BASE, RealtimeBench
+from hil.realtime import MAVSDK_PORT_BASE, ProcessOptions, RealtimeBench
 from hil.scenarios import get_scenario
 
 # the lockstep thresholds, every one (TARGETS less the realtime factor, which is 1 here)
@@ -149,7 +149,7 @@ def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Pa
             RunOptions(),
             tmp_path / f"rt{attempt}",
             write_log=False,
-            abort_at_s=6.0,  # in the hover
+            processes=ProcessOptions(abort_at_s=6.0),  # in the hover
         ).metrics
         if out["bench_valid"]:
             break
@@ -160,3 +160,18 @@ def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Pa
     assert Phase.HOLD in out["phases_seen"] and Phase.TRANSPORT not in out["phases_seen"]
     assert out["outcome"].startswith("groundstation: landed")  # not a loss of control
     assert all(d["fc_mode"] == "LAND" and d["exit_code"] == 0 for d in out["daemons"])
+
+
+def test_the_configs_the_bench_writes_are_the_typed_configs_serialised(tmp_path: Path) -> None:
+    from groundstation.mission import load_mission
+    from onboard.daemon import load_daemon_config
+
+    bench = RealtimeBench(get_scenario("paper-i-rod-short"), RunOptions(), tmp_path, spawn=False)
+    try:
+        daemons, mission = bench.write_configs()
+        for i, path in enumerate(daemons):
+            assert load_daemon_config(path).file == bench.daemon_config(i)
+        assert load_mission(mission).file == bench.mission_config()
+        assert "slcan" in daemons[0].read_text()  # TOML, from tomli-w
+    finally:
+        bench.close()

@@ -46,8 +46,9 @@ def test_a_good_config_loads_with_defaults(tmp_path: Path) -> None:
     cfg = load_daemon_config(
         _write(tmp_path, GOOD.format(fc="serial:///dev/ttyACM0?baud=921600", radio_port=14700))
     )
-    assert cfg.system_id == 1 and cfg.rate_hz == 1000.0 and cfg.shutdown_action == "land"
-    assert cfg.fifo_priority == 50 and cfg.cpu is None and cfg.key_path is None
+    f = cfg.file
+    assert cfg.system_id == 1 and f.realtime.rate_hz == 1000.0 and f.shutdown.action == "land"
+    assert f.realtime.fifo_priority == 50 and cfg.cpu is None and cfg.key_path is None
 
 
 @pytest.mark.parametrize(
@@ -216,8 +217,10 @@ def test_sigterm_holds_then_lands_then_exits_cleanly(tmp_path: Path) -> None:
 
 def test_the_shipped_daemon_example_loads() -> None:
     cfg = load_daemon_config(Path("onboard/configs/daemon-vehicle1.toml"))
-    assert cfg.can_interface == "socketcan" and cfg.cpu == 1 and cfg.fifo_priority == 50
-    assert cfg.fc_uri.startswith("serial://") and cfg.key_path == Path("/etc/aerocarry/fleet.key")
+    assert cfg.file.can.interface == "socketcan" and cfg.cpu == 1
+    assert cfg.file.realtime.fifo_priority == 50
+    assert cfg.file.links.flight_controller.startswith("serial://")
+    assert cfg.key_path == Path("/etc/aerocarry/fleet.key")
 
 
 def test_onboard_check_validates_a_daemon_config(capsys: pytest.CaptureFixture[str]) -> None:

@@ -199,9 +199,7 @@ def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> 
     for k in range(2100):
         t += 2 * MS if k == 1500 else MS  # one late step
         h.node.step(t)
-    p50, p99, pmax = h.node.period_stats_us()
-    assert p50 == pytest.approx(1000.0) and pmax == pytest.approx(2000.0)
-    assert p99 == pytest.approx(1000.0)  # one late step in a thousand is the 99.9th
+    assert h.node.period_stats_us() == (1000.0, 1000.0, 1000.0)  # since the last report
     assert h.node.overruns == 1
     health = [
         m
@@ -211,7 +209,10 @@ def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> 
     ]
     # health at 7 ms, then once a second (staggered from the other periodic frames)
     assert [m.loops for m in health] == [7, 1007, 2006] and health[-1].overruns == 1
-    assert health[-1].period_max_us == pytest.approx(2000.0)
+    last = health[-1]  # the periods of the second before it, the late one among them
+    assert last.period_p50_us == pytest.approx(1000.0) and last.period_max_us == 2000.0
+    assert last.period_p99_us == pytest.approx(1000.0)  # one late step in 1,000: the 99.9th
+    assert health[1].period_max_us == 1000.0  # the second before held no late step
 
 
 def _to_hover(h: Harness) -> int:
