@@ -18,6 +18,7 @@ from typing import Any
 import can
 
 OK, ERROR = b"\r", b"\x07"
+MAX_PENDING_BYTES = 8192  # frames waiting for a full pty beyond this are dropped, whole
 
 
 class SlcanDevice(can.BusABC):
@@ -33,16 +34,14 @@ class SlcanDevice(can.BusABC):
         self.bad_lines = 0
         self._buf = bytearray()
         self._rx: deque[can.Message] = deque()
-        self._tx = bytearray()
-        self._tx_frames = 0
+        self._tx = bytearray()  # bytes for the pty, whole lines but the one in progress
+        self._partial = False  # the first line in _tx is partly written
         super().__init__(channel=self.tty_path, **kwargs)
 
-    def _write(self, data: bytes) -> bool:
-        try:
-            os.write(self._master, data)
-        except (BlockingIOError, OSError):
-            return False
-        return True
+    def _write(self, data: bytes) -> None:
+        """Queue bytes for the pty (a reply, or frames) and write what it takes now."""
+        self._tx += data
+        self.flush()
 
     def _poll(self) -> None:
         while True:
@@ -103,13 +102,28 @@ class SlcanDevice(can.BusABC):
         self._tx += (
             f"t{msg.arbitration_id:03X}{msg.dlc:d}{bytes(msg.data).hex().upper()}\r".encode()
         )
-        self._tx_frames += 1
 
     def flush(self) -> None:
-        if self._tx and not self._write(bytes(self._tx)):
-            self.dropped += self._tx_frames
-        self._tx.clear()
-        self._tx_frames = 0
+        """Write what the pty takes. A write it takes in part leaves the rest of the line
+        for the next flush, so a line is never cut; when more than MAX_PENDING_BYTES wait
+        (the far end stopped reading), the oldest whole lines after the one in progress
+        are dropped and counted."""
+        if not self._tx:
+            return
+        try:
+            n = os.write(self._master, bytes(self._tx))
+        except (BlockingIOError, OSError):
+            n = 0
+        if n > 0:  # the line in progress is partly out unless the write ended on a CR
+            self._partial = self._tx[n - 1 : n] != b"\r"
+        del self._tx[:n]
+        while len(self._tx) > MAX_PENDING_BYTES:
+            start = self._tx.find(b"\r") + 1 if self._partial else 0  # the line in progress
+            end = self._tx.find(b"\r", start) + 1
+            if end <= start:
+                break
+            del self._tx[start:end]
+            self.dropped += 1
 
     def shutdown(self) -> None:
         super().shutdown()

@@ -20,7 +20,18 @@ from onboard.links.uri import LinkError
 
 class BulkSlcanBus(slcanBus):
     """python-can's slcan bus, reading every waiting byte at once, and writing without
-    waiting for the port to drain (python-can flushes after every frame: a tcdrain each)."""
+    waiting for the port to drain (python-can flushes after every frame: a tcdrain each).
+    A line it cannot parse (noise on the serial line) is counted in bad_lines and
+    skipped: python-can would raise, and the daemon would die on one bad byte."""
+
+    bad_lines = 0
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        try:
+            return super()._recv_internal(timeout)
+        except (ValueError, IndexError):
+            self.bad_lines += 1
+            return None, False
 
     def _write(self, string: str) -> None:
         try:

@@ -1,0 +1,104 @@
+"""The slcan adapter on a pseudo-terminal (the bench's side) against the daemon's
+python-can slcan bus: frames both ways, whole under partial writes, and a bad line
+skipped, not fatal."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import can
+import pytest
+
+from hil.emulators import slcan
+from hil.emulators.slcan import SlcanDevice
+from onboard.links.can_bus import BulkSlcanBus, open_can
+
+
+@pytest.fixture
+def pair() -> Iterator[tuple[SlcanDevice, Any]]:
+    dev = SlcanDevice()
+    bus = open_can("slcan", dev.tty_path, 1_000_000)
+    for _ in range(100):  # the bus opens the channel ('O')
+        dev.recv(timeout=0.0)
+        if dev.opened:
+            break
+        time.sleep(0.01)
+    assert dev.opened and isinstance(bus, BulkSlcanBus)
+    yield dev, bus
+    bus.shutdown()
+    dev.shutdown()
+
+
+def _recv_all(bus: Any, n: int) -> list[can.Message]:
+    got: list[can.Message] = []
+    for _ in range(200):
+        while (m := bus.recv(timeout=0.0)) is not None:
+            got.append(m)
+        if len(got) >= n:
+            break
+        time.sleep(0.005)
+    return got
+
+
+def _frame(i: int) -> can.Message:
+    return can.Message(arbitration_id=0x100 + i, data=bytes([i] * 8), is_extended_id=False)
+
+
+def test_frames_cross_both_ways(pair: tuple[SlcanDevice, Any]) -> None:
+    dev, bus = pair
+    dev.send(_frame(1))
+    dev.flush()
+    got = _recv_all(bus, 1)
+    assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(0x101, bytes([1] * 8))]
+    bus.send(_frame(2))
+    for _ in range(100):
+        m = dev.recv(timeout=0.0)
+        if m is not None:
+            break
+        time.sleep(0.005)
+    assert m is not None and m.arbitration_id == 0x102
+
+
+def test_a_write_the_pty_takes_in_part_never_cuts_a_line(
+    pair: tuple[SlcanDevice, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    dev, bus = pair
+    real_write = os.write
+    monkeypatch.setattr(os, "write", lambda fd, data: real_write(fd, bytes(data)[:7]))
+    for i in range(5):
+        dev.send(_frame(i))
+    for _ in range(40):  # each flush gets 7 bytes through
+        dev.flush()
+    got = _recv_all(bus, 5)
+    assert [m.arbitration_id for m in got] == [0x100 + i for i in range(5)]
+    assert all(bytes(m.data) == bytes([i] * 8) for i, m in enumerate(got))
+    assert bus.bad_lines == 0 and dev.dropped == 0
+
+
+def test_a_full_pty_drops_whole_frames_and_counts_them(
+    pair: tuple[SlcanDevice, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    dev, bus = pair
+    monkeypatch.setattr(os, "write", lambda _fd, _data: 0)  # the far end stopped reading
+    n = 2 * slcan.MAX_PENDING_BYTES // len("t1008" + "00" * 8 + "\r")
+    for i in range(n):
+        dev.send(_frame(i % 200))
+        dev.flush()
+    assert dev.dropped > 0 and len(dev._tx) <= slcan.MAX_PENDING_BYTES
+    assert dev._tx.count(b"\r") * 22 == len(dev._tx)  # whole lines only
+    monkeypatch.undo()
+    dev.flush()
+    got = _recv_all(bus, n - dev.dropped)
+    assert len(got) == n - dev.dropped and bus.bad_lines == 0
+
+
+def test_a_line_the_bus_cannot_parse_is_skipped_not_fatal(pair: tuple[SlcanDevice, Any]) -> None:
+    dev, bus = pair
+    dev._write(b"t1Z8XXXX\r")  # noise: not hex
+    dev.send(_frame(3))
+    dev.flush()
+    got = _recv_all(bus, 1)
+    assert [m.arbitration_id for m in got] == [0x103] and bus.bad_lines == 1
