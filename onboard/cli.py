@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from onboard.config import read_toml
 from onboard.core.allocation import Allocator
 from onboard.errors import ConfigError
 from onboard.links.uri import LinkError
@@ -22,7 +23,6 @@ from onboard.model.params import (
     is_setup_file,
     load_setup,
     load_vehicle,
-    read_toml,
 )
 
 

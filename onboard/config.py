@@ -21,6 +21,7 @@ the dataclass's `__post_init__`.
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 import types
 import typing
 from collections.abc import Iterator, Mapping
@@ -48,6 +49,7 @@ __all__ = [
     "expected",
     "field_name",
     "load",
+    "read_toml",
     "validate",
 ]
 
@@ -327,10 +329,19 @@ def as_table(obj: Any) -> dict[str, Any]:
     return out
 
 
+def read_toml(path: Path) -> dict[str, Any]:
+    """A TOML file's contents; a missing or malformed file is a ConfigError."""
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
 def load(cls: type[T], path: Path, context: Any = None) -> T:
     """A TOML file as cls (ConfigError: missing, not TOML, or invalid)."""
-    from onboard.model.params import read_toml
-
     return validate(cls, read_toml(path), path, context)
 
 

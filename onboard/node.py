@@ -21,7 +21,7 @@ control; LAND (NAV_LAND) hands the vehicle to the flight controller's landing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import can
@@ -59,6 +59,7 @@ from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol.signing import Signing
 from onboard.telemetry import (
+    LinkCounters,
     PeriodWindow,
     Schedule,
     health_frames,
@@ -86,22 +87,6 @@ class NodeConfig:
     status_hz: float = 2.0  # AEROCARRY_VEHICLE_STATUS, for the pre-flight checks
     setpoint_max_age_s: float = 0.5  # older: hold the last setpoint at rest
     control_period_ns: int = 1_000_000  # a step later than 1.5 periods is an overrun
-
-
-@dataclass
-class LinkCounters:
-    """Frames the node took from each link, and frames it could not parse."""
-
-    fc_frames: int = 0
-    radio_frames: int = 0
-    can_frames: int = 0
-    can_unknown: int = 0
-    last_mocap_ns: int | None = None
-    last_setpoint_ns: int | None = None
-    last_fc_ns: int | None = None
-    last_arm_heartbeat_ns: int | None = None
-    arm_hardware_error: int = 0
-    neighbour_estimates: dict[int, tuple[float, int]] = field(default_factory=dict)
 
 
 class VehicleNode:

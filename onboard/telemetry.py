@@ -6,16 +6,24 @@ vehicle status, heartbeat and loop health)."""
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol
 
 from onboard.periodic import Periodic
 from onboard.runtime import Histogram
 
 if TYPE_CHECKING:
     from onboard.core.step import OnboardOutput
-    from onboard.node import LinkCounters, NodeConfig
 
-__all__ = ["COMMAND_RETRY_NS", "STAGGER_NS", "PeriodWindow", "Schedule", "age_ms"]
+__all__ = [
+    "COMMAND_RETRY_NS",
+    "STAGGER_NS",
+    "LinkCounters",
+    "PeriodWindow",
+    "Rates",
+    "Schedule",
+    "age_ms",
+]
 
 COMMAND_RETRY_NS = 200_000_000  # a command to the flight controller, until acknowledged
 # first times (ns) of the periodic tasks, apart from the 250 Hz attitude setpoints at 0 mod 4 ms
@@ -28,10 +36,41 @@ STAGGER_NS = {
 }
 
 
+class Rates(Protocol):
+    """The rates (Hz) of the node's periodic tasks (a NodeConfig has them)."""
+
+    @property
+    def attitude_setpoint_hz(self) -> float: ...
+    @property
+    def arm_goal_hz(self) -> float: ...
+    @property
+    def radio_report_hz(self) -> float: ...
+    @property
+    def health_hz(self) -> float: ...
+    @property
+    def status_hz(self) -> float: ...
+
+
+@dataclass
+class LinkCounters:
+    """Frames the node took from each link, and frames it could not parse."""
+
+    fc_frames: int = 0
+    radio_frames: int = 0
+    can_frames: int = 0
+    can_unknown: int = 0
+    last_mocap_ns: int | None = None
+    last_setpoint_ns: int | None = None
+    last_fc_ns: int | None = None
+    last_arm_heartbeat_ns: int | None = None
+    arm_hardware_error: int = 0
+    neighbour_estimates: dict[int, tuple[float, int]] = field(default_factory=dict)
+
+
 class Schedule:
     """The node's periodic tasks."""
 
-    def __init__(self, config: NodeConfig) -> None:
+    def __init__(self, config: Rates) -> None:
         self.attitude = Periodic.at(config.attitude_setpoint_hz)  # SET_ATTITUDE_TARGET
         self.arm_goal = Periodic.at(config.arm_goal_hz, STAGGER_NS["arm_goal"])
         self.report = Periodic.at(config.radio_report_hz, STAGGER_NS["report"])

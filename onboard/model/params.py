@@ -8,7 +8,6 @@ field names.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +16,18 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, Strict
 
-from onboard.config import TABLE, Each, FieldProblem, In, Vec2, Vec3, Vec8, expected, validate
+from onboard.config import (
+    TABLE,
+    Each,
+    FieldProblem,
+    In,
+    Vec2,
+    Vec3,
+    Vec8,
+    expected,
+    read_toml,
+    validate,
+)
 from onboard.errors import ConfigError
 from onboard.model.frames import Array
 
@@ -256,17 +266,6 @@ class Setup:
     @property
     def n_vehicles(self) -> int:
         return len(self.grasps)
-
-
-def read_toml(path: Path) -> dict[str, Any]:
-    """A TOML file's contents; a missing or malformed file is a ConfigError."""
-    try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
 def load_vehicle(path: str | Path) -> VehicleParams:
