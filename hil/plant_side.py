@@ -251,11 +251,6 @@ class PlantSide:
                 return f"failsafe: {fc.failsafe_reason}"
         return "" if self.release_ns is None else lost_control(self._truths)
 
-    def mission_time_s(self, t_ns: int) -> float:
-        assert self.view is not None
-        start = self.view.mission_start_ns
-        return 0.0 if start is None else (t_ns - start) * 1e-9
-
     def close(self) -> None:
         if self.wiring is not None:
             self.wiring.close()
