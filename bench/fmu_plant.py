@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from hil.lockstep import Lockstep, RunOptions
+from hil.lockstep import Lockstep
+from hil.plant_side import RunOptions
 from hil.plants import Plant, make_plant
 from hil.scenarios import get_scenario, initial_state
 from onboard.core.allocation import RPM_PER_RAD_S

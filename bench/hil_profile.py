@@ -14,7 +14,8 @@ from collections import defaultdict
 from collections.abc import Callable
 from typing import Any
 
-from hil.lockstep import Lockstep, RunOptions
+from hil.lockstep import Lockstep
+from hil.plant_side import RunOptions
 from hil.scenarios import get_scenario
 from onboard.core.state_filter import StateFilter
 from onboard.core.step import OnboardCore

@@ -7,7 +7,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from hil.lockstep import RunOptions
+from hil.plant_side import RunOptions
 from hil.realtime import ProcessOptions
 from hil.run import run_realtime
 from hil.scenarios import get_scenario

@@ -211,7 +211,7 @@ def fmu_options(args: argparse.Namespace, uses_fmu: bool) -> FmuOptions | None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from hil.lockstep import RunOptions
+    from hil.plant_side import RunOptions
     from hil.run import run_scenario
     from hil.scenarios import get_scenario
 

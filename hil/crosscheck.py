@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hil.lockstep import Lockstep, RunOptions
+from hil.lockstep import Lockstep
+from hil.plant_side import RunOptions
 from hil.plants import Plant, make_plant
 from hil.plants.base import InitialState, PayloadTruth, VehicleTruth
 from hil.scenarios import Scenario, initial_state

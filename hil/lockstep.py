@@ -30,7 +30,7 @@ from onboard.node import NodeConfig, VehicleNode
 from onboard.periodic import Periodic
 from onboard.protocol.signing import Signing
 
-__all__ = ["InProcessWiring", "Lockstep", "RunOptions", "RunResult", "SimClock"]
+__all__ = ["InProcessWiring", "Lockstep", "RunResult", "SimClock"]
 
 _bus_ids = itertools.count()
 

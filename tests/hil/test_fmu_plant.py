@@ -13,7 +13,7 @@ from fmu.models import PLANT, ROTORS
 from hil.cli import main as hil_main
 from hil.crosscheck import crosscheck
 from hil.errors import FmuInterfaceError
-from hil.lockstep import RunOptions
+from hil.plant_side import RunOptions
 from hil.plants import PlantStopped, make_plant
 from hil.plants.base import InitialState
 from hil.plants.fmu_plant import FmuOptions, FmuPlant

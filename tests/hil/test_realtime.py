@@ -12,7 +12,7 @@ import pytest
 
 from groundstation.fc_status import first, read_fc_status
 from hil.cli import TARGETS, main
-from hil.lockstep import RunOptions
+from hil.plant_side import RunOptions
 from hil.realtime import MAVSDK_PORT_BASE, ProcessOptions, RealtimeBench
 from hil.scenarios import get_scenario
 

@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil.lockstep import Lockstep, RunOptions
+from hil.lockstep import Lockstep
+from hil.plant_side import RunOptions
 from hil.run import run_scenario, without_wall_clock
 from hil.scenarios import SCENARIOS, get_scenario
 from tests.hil.conftest import PaperRuns

@@ -14,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hil.lockstep import RunOptions
+from hil.plant_side import RunOptions
 from hil.run import run_scenario, without_wall_clock
 from hil.scenarios import get_scenario
 
