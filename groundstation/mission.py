@@ -16,7 +16,7 @@ from groundstation.trajectory import PaperTrajectory
 from onboard.config import TABLE, In, load
 from onboard.errors import ConfigError
 from onboard.links.uri import parse_uri
-from onboard.model.params import Setup, resolve_setup
+from onboard.model.params import Setup, resolve_setup, setup_reference
 from onboard.protocol.signing import SigningTable, signing_paths
 
 __all__ = ["Mission", "MissionFile", "VehicleEntry", "load_mission"]
@@ -107,8 +107,7 @@ def load_mission(path: str | Path) -> Mission:
     path = Path(path)
     base = path.parent
     f = load(MissionFile, path)
-    name = f.mission.setup
-    setup = resolve_setup(str(base / name) if name.endswith(".toml") else name)
+    setup = resolve_setup(setup_reference(f.mission.setup, base))
     for i, v in enumerate(f.vehicles):
         parse_uri(v.radio, f"{path}: field 'vehicles[{i}].radio'")
     if len(f.vehicles) != setup.n_vehicles:

@@ -383,33 +383,29 @@ class RealtimeBench:
             k += 1
         return k, reason
 
-    def _supervise(
-        self, now_ns: int, shutdown_ns: int | None, startup_timeout_s: float
-    ) -> tuple[int | None, str, bool]:
+    def _shut_down(self, loop: _LoopState) -> None:
+        """SIGTERM to the processes, once: each lands as in the field."""
+        if loop.shutdown_ns is None:
+            loop.shutdown_ns = loop.now_ns
+            self.supervisor.terminate_all()
+
+    def _supervise(self, loop: _LoopState, startup_timeout_s: float) -> bool:
         """The processes' side of the loop: the operator's abort, the groundstation's exit,
-        the start-up timeout and the shutdown grace. (shutdown_ns, outcome, done)."""
-        sup, tap = self.supervisor, self.tap
-        outcome = ""
+        the start-up timeout and the shutdown grace. Whether the run is over."""
+        sup, tap, now = self.supervisor, self.tap, loop.now_ns
         started = tap.mission_start_ns is not None
-        if (
-            self.abort_at_s is not None
-            and started
-            and mission_time_s(tap, now_ns) >= self.abort_at_s
-        ):
+        if self.abort_at_s is not None and started and mission_time_s(tap, now) >= self.abort_at_s:
             self.abort_at_s = None
             sup.interrupt("groundstation")  # the operator's Ctrl-C
         gs = sup.get("groundstation")
-        if shutdown_ns is None and gs is not None and not gs.running:
-            shutdown_ns = now_ns
-            sup.terminate_all()
-        if shutdown_ns is None and now_ns > startup_timeout_s * 1e9 and not started:
-            outcome = "preflight: mission did not start"
-            shutdown_ns = now_ns
-            sup.terminate_all()
-        done = shutdown_ns is not None and (
-            sup.all_exited() or now_ns - shutdown_ns > SHUTDOWN_GRACE_NS
+        if gs is not None and not gs.running:
+            self._shut_down(loop)
+        if loop.shutdown_ns is None and now > startup_timeout_s * 1e9 and not started:
+            loop.outcome = "preflight: mission did not start"
+            self._shut_down(loop)
+        return loop.shutdown_ns is not None and (
+            sup.all_exited() or now - loop.shutdown_ns > SHUTDOWN_GRACE_NS
         )
-        return shutdown_ns, outcome, done
 
     def run(
         self,
@@ -454,17 +450,12 @@ class RealtimeBench:
         if reason and loop.outcome == "completed":
             loop.outcome = reason
         self.wiring.relay()
-        if loop.outcome != "completed" and loop.shutdown_ns is None:
-            loop.shutdown_ns = now
-            self.supervisor.terminate_all()
+        if loop.outcome != "completed":
+            self._shut_down(loop)
         if stop is not None and stop():
             return True
         self.phases_seen.add(int(self.tap.phase))
-        if not self.spawn:
-            return False
-        loop.shutdown_ns, why, done = self._supervise(now, loop.shutdown_ns, startup_timeout_s)
-        loop.outcome = why or loop.outcome
-        return done
+        return self.spawn and self._supervise(loop, startup_timeout_s)
 
     def _result(self, outcome: str, k: int, lag: LagStats) -> RealtimeResult:
         daemons, gs_status = self._collect() if self.spawn else ([], {})

@@ -109,14 +109,16 @@ def _unwrap(hint: Any) -> tuple[Any, list[Any]]:
     return hint, meta
 
 
+def _key(name: str, hint: Any) -> str:
+    """The name a file uses for a field: its alias when it has one."""
+    _, meta = _unwrap(hint)
+    return next((m.alias for m in meta if isinstance(m, FieldInfo) and m.alias), None) or name
+
+
 def _hints(cls: type) -> dict[str, Any]:
-    """A dataclass's fields by the name a file uses (the alias when there is one)."""
-    out = {}
-    for name, hint in typing.get_type_hints(cls, include_extras=True).items():
-        _, meta = _unwrap(hint)
-        alias = next((m.alias for m in meta if isinstance(m, FieldInfo) and m.alias), None)
-        out[alias or name] = hint
-    return out
+    """A dataclass's fields by the name a file uses."""
+    hints = typing.get_type_hints(cls, include_extras=True)
+    return {_key(name, hint): hint for name, hint in hints.items()}
 
 
 def _optional(base: Any) -> Any:
@@ -262,7 +264,7 @@ def _first_error(exc: ValidationError) -> dict[str, Any]:
     """The error to report: a field's own before an unknown field (as a reader that
     checks each table's fields, then what is left over)."""
     errs = list(exc.errors())
-    own = [e for e in errs if e["type"] not in ("extra_forbidden", "unexpected_keyword_argument")]
+    own = [e for e in errs if e["type"] not in _UNKNOWN_KINDS]
     return dict((own or errs)[0])
 
 
@@ -295,15 +297,20 @@ def config_error(exc: ValidationError, cls: type, file: Path | str) -> ConfigErr
 _ADAPTERS: dict[type, TypeAdapter[Any]] = {}
 
 
-def validate(cls: type[T], data: Any, file: Path | str, context: Any = None) -> T:
-    """data (a parsed TOML table) as cls, or a ConfigError in the project's form."""
+def _adapter(cls: type) -> TypeAdapter[Any]:
+    """pydantic's validator of a config dataclass, built once (it costs milliseconds)."""
     adapter = _ADAPTERS.get(cls)
     if adapter is None:
         adapter = _ADAPTERS[cls] = TypeAdapter(cls)
+    return adapter
+
+
+def validate(cls: type[T], data: Any, file: Path | str) -> T:
+    """data (a parsed TOML table) as cls, or a ConfigError in the project's form."""
     if not isinstance(data, dict):
         raise ConfigError(f"{file}: must be a table")
     try:
-        return typing.cast(T, adapter.validate_python(data, context=context))
+        return typing.cast(T, _adapter(cls).validate_python(data))
     except ValidationError as exc:
         raise config_error(exc, cls, file) from None
 
@@ -312,14 +319,12 @@ def as_table(obj: Any) -> dict[str, Any]:
     """A config dataclass as the TOML table it is read from (aliases, no None), for
     tomli-w: a file the bench writes is the typed config serialised."""
     out: dict[str, Any] = {}
+    init = {f.name for f in dataclasses.fields(obj) if f.init}
     for name, hint in typing.get_type_hints(type(obj), include_extras=True).items():
-        if name not in {f.name for f in dataclasses.fields(obj) if f.init}:
-            continue
         value = getattr(obj, name)
-        _, meta = _unwrap(hint)
-        key = next((m.alias for m in meta if isinstance(m, FieldInfo) and m.alias), None) or name
-        if value is None:
+        if name not in init or value is None:
             continue
+        key = _key(name, hint)
         if dataclasses.is_dataclass(value):
             out[key] = as_table(value)
         elif isinstance(value, tuple | list):
@@ -340,20 +345,17 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
-def load(cls: type[T], path: Path, context: Any = None) -> T:
+def load(cls: type[T], path: Path) -> T:
     """A TOML file as cls (ConfigError: missing, not TOML, or invalid)."""
-    return validate(cls, read_toml(path), path, context)
+    return validate(cls, read_toml(path), path)
 
 
 def check(obj: Any, name: str) -> None:
     """Validate a dataclass built in code against its declared ranges (ValueError
     "NAME.FIELD = VALUE: must be in [lo, hi]")."""
     cls = type(obj)
-    adapter = _ADAPTERS.get(cls)
-    if adapter is None:
-        adapter = _ADAPTERS[cls] = TypeAdapter(cls)
     try:
-        adapter.validate_python(as_table(obj))
+        _adapter(cls).validate_python(as_table(obj))
     except ValidationError as exc:
         err = _first_error(exc)
         loc = tuple(err["loc"])

@@ -26,7 +26,7 @@ from onboard.links.can_bus import open_can
 from onboard.links.transport import Link, LinkError
 from onboard.links.uri import parse_uri
 from onboard.mode import ShutdownAction, ShutdownStage
-from onboard.model.params import N_DOF, Setup, resolve_setup
+from onboard.model.params import N_DOF, Setup, resolve_setup, setup_reference
 from onboard.node import NodeConfig, VehicleNode
 from onboard.periodic import Periodic, period_ns
 from onboard.protocol import px4
@@ -123,8 +123,7 @@ class DaemonConfig:
 
     @property
     def setup(self) -> str:
-        s = self.file.vehicle.setup
-        return str(self.base / s) if s.endswith(".toml") else s
+        return setup_reference(self.file.vehicle.setup, self.base)
 
     @property
     def system_id(self) -> int:

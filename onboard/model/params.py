@@ -315,6 +315,12 @@ def builtin_setups() -> dict[str, Path]:
     }
 
 
+def setup_reference(name_or_path: str, base: Path) -> str:
+    """A built-in setup's name as it is, a setup file's path taken relative to base (the
+    folder of the file that names it)."""
+    return str(base / name_or_path) if name_or_path.endswith(".toml") else name_or_path
+
+
 def resolve_setup(name_or_path: str) -> Setup:
     """A built-in setup by name, or a setup file by path."""
     known = builtin_setups()
