@@ -97,6 +97,7 @@ class Flight:
             forward_mocap=mission.forward_mocap,
             rules=mission.rules,
             signing=self.signing,
+            failsafe=mission.failsafe,
         )
         self.abort_reason = ""
         self.interrupts = 0

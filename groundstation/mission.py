@@ -11,6 +11,7 @@ from typing import Annotated
 
 from pydantic import Field, Strict
 
+from groundstation.failsafe import FleetFailsafeParams
 from groundstation.station import MissionRules
 from groundstation.trajectory import PaperTrajectory
 from onboard.config import TABLE, In, load
@@ -62,6 +63,7 @@ class MissionFile:
     mocap: MocapTable
     signing: SigningTable = field(default_factory=SigningTable)
     rules: MissionRules = field(default_factory=MissionRules)
+    failsafe: FleetFailsafeParams = field(default_factory=FleetFailsafeParams)
     output: OutputTable = field(default_factory=OutputTable)
 
 
@@ -95,6 +97,10 @@ class Mission:
     @property
     def rules(self) -> MissionRules:
         return self.file.rules
+
+    @property
+    def failsafe(self) -> FleetFailsafeParams:
+        return self.file.failsafe
 
     @property
     def out_dir(self) -> Path | None:

@@ -24,14 +24,17 @@ from typing import Annotated, Any, ClassVar, NamedTuple
 import numpy as np
 
 from groundstation.coordination import end_effector_target
+from groundstation.failsafe import FleetFailsafeParams, PeerObservation, fleet_conditions
 from groundstation.planner import PlannerOutput, VehiclePlanner
 from groundstation.trajectory import LandingTrajectory, ObjectSample, PaperTrajectory
 from onboard.config import TABLE, In
-from onboard.core.allocation import max_collective_thrust_n
+from onboard.core.allocation import fleet_capacity_kg
+from onboard.failsafe import Action, FailsafeEvent, Key, Monitor, Trigger
 from onboard.links.transport import Link
 from onboard.mode import Phase
+from onboard.model.dynamics import VehicleDynamics
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
-from onboard.model.params import GRAVITY_M_S2, Setup
+from onboard.model.params import Setup
 from onboard.node import GCS_SYSTEM_ID
 from onboard.periodic import Periodic
 from onboard.protocol import mavlink as mavproto
@@ -85,6 +88,10 @@ class VehicleLink:
     status: Any = None  # the newest AEROCARRY_VEHICLE_STATUS
     health: Any = None  # the newest AEROCARRY_LOOP_HEALTH
     acked: set[int] = field(default_factory=set)  # commands acknowledged as accepted
+    last_rx_ns: int | None = None  # its newest frame of its own
+    eta_rad: Array | None = None  # its arm joints, as its AEROCARRY_STATE reports them
+    reported: Action = Action.NONE  # the most severe failsafe it reported (latched)
+    failsafe: str = ""  # its latest failsafe, "trigger -> action"
 
 
 class Stage(StrEnum):
@@ -118,11 +125,14 @@ class StationState:
     refusal: str = ""  # why transport was refused
     abort_reason: str = ""
     armed_any: bool = False
+    failsafe: str = ""  # the fleet's latched failsafe, "trigger (vehicle N) -> action"
 
     @property
     def finished(self) -> bool:
         return self.stage in (Stage.LANDED, Stage.FAILED)
 
+
+FAILSAFE_STAGES = (Stage.HOVER, Stage.TRANSPORT, Stage.HOLD, Stage.LANDING, Stage.TOUCHDOWN)
 
 STAGE_PHASE = {  # what the groundstation's AEROCARRY_TRAJECTORY says of each stage
     Stage.CONNECTING: Phase.PREFLIGHT,
@@ -144,15 +154,6 @@ def link_loss_pct(v: VehicleLink) -> float:
     return 100.0 * v.frames_lost / total if total else 0.0
 
 
-def fleet_capacity_kg(setup: Setup, max_thrust_fraction: float) -> float:
-    """The payload (kg) the fleet can hold at max_thrust_fraction of full thrust."""
-    v = setup.vehicle
-    per_vehicle_n = (
-        max_thrust_fraction * max_collective_thrust_n(v.hexacopter) - v.total_mass_kg * GRAVITY_M_S2
-    )
-    return setup.n_vehicles * per_vehicle_n / GRAVITY_M_S2
-
-
 class GroundStation:
     """Coordinates the fleet over one radio link per vehicle."""
 
@@ -165,11 +166,18 @@ class GroundStation:
         forward_mocap: bool = True,
         rules: MissionRules | None = None,
         signing: Signing | None = None,
+        failsafe: FleetFailsafeParams | None = None,
     ) -> None:
         self.setup = setup
         self.trajectory = trajectory
         self.forward_mocap = forward_mocap
         self.rules = rules or MissionRules()
+        self.failsafe_params = failsafe or FleetFailsafeParams()
+        self.failsafe = Monitor(self.rules.hold_s)  # its hold delay: the abort's hold
+        self.vehicle_events: list[tuple[int, FailsafeEvent]] = []  # (system id, event)
+        self._fs_since: dict[Key, int] = {}
+        self._fs_out: list[FailsafeEvent] = []
+        self._dynamics = VehicleDynamics(setup.vehicle)  # the measured end effector
         self.dialect = mavproto.dialect()
         self.vehicles = [
             VehicleLink(sid, radio, mavproto.new_link(GCS_SYSTEM_ID, 190))
@@ -229,7 +237,6 @@ class GroundStation:
 
     def _read_radio(self) -> list[tuple[int, bytes]]:
         relays: list[tuple[int, bytes]] = []
-        d = self.dialect
         for i, v in enumerate(self.vehicles):
             for msg in mavproto.parse(v.mav, v.radio.receive()):
                 v.frames_in += 1
@@ -238,20 +245,91 @@ class GroundStation:
                     if v._last_seq is not None:
                         v.frames_lost += (seq - v._last_seq - 1) % 256
                     v._last_seq = seq
-                kind = msg.get_type()
-                if kind == "AEROCARRY_STATE":
-                    v.phase = int(msg.phase)
-                elif kind == "AEROCARRY_VEHICLE_STATUS":
-                    v.status = msg
-                    v.phase = int(msg.phase)
-                elif kind == "AEROCARRY_LOOP_HEALTH":
-                    v.health = msg
-                elif kind == "AEROCARRY_MASS_ESTIMATE":
-                    v.mass_estimate_kg = float(msg.mass_kg)
+                    v.last_rx_ns = self._t_ns
+                if self._take(v, msg):
                     relays.append((i, msg.get_msgbuf()))
-                elif kind == "COMMAND_ACK" and msg.result == d.MAV_RESULT_ACCEPTED:
-                    v.acked.add(int(msg.command))
         return relays
+
+    def _take(self, v: VehicleLink, msg: Any) -> bool:
+        """One frame from vehicle v's radio; whether it is an estimate to relay."""
+        kind = msg.get_type()
+        if kind == "AEROCARRY_STATE":
+            v.phase = int(msg.phase)
+            v.eta_rad = np.array(msg.q[6:8], dtype=np.float64)
+        elif kind == "AEROCARRY_VEHICLE_STATUS":
+            v.status = msg
+            v.phase = int(msg.phase)
+        elif kind == "AEROCARRY_LOOP_HEALTH":
+            v.health = msg
+        elif kind == "AEROCARRY_MASS_ESTIMATE":
+            v.mass_estimate_kg = float(msg.mass_kg)
+            return True
+        elif kind == "AEROCARRY_FAILSAFE" and msg.vehicle_id == v.system_id:
+            self._vehicle_failsafe(v, msg)
+        elif kind == "COMMAND_ACK" and msg.result == self.dialect.MAV_RESULT_ACCEPTED:
+            v.acked.add(int(msg.command))
+        return False
+
+    def _vehicle_failsafe(self, v: VehicleLink, msg: Any) -> None:
+        """A vehicle's AEROCARRY_FAILSAFE (resent while latched: kept once)."""
+        try:
+            trigger, action = Trigger(msg.trigger), Action(msg.action)
+        except ValueError:
+            return  # not of our dialect's values: nothing to act on
+        label = f"{trigger.label} -> {action.label}"
+        if label != v.failsafe:
+            self.vehicle_events.append(
+                (v.system_id, FailsafeEvent(int(msg.time_usec) * 1000, trigger, action))
+            )
+        v.failsafe = label
+        v.reported = max(v.reported, action)
+
+    # -- failsafes ----------------------------------------------------------------
+
+    def _peer(self, v: VehicleLink, plan: PlannerOutput | None, t_ns: int) -> PeerObservation:
+        st = self.state
+        reported = v.reported
+        if st.stage in (Stage.HOVER, Stage.TRANSPORT) and v.phase in (Phase.HOLD, Phase.LANDING):
+            reported = max(reported, Action.HOLD)  # a hold or landing not asked for
+        excess = -math.inf
+        if plan is not None and v.eta_rad is not None and np.all(np.isfinite(v.eta_rad)):
+            p_BE, _ = self._dynamics.end_effector_in_body(v.eta_rad)
+            excess = max(float(p_BE[0]) - plan.x_bar_m, float(p_BE[2]) - plan.z_bar_m)
+        since = st.mission_start_ns if v.last_rx_ns is None else v.last_rx_ns
+        return PeerObservation(
+            v.system_id, t_ns - (since or t_ns), reported, v.mass_estimate_kg, excess
+        )
+
+    def _check_failsafes(self, t_ns: int) -> None:
+        """The fleet's rows in flight; a latched hold holds every vehicle where it is,
+        a land lands them together (the groundstation's landing)."""
+        st = self.state
+        if st.stage not in FAILSAFE_STAGES:
+            return
+        plans: list[PlannerOutput | None] = list(st.last_plan) or [None] * len(self.vehicles)
+        peers = [self._peer(v, plan, t_ns) for v, plan in zip(self.vehicles, plans, strict=True)]
+        conditions = fleet_conditions(
+            self.failsafe_params,
+            peers,
+            st.capacity_kg,
+            st.stage == Stage.TRANSPORT,
+            self._fs_since,
+            t_ns,
+        )
+        before = self.failsafe.action
+        self._fs_out += self.failsafe.update(conditions, t_ns)
+        fs = self.failsafe.state
+        if fs.action == before or fs.cause is None:
+            return
+        trigger, subject = fs.cause
+        who = f" (vehicle {subject})" if subject else ""
+        st.failsafe = f"{trigger.label}{who} -> {fs.action.label}"
+        if fs.action == Action.HOLD and st.stage in (Stage.HOVER, Stage.TRANSPORT):
+            st.abort_reason = f"failsafe: {st.failsafe}"
+            self._enter(Stage.HOLD)
+        elif fs.action >= Action.LAND and st.stage in (Stage.HOVER, Stage.TRANSPORT, Stage.HOLD):
+            st.abort_reason = st.abort_reason or f"failsafe: {st.failsafe}"
+            self._enter(Stage.LANDING)
 
     # -- the mission ------------------------------------------------------------
 
@@ -431,6 +509,7 @@ class GroundStation:
         if self.signing is not None:
             self.signing.tick(t_ns)
         relays = self._read_radio()
+        self._check_failsafes(t_ns)
         estimates = [  # a vehicle's non-finite estimate fails its checks, never the planner
             m for v in self.vehicles if (m := v.mass_estimate_kg) is not None and math.isfinite(m)
         ]
@@ -468,11 +547,18 @@ class GroundStation:
             ]
             if self.forward_mocap and v.pose is not None:
                 frames.append(_mocap_message(d, v.pose))
+            frames += [  # the fleet's failsafe events, to every vehicle
+                d.MAVLink_aerocarry_failsafe_message(
+                    ev.t_ns // 1000, 0, ev.subject, ev.trigger, ev.action
+                )
+                for ev in self._fs_out
+            ]
             for f in frames:
                 v.radio.send(mavproto.pack(v.mav, f))
             for j, buf in relays:  # relay every other vehicle's estimate as it was sent
                 if j != i:
                     v.radio.send(buf)
+        self._fs_out.clear()
 
     # -- for the operator -------------------------------------------------------
 
@@ -503,6 +589,7 @@ class GroundStation:
                     "link_loss_pct": link_loss_pct(v),
                     "signing_rejected": int(s.signing_rejected) if s is not None else 0,
                     "loop_p99_us": float(h.period_p99_us) if h is not None else float("nan"),
+                    "failsafe": v.failsafe,
                 }
             )
         return rows

@@ -19,6 +19,7 @@ from hil.errors import FmuInterfaceError
 from hil.plants import PLANTS, PlantStopped
 from hil.plants.fmu_plant import FmuOptions
 from onboard.cli import run_command
+from onboard.config import finite_number
 from onboard.errors import ConfigError
 
 PLANT_MODULES = (
@@ -192,13 +193,7 @@ def fmu_options(args: argparse.Namespace, uses_fmu: bool) -> FmuOptions | None:
         name, eq, text = rest.partition("=")
         if role not in values or not name or not eq:
             raise ConfigError(f"--fmu-set {item!r}: write ROLE:NAME=VALUE, ROLE plant or rotors")
-        try:
-            value = float(text)
-        except ValueError:
-            value = math.nan
-        if not math.isfinite(value):
-            raise ConfigError(f"--fmu-set {item!r}: {text!r} is not a finite number")
-        values[role].append((name, value))
+        values[role].append((name, finite_number(text, f"--fmu-set {item!r}")))
     for flag, path in (("--fmu-plant", args.fmu_plant), ("--fmu-rotors", args.fmu_rotors)):
         if path and not Path(path).is_file():
             raise ConfigError(f"{flag}: {path}: no such file")

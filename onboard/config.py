@@ -21,6 +21,7 @@ the dataclass's `__post_init__`.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -48,6 +49,7 @@ __all__ = [
     "check",
     "expected",
     "field_name",
+    "finite_number",
     "load",
     "read_toml",
     "validate",
@@ -365,3 +367,14 @@ def check(obj: Any, name: str) -> None:
         bound = f"[{rng.lo}, {rng.hi}]" if rng is not None else "range"
         what = f"{name}.{field_name(loc)} = {err.get('input')}: must be in {bound}"
         raise ValueError(what) from None
+
+
+def finite_number(text: str, where: str) -> float:
+    """A command-line number (ConfigError "WHERE: 'TEXT' is not a finite number")."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise ConfigError(f"{where}: {text!r} is not a finite number")
+    return value

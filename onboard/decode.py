@@ -19,6 +19,7 @@ __all__ = [
     "ArmDecoder",
     "ArmHeartbeat",
     "ArmStatus",
+    "CanErrorFrame",
     "FcAck",
     "FcHeartbeat",
     "GcsCommand",
@@ -33,6 +34,7 @@ __all__ = [
 class FcHeartbeat(NamedTuple):
     armed: bool
     custom_mode: int  # PX4's
+    critical: bool = False  # system_status critical or emergency: its own failsafe
 
 
 class FcAck(NamedTuple):
@@ -51,6 +53,10 @@ class ArmStatus(NamedTuple):
 
 class UnknownCan(NamedTuple):
     arbitration_id: int
+
+
+class CanErrorFrame(NamedTuple):
+    """An error frame on the bus (python-can's is_error_frame)."""
 
 
 class TrajectorySetpoint(NamedTuple):
@@ -73,7 +79,7 @@ class GcsCommand(NamedTuple):
 
 
 FcEvent = ImuSample | AttitudeSample | FcHeartbeat | FcAck
-ArmEvent = JointSample | ArmHeartbeat | ArmStatus | UnknownCan | None
+ArmEvent = JointSample | ArmHeartbeat | ArmStatus | UnknownCan | CanErrorFrame | None
 RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMass | GcsCommand
 
 
@@ -89,7 +95,9 @@ def decode_fc(dialect: Any, msg: Any, t_ns: int) -> FcEvent | None:
         return AttitudeSample(t_ns, q)
     if kind == "HEARTBEAT":
         return FcHeartbeat(
-            bool(msg.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED), int(msg.custom_mode)
+            bool(msg.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED),
+            int(msg.custom_mode),
+            msg.system_status in (dialect.MAV_STATE_CRITICAL, dialect.MAV_STATE_EMERGENCY),
         )
     if kind == "COMMAND_ACK" and msg.result == dialect.MAV_RESULT_ACCEPTED:
         return FcAck(int(msg.command))
@@ -126,6 +134,8 @@ class ArmDecoder:
         self.servo_torque_nm: Array | None = None
 
     def decode(self, frame: can.Message, t_ns: int) -> ArmEvent:
+        if frame.is_error_frame:
+            return CanErrorFrame()
         decoded = arm_can.decode(frame.arbitration_id, bytes(frame.data))
         if decoded is None:
             return UnknownCan(frame.arbitration_id)

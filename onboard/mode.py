@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from enum import Enum, IntEnum
 
+from onboard.failsafe import Action
 from onboard.protocol import px4
 
 __all__ = [
@@ -87,6 +88,10 @@ class Event(Enum):
     STREAM_OTHER = "trajectory stream: preflight, hold or done"
     FC_OFFBOARD = "flight controller: armed, in offboard"
     SHUTDOWN_LOITER = "daemon shutdown: flight controller asked to hold"
+    GCS_RESUME = "groundstation: resume"
+    FAILSAFE_HOLD = "failsafe: hold"
+    FAILSAFE_LAND = "failsafe: land"
+    FAILSAFE_FC_LAND = "failsafe: flight controller's land"
 
 
 FOLLOWING = frozenset((Phase.HOVER, Phase.TRANSPORT, Phase.LANDING))  # follow setpoints
@@ -100,13 +105,20 @@ _STREAM = {
 
 def _table() -> dict[tuple[Phase, Event], Phase]:
     t: dict[tuple[Phase, Event], Phase] = {(Phase.PREFLIGHT, Event.FC_OFFBOARD): Phase.HOVER}
-    for phase in FOLLOWING:  # a following vehicle takes the stream's phase
+    for phase in (Phase.HOVER, Phase.TRANSPORT):  # following: take the stream's phase
         for stream_phase, event in _STREAM.items():
             t[(phase, event)] = stream_phase
-    for phase in (Phase.HOVER, Phase.TRANSPORT):
         t[(phase, Event.GCS_HOLD)] = Phase.HOLD
+        t[(phase, Event.FAILSAFE_HOLD)] = Phase.HOLD
+    # a hold ends in the fleet's landing, its own, or the operator's resume; a landing
+    # is never resumed (no stream phase takes a vehicle back up)
+    t[(Phase.HOLD, Event.STREAM_LANDING)] = Phase.LANDING
+    t[(Phase.HOLD, Event.GCS_RESUME)] = Phase.HOVER
+    for phase in (Phase.HOVER, Phase.TRANSPORT, Phase.HOLD):
+        t[(phase, Event.FAILSAFE_LAND)] = Phase.LANDING
     for phase in Phase:
         t[(phase, Event.GCS_LAND)] = Phase.LANDING
+        t[(phase, Event.FAILSAFE_FC_LAND)] = Phase.LANDING
         t[(phase, Event.SHUTDOWN_LOITER)] = Phase.HOLD
     return t
 
@@ -133,6 +145,8 @@ class ModeMachine:
         self.shutdown_action = ShutdownAction.LAND
         self.request_now = False  # a hand-over: send it at once, not at the next retry
         self.entered_hold = False  # the phase became HOLD since the node last looked
+        self.flying = False  # armed in offboard at least once (failsafes apply)
+        self.handed_over = False  # the flight controller was asked to hold or land
 
     @property
     def phase(self) -> Phase:
@@ -147,6 +161,17 @@ class ModeMachine:
     def _hand_over(self, request: FcRequest) -> None:
         self.fc_request = request
         self.request_now = True
+        self.handed_over = True
+
+    @property
+    def offboard_lost(self) -> bool:
+        """In flight, the flight controller is no longer armed in offboard, and the node
+        did not ask it for anything else (its own failsafe, or a pilot's switch)."""
+        return (
+            self.flying
+            and not self.handed_over
+            and not (self.fc_armed and self.fc_mode == px4.MODE_OFFBOARD)
+        )
 
     # -- the groundstation --------------------------------------------------------------
 
@@ -172,6 +197,22 @@ class ModeMachine:
         controller lands the vehicle."""
         self._on(Event.GCS_LAND)
         self._hand_over(FcRequest.LAND)
+
+    def gcs_resume(self) -> None:
+        """DO_PAUSE_CONTINUE 1: the operator resumes from a hold (the node checks its
+        failsafe latch first)."""
+        self._on(Event.GCS_RESUME)
+
+    def failsafe(self, action: Action) -> None:
+        """The failsafe latch's action: hold, the coordinated land (the node descends),
+        or the flight controller's own land."""
+        if action == Action.HOLD:
+            self._on(Event.FAILSAFE_HOLD)
+        elif action == Action.LAND:
+            self._on(Event.FAILSAFE_LAND)
+        elif action >= Action.FC_LAND:
+            self._on(Event.FAILSAFE_FC_LAND)
+            self._hand_over(FcRequest.LAND)
 
     def stream_phase(self, phase: int) -> None:
         """The phase a trajectory setpoint carries."""
@@ -208,6 +249,7 @@ class ModeMachine:
 
     def _offboard_check(self) -> None:
         if self.fc_armed and self.fc_mode == px4.MODE_OFFBOARD:
+            self.flying = True
             self._on(Event.FC_OFFBOARD)
 
     # -- the daemon's shutdown ----------------------------------------------------------

@@ -21,13 +21,14 @@ control; LAND (NAV_LAND) hands the vehicle to the flight controller's landing.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import can
 import numpy as np
 
-from onboard.core.allocation import max_collective_thrust_n
+from onboard.core.allocation import fleet_capacity_kg, max_collective_thrust_n
 from onboard.core.controller import Setpoint
 from onboard.core.estimator import NeighbourEstimate
 from onboard.core.state_filter import (
@@ -42,6 +43,7 @@ from onboard.decode import (
     ArmDecoder,
     ArmHeartbeat,
     ArmStatus,
+    CanErrorFrame,
     FcAck,
     FcHeartbeat,
     GcsCommand,
@@ -51,10 +53,20 @@ from onboard.decode import (
     decode_fc,
     decode_radio,
 )
+from onboard.failsafe import (
+    Action,
+    EventWindow,
+    FailsafeEvent,
+    Monitor,
+    Trigger,
+    VehicleObservation,
+    vehicle_conditions,
+)
 from onboard.links.transport import Link
 from onboard.mode import CommandResult, FcRequest, ModeMachine, Phase
 from onboard.model.frames import Array, euler_zyx, quat_wxyz_from_euler, rotation_from_quat_wxyz
 from onboard.model.params import N_DOF, Setup
+from onboard.periodic import Periodic
 from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol.signing import Signing
@@ -71,6 +83,8 @@ __all__ = ["GCS_SYSTEM_ID", "LinkCounters", "NodeConfig", "VehicleNode"]
 
 SETPOINT_EXTRAPOLATION_MAX_NS = 200_000_000
 GCS_SYSTEM_ID = 255
+FAILSAFE_PERIOD_NS = 10_000_000  # the failsafe rows are evaluated at 100 Hz
+FAILSAFE_RESEND_NS = 500_000_000  # a latched failsafe's event, again, for a lossy radio
 
 
 @dataclass(frozen=True)
@@ -101,6 +115,7 @@ class VehicleNode:
         arm_bus: can.BusABC,
         mocap: Link | None = None,
         signing: Signing | None = None,
+        arm_bus_reopen: Callable[[], can.BusABC] | None = None,
     ) -> None:
         self.setup = setup
         self.config = config
@@ -128,6 +143,26 @@ class VehicleNode:
         self._setpoint: tuple[Array, Array, Array] | None = None
         self._hold: Setpoint | None = None
         self._acks: list[tuple[int, int]] = []  # (command, result) to answer the groundstation
+        self.arm_bus_reopen = arm_bus_reopen  # after a bus-off: a new bus, or CanError
+        fs = self.failsafe_params = setup.vehicle.failsafe
+        self.failsafe = Monitor(fs.hold_delay_s)
+        self.capacity_kg = fleet_capacity_kg(setup, 1.0)  # the fleet at full thrust
+        self._fs_task = Periodic(FAILSAFE_PERIOD_NS, grid=True)
+        self._fs_resend = Periodic(FAILSAFE_RESEND_NS)
+        self._fs_since: dict[Trigger, int] = {}
+        self._fs_out: list[FailsafeEvent] = []  # to send on the radio
+        self._glitches = EventWindow(round(fs.glitch_window_s * 1e9))
+        self._can_errors = EventWindow(1_000_000_000)
+        self._overrun_window = EventWindow(1_000_000_000)
+        self._seen_rejected = self._seen_overruns = 0
+        self._fc_critical = False
+        self._mocap_same_since_ns: int | None = None
+        self._can_down_since_ns: int | None = None
+        self._can_reopen = Periodic(round(fs.can_reopen_s * 1e9))
+        self._stream_phase = int(Phase.PREFLIGHT)  # the stream's, as it says (any int)
+        self._home_z_m: float | None = None  # where the vehicle started: a landing's end
+        self._flying_since_ns: int | None = None
+        self._descent: tuple[int, Array] | None = None  # the node's own: start (ns), from q
 
     # -- what the runner and the groundstation read -------------------------------------
 
@@ -174,6 +209,7 @@ class VehicleNode:
             elif isinstance(ev, AttitudeSample):
                 self._pending.append(ev)
             elif isinstance(ev, FcHeartbeat):
+                self._fc_critical = ev.critical
                 mode.fc_heartbeat(ev.armed, ev.custom_mode)
             elif isinstance(ev, FcAck):
                 if ev.command == d.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -183,17 +219,50 @@ class VehicleNode:
                 elif ev.command == d.MAV_CMD_NAV_LAND:
                     mode.fc_ack_land()
 
+    def _can_failed(self, t_ns: int) -> None:
+        """A python-can call raised (bus off, or the adapter gone): counted, and the bus
+        reopened every can_reopen_s until it works."""
+        self.counters.can_failures += 1
+        if self._can_down_since_ns is None:
+            self._can_down_since_ns = t_ns
+            self._can_reopen.restart(t_ns + self._can_reopen.period_ns)
+
+    def _reopen_arm_bus(self, t_ns: int) -> None:
+        if self._can_down_since_ns is None or not self._can_reopen.due(t_ns):
+            return
+        if self.arm_bus_reopen is None:
+            return
+        try:
+            bus = self.arm_bus_reopen()
+        except (can.CanError, OSError):
+            return
+        self.arm_bus, self._can_down_since_ns = bus, None
+        self.counters.can_reopened += 1
+
     def _read_arm(self, t_ns: int) -> None:
         c = self.counters
-        while (frame := self.arm_bus.recv(timeout=0.0)) is not None:
+        self._reopen_arm_bus(t_ns)
+        while True:
+            try:
+                frame = self.arm_bus.recv(timeout=0.0)
+            except (can.CanError, OSError):
+                self._can_failed(t_ns)
+                return
+            if frame is None:
+                return
             ev = self._arm.decode(frame, t_ns)
             if isinstance(ev, UnknownCan):
                 c.can_unknown += 1
+                continue
+            if isinstance(ev, CanErrorFrame):
+                c.can_error_frames += 1
+                self._can_errors.add(t_ns)
                 continue
             c.can_frames += 1
             if isinstance(ev, JointSample):
                 self._last_joints = ev
                 self._pending.append(ev)
+                c.last_joint_state_ns = t_ns
             elif isinstance(ev, ArmHeartbeat):
                 c.last_arm_heartbeat_ns = t_ns
             elif isinstance(ev, ArmStatus):
@@ -201,24 +270,40 @@ class VehicleNode:
 
     def _read_radio(self, t_ns: int) -> None:
         msgs = mavproto.parse(self.radio_mav, self.radio.receive())
+        c, sid = self.counters, self.config.system_id
+        if msgs:
+            c.last_radio_ns = t_ns
         if self.mocap is not None:  # a wired link of its own, not signed
             msgs += mavproto.parse(self.mocap_mav, self.mocap.receive())
-        c, sid = self.counters, self.config.system_id
         for msg in msgs:
             c.radio_frames += 1
             ev = decode_radio(msg, t_ns, sid)
             if isinstance(ev, MocapPose):
-                self._last_pose = ev
-                self._pending.append(ev)
-                c.last_mocap_ns = t_ns
+                self._mocap_pose(ev, t_ns)
             elif isinstance(ev, TrajectorySetpoint):
                 self._setpoint = (ev.q, ev.qdot, ev.qddot)
                 c.last_setpoint_ns = t_ns
+                self._stream_phase = ev.phase
                 self.mode.stream_phase(ev.phase)
             elif isinstance(ev, NeighbourMass):
                 c.neighbour_estimates[ev.vehicle_id] = (ev.mass_kg, t_ns)
             elif isinstance(ev, GcsCommand):
                 self._gcs_command(ev)
+
+    def _mocap_pose(self, pose: MocapPose, t_ns: int) -> None:
+        last = self._last_pose
+        frozen = (
+            last is not None
+            and np.array_equal(last.p_WB_m, pose.p_WB_m)
+            and np.array_equal(last.q_WB, pose.q_WB)
+        )
+        if not frozen:
+            self._mocap_same_since_ns = None
+        elif self._mocap_same_since_ns is None:
+            self._mocap_same_since_ns = self.counters.last_mocap_ns
+        self._last_pose = pose
+        self._pending.append(pose)
+        self.counters.last_mocap_ns = t_ns
 
     def _gcs_command(self, cmd: GcsCommand) -> None:
         """ARM_DISARM, DO_PAUSE_CONTINUE (hold) and NAV_LAND from the groundstation."""
@@ -229,6 +314,11 @@ class VehicleNode:
                 result = d.MAV_RESULT_DENIED
         elif cmd.command == d.MAV_CMD_DO_PAUSE_CONTINUE and cmd.param1 < 0.5:
             mode.gcs_hold()
+        elif cmd.command == d.MAV_CMD_DO_PAUSE_CONTINUE:  # resume: only from a hold
+            if mode.phase != Phase.HOLD or not self.failsafe.resume():
+                result = d.MAV_RESULT_DENIED
+            else:
+                mode.gcs_resume()
         elif cmd.command == d.MAV_CMD_NAV_LAND:
             mode.land()
         else:
@@ -247,6 +337,8 @@ class VehicleNode:
             if self.counters.last_setpoint_ns is None
             else t_ns - self.counters.last_setpoint_ns
         )
+        if self.phase == Phase.LANDING and not self._stream_landing(age):
+            return self._descend(t_ns, q_now)
         if self.phase == Phase.HOLD or self._setpoint is None or age is None:
             if self._hold is None:  # nothing from the groundstation yet: hold where we are
                 self._hold = Setpoint.hold(q_now)
@@ -260,6 +352,84 @@ class VehicleNode:
         self._hold = None
         dt = min(age, SETPOINT_EXTRAPOLATION_MAX_NS) * 1e-9
         return Setpoint(q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt, qdd)
+
+    def _stream_landing(self, age_ns: int | None) -> bool:
+        """The groundstation's landing is on the stream, and the stream is fresh."""
+        return (
+            age_ns is not None
+            and age_ns <= self.config.setpoint_max_age_s * 1e9
+            and self._stream_phase == Phase.LANDING
+        )
+
+    def _descend(self, t_ns: int, q_now: Array) -> Setpoint:
+        """The node's own landing (no landing on the stream): straight down at the
+        failsafe's land speed from where it held (or was), to where it started; there
+        the flight controller lands."""
+        if self._descent is None:
+            start = self._hold.q if self._hold is not None else q_now
+            self._descent = (t_ns, np.array(start, dtype=np.float64))
+        t0_ns, q0 = self._descent
+        speed = self.failsafe_params.land_speed_m_s
+        z_end = min(q0[2], q0[2] if self._home_z_m is None else self._home_z_m)
+        duration_s = (q0[2] - z_end) / speed
+        frac = 1.0 if duration_s <= 0.0 else min((t_ns - t0_ns) * 1e-9 / duration_s, 1.0)
+        q, qd = q0.copy(), np.zeros(N_DOF)
+        q[2] = q0[2] + frac * (z_end - q0[2])
+        if frac < 1.0:
+            qd[2] = -speed
+        elif not self.mode.handed_over:
+            self.mode.failsafe(Action.FC_LAND)  # down where it started: the FC lands
+        return Setpoint(q, qd, np.zeros(N_DOF))
+
+    def _observe(self, t_ns: int, core: OnboardCore) -> VehicleObservation:
+        """What the failsafe rows look at, from the links' counters and the core."""
+        c, mode = self.counters, self.mode
+        if self._flying_since_ns is None:
+            self._flying_since_ns = t_ns
+        flying_since = self._flying_since_ns
+
+        def age(then_ns: int | None) -> int:  # never: since the flight began
+            return t_ns - (flying_since if then_ns is None else then_ns)
+
+        rejected = core.filter.rejected
+        self._glitches.add(t_ns, rejected - self._seen_rejected)
+        self._overrun_window.add(t_ns, self.window.overruns - self._seen_overruns)
+        self._seen_rejected, self._seen_overruns = rejected, self.window.overruns
+        same = self._mocap_same_since_ns
+        down = self._can_down_since_ns
+        return VehicleObservation(
+            radio_age_ns=age(c.last_radio_ns),
+            setpoint_age_ns=age(c.last_setpoint_ns),
+            fc_age_ns=age(c.last_fc_ns),
+            fc_left_offboard=mode.offboard_lost,
+            fc_critical=self._fc_critical,
+            mocap_age_ns=age(c.last_mocap_ns),
+            mocap_frozen_ns=0 if same is None else t_ns - same,
+            gate_rejections=self._glitches.count(t_ns),
+            arm_heartbeat_age_ns=age(c.last_arm_heartbeat_ns),
+            joint_state_age_ns=age(c.last_joint_state_ns),
+            servo_error_bits=c.arm_hardware_error,
+            can_down_ns=0 if down is None else t_ns - down,
+            can_error_frames=self._can_errors.count(t_ns),
+            mass_kg=core.mass_estimate_kg,
+            capacity_kg=self.capacity_kg,
+            overruns=self._overrun_window.count(t_ns),
+        )
+
+    def _check_failsafes(self, t_ns: int, core: OnboardCore) -> None:
+        """The failsafe rows at 100 Hz once in flight: new events go out on the radio
+        (and stay in failsafe.events); the latched action goes to the mode machine."""
+        if not self.mode.flying or not self._fs_task.due(t_ns):
+            return
+        before = self.failsafe.action
+        conditions = vehicle_conditions(
+            self.failsafe_params, self._observe(t_ns, core), self._fs_since, t_ns
+        )
+        new = self.failsafe.update(conditions, t_ns)
+        self._fs_out += new
+        if self.failsafe.action != before:
+            self.mode.failsafe(self.failsafe.action)
+            self._fs_resend.restart(t_ns + FAILSAFE_RESEND_NS)
 
     def _neighbours(self, t_ns: int) -> list[NeighbourEstimate]:
         if not self.config.consensus:
@@ -279,6 +449,7 @@ class VehicleNode:
         q0[3:6] = euler_zyx(rotation_from_quat_wxyz(self._last_pose.q_WB))
         q0[6:8] = self._last_joints.eta_rad
         self.core = OnboardCore(self.setup, self.config.vehicle_index, q0, realised_forces=True)
+        self._home_z_m = float(q0[2])
         self._pending.clear()
         return True
 
@@ -308,6 +479,7 @@ class VehicleNode:
         core = self.core
         assert core is not None
         measurements, self._pending = self._pending, []
+        self._check_failsafes(t_ns, core)
         setpoint = self._current_setpoint(t_ns, core.filter.X[:, 0])
         out = core.step(t_ns, measurements, setpoint, self._neighbours(t_ns))
         self.output = out
@@ -412,7 +584,12 @@ class VehicleNode:
                 "goal_velocity_2": float(out.arm_goal_rate_rad_s[1]),
             },
         )
-        self.arm_bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        if self._can_down_since_ns is not None:
+            return  # off until it is reopened
+        try:
+            self.arm_bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        except (can.CanError, OSError):
+            self._can_failed(t_ns)
 
     def _report(self, t_ns: int) -> None:
         """The radio's reports when due, and the answers to the groundstation's commands."""
@@ -428,6 +605,17 @@ class VehicleNode:
         for cmd, result in self._acks:
             frames.append(d.MAVLink_command_ack_message(cmd, result, 0, 0, GCS_SYSTEM_ID, 190))
         self._acks.clear()
+        fs = self.failsafe.state
+        if not self._fs_out and fs.cause is not None and self._fs_resend.due(t_ns):
+            self._fs_out.append(FailsafeEvent(t_ns, fs.cause[0], fs.action, fs.cause[1]))
+        sid = self.config.system_id
+        for ev in self._fs_out:  # AEROCARRY_FAILSAFE: this vehicle's own decision
+            frames.append(
+                d.MAVLink_aerocarry_failsafe_message(
+                    ev.t_ns // 1000, sid, ev.subject or sid, ev.trigger, ev.action
+                )
+            )
+        self._fs_out.clear()
         if sch.health.due(t_ns):
             frames += health_frames(d, t_ns, phase, self.window, self.counters)
             self.window.periods.clear()  # the next report: the periods since this one

@@ -59,10 +59,15 @@ class LinkCounters:
     radio_frames: int = 0
     can_frames: int = 0
     can_unknown: int = 0
+    can_error_frames: int = 0
+    can_failures: int = 0  # python-can sends or receives that raised (bus off)
+    can_reopened: int = 0
+    last_radio_ns: int | None = None
     last_mocap_ns: int | None = None
     last_setpoint_ns: int | None = None
     last_fc_ns: int | None = None
     last_arm_heartbeat_ns: int | None = None
+    last_joint_state_ns: int | None = None
     arm_hardware_error: int = 0
     neighbour_estimates: dict[int, tuple[float, int]] = field(default_factory=dict)
 

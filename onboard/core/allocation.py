@@ -14,7 +14,7 @@ import numpy as np
 
 from onboard.jit import jit
 from onboard.model.frames import Array, euler_rate_matrix
-from onboard.model.params import Hexacopter
+from onboard.model.params import GRAVITY_M_S2, Hexacopter, Setup
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
@@ -39,6 +39,15 @@ def mixer_matrix(hexa: Hexacopter) -> Array:
 def max_collective_thrust_n(hexa: Hexacopter) -> float:
     """Collective thrust (N) with every rotor at its top speed: MAVLink's thrust 1.0."""
     return 6.0 * hexa.thrust_coefficient_n_s2 * (hexa.rotor_speed_max_rpm / RPM_PER_RAD_S) ** 2
+
+
+def fleet_capacity_kg(setup: Setup, max_thrust_fraction: float) -> float:
+    """The payload (kg) the fleet can hold at max_thrust_fraction of full thrust."""
+    v = setup.vehicle
+    per_vehicle_n = (
+        max_thrust_fraction * max_collective_thrust_n(v.hexacopter) - v.total_mass_kg * GRAVITY_M_S2
+    )
+    return setup.n_vehicles * per_vehicle_n / GRAVITY_M_S2
 
 
 @dataclass(frozen=True)

@@ -152,11 +152,29 @@ def update_block(X: Array, P: Array, first: int, order: int, z: Array, r: float)
         update_kernel(X, P, first + i, order, z[i], r)
 
 
+@dataclass(frozen=True)
+class MocapGate:
+    """The innovation gate on mocap poses: a pose whose position (or attitude) innovation
+    exceeds max(floor, sigma * its standard deviation) on any axis is rejected; after
+    reset_after rejections in a row the next pose is taken (the estimate has drifted
+    away from the truth, as PX4's EKF2 resets to its aiding source)."""
+
+    min_m: float = 0.15
+    min_rad: float = math.radians(10.0)
+    sigma: float = 6.0
+    reset_after: int = 10
+
+
 class StateFilter:
     """q, q-dot, q-ddot from what the hardware sends; no clock reads (dt is given)."""
 
-    def __init__(self, q0: Array, noise: FilterNoise | None = None) -> None:
+    def __init__(
+        self, q0: Array, noise: FilterNoise | None = None, gate: MocapGate | None = None
+    ) -> None:
         self.noise = noise or FilterNoise()
+        self.gate = gate or MocapGate()
+        self.rejected = 0  # mocap poses the gate refused, so far
+        self._rejected_in_row = 0
         n = self.noise
         self.X = np.zeros((N_DOF, 3))
         self.X[:, 0] = q0
@@ -178,8 +196,10 @@ class StateFilter:
         """Fuse one measurement."""
         n, X, P = self.noise, self.X, self.P
         if isinstance(m, MocapPose):
-            update_block(X, P, 0, 0, m.p_WB_m, n.mocap_pos_m**2)
             Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
+            if not self._gate_passes(m.p_WB_m, Phi):
+                return
+            update_block(X, P, 0, 0, m.p_WB_m, n.mocap_pos_m**2)
             update_block(X, P, 3, 0, Phi, n.mocap_att_rad**2)
         elif isinstance(m, AttitudeSample):
             Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
@@ -197,6 +217,25 @@ class StateFilter:
         else:
             update_block(X, P, 6, 0, m.eta_rad, n.joint_rad**2)
             update_block(X, P, 6, 1, m.eta_dot_rad_s, n.joint_rate_rad_s**2)
+
+    def _gate_passes(self, p_WB_m: Array, Phi: Array) -> bool:
+        """Whether a mocap pose passes the innovation gate (counts a rejection)."""
+        g, n, X, P = self.gate, self.noise, self.X, self.P
+        r_p, r_a = n.mocap_pos_m**2, n.mocap_att_rad**2
+        for j in range(3):
+            lim_p = max(g.min_m, g.sigma * math.sqrt(P[j, 0, 0] + r_p))
+            lim_a = max(g.min_rad, g.sigma * math.sqrt(P[3 + j, 0, 0] + r_a))
+            if abs(p_WB_m[j] - X[j, 0]) > lim_p or abs(Phi[j] - X[3 + j, 0]) > lim_a:
+                break
+        else:
+            self._rejected_in_row = 0
+            return True
+        if self._rejected_in_row >= g.reset_after:
+            self._rejected_in_row = 0
+            return True  # re-align on the aiding source
+        self._rejected_in_row += 1
+        self.rejected += 1
+        return False
 
     def state(self) -> tuple[Array, Array, Array]:
         """q, q-dot, q-ddot (8,) each, paper order (copies)."""

@@ -26,7 +26,7 @@ from onboard.core.estimator import (
     estimator_kernel,
     fresh_neighbours,
 )
-from onboard.core.state_filter import JointSample, Measurement, StateFilter
+from onboard.core.state_filter import JointSample, Measurement, MocapGate, StateFilter
 from onboard.jit import jit, mv
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_kernel
 from onboard.model.frames import Array, rotation_zyx
@@ -141,7 +141,11 @@ class OnboardCore:
         self.vehicle = v
         self.dynamics = VehicleDynamics(v)
         self.grasp = GraspModel.for_vehicle(setup, index)
-        self.filter = StateFilter(q0)
+        fs = v.failsafe
+        gate = MocapGate(
+            fs.gate_min_m, math.radians(fs.gate_min_deg), fs.gate_sigma, fs.gate_reset_after
+        )
+        self.filter = StateFilter(q0, gate=gate)
         self.controller = SlidingModeController(v.controller)
         self.max_tilt_rad = math.radians(v.controller.max_tilt_deg)
         self.estimator_state = EstimatorState.initial(v.estimator)

@@ -29,6 +29,7 @@ from onboard.config import (
     validate,
 )
 from onboard.errors import ConfigError
+from onboard.failsafe import FailsafeParams
 from onboard.model.frames import Array
 
 GRAVITY_M_S2 = 9.81
@@ -170,6 +171,7 @@ class VehicleParams:
     estimator: EstimatorGains
     envelope: EnvelopeParams
     planner: PlannerParams
+    failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     source: Path = field(default=Path(), init=False)  # the file it was loaded from
 
     @property

@@ -19,6 +19,38 @@
       <entry value="4" name="AEROCARRY_PHASE_DONE"><description>Mission finished.</description></entry>
       <entry value="5" name="AEROCARRY_PHASE_LANDING"><description>Descending to land, then landing.</description></entry>
     </enum>
+    <enum name="AEROCARRY_FAILSAFE_TRIGGER">
+      <description>What set off a failsafe.</description>
+      <entry value="1" name="AEROCARRY_FAILSAFE_TRIGGER_RADIO_LOST"><description>No frame on the radio.</description></entry>
+      <entry value="2" name="AEROCARRY_FAILSAFE_TRIGGER_SETPOINT_STALE"><description>The trajectory stream is stale.</description></entry>
+      <entry value="3" name="AEROCARRY_FAILSAFE_TRIGGER_FC_LINK_LOST"><description>No frame from the flight controller.</description></entry>
+      <entry value="4" name="AEROCARRY_FAILSAFE_TRIGGER_FC_LEFT_OFFBOARD"><description>The flight controller left offboard (or disarmed) on its own.</description></entry>
+      <entry value="5" name="AEROCARRY_FAILSAFE_TRIGGER_FC_FAILSAFE"><description>The flight controller reports its own failsafe (critical or emergency state).</description></entry>
+      <entry value="6" name="AEROCARRY_FAILSAFE_TRIGGER_MOCAP_STALE"><description>No mocap pose.</description></entry>
+      <entry value="7" name="AEROCARRY_FAILSAFE_TRIGGER_MOCAP_FROZEN"><description>The same mocap pose repeated.</description></entry>
+      <entry value="8" name="AEROCARRY_FAILSAFE_TRIGGER_MOCAP_GLITCH"><description>Too many mocap poses rejected by the state filter's innovation gate.</description></entry>
+      <entry value="9" name="AEROCARRY_FAILSAFE_TRIGGER_ARM_LOST"><description>No heartbeat from the arm bridge.</description></entry>
+      <entry value="10" name="AEROCARRY_FAILSAFE_TRIGGER_SERVO_OFFLINE"><description>No joint state from the arm bridge.</description></entry>
+      <entry value="11" name="AEROCARRY_FAILSAFE_TRIGGER_SERVO_ERROR"><description>A Dynamixel hardware-error bit.</description></entry>
+      <entry value="12" name="AEROCARRY_FAILSAFE_TRIGGER_CAN_BUS_OFF"><description>The CAN bus is off (send or receive fails).</description></entry>
+      <entry value="13" name="AEROCARRY_FAILSAFE_TRIGGER_CAN_ERROR_STORM"><description>Too many CAN error frames.</description></entry>
+      <entry value="14" name="AEROCARRY_FAILSAFE_TRIGGER_PEER_LOST"><description>A vehicle's radio is silent (the groundstation's view).</description></entry>
+      <entry value="15" name="AEROCARRY_FAILSAFE_TRIGGER_PEER_FAILSAFE"><description>A vehicle reports a failsafe, hold or landing of its own.</description></entry>
+      <entry value="16" name="AEROCARRY_FAILSAFE_TRIGGER_ESTIMATE_DIVERGED"><description>A mass estimate is not finite or outside [0, fleet capacity].</description></entry>
+      <entry value="17" name="AEROCARRY_FAILSAFE_TRIGGER_ESTIMATES_DISAGREE"><description>The vehicles' mass estimates disagree beyond a bound.</description></entry>
+      <entry value="18" name="AEROCARRY_FAILSAFE_TRIGGER_ENVELOPE_BREACH"><description>The measured end-effector offset is outside the envelope.</description></entry>
+      <entry value="19" name="AEROCARRY_FAILSAFE_TRIGGER_OVERRUN_STORM"><description>Too many 1 kHz loop overruns.</description></entry>
+      <entry value="20" name="AEROCARRY_FAILSAFE_TRIGGER_FC_OFFBOARD_LOSS"><description>The flight controller's own offboard-loss failsafe (COM_OF_LOSS_T).</description></entry>
+    </enum>
+    <enum name="AEROCARRY_FAILSAFE_ACTION">
+      <description>Failsafe actions, ranked: the most severe active one wins.</description>
+      <entry value="0" name="AEROCARRY_FAILSAFE_ACTION_NONE"><description>No action.</description></entry>
+      <entry value="1" name="AEROCARRY_FAILSAFE_ACTION_WARN"><description>Report only.</description></entry>
+      <entry value="2" name="AEROCARRY_FAILSAFE_ACTION_HOLD"><description>Coordinated hold: every vehicle keeps its place relative to the payload, at rest.</description></entry>
+      <entry value="3" name="AEROCARRY_FAILSAFE_ACTION_LAND"><description>Coordinated land: descend together at a set rate, then the flight controller lands.</description></entry>
+      <entry value="4" name="AEROCARRY_FAILSAFE_ACTION_FC_LAND"><description>Hand over to the flight controller's own landing.</description></entry>
+      <entry value="5" name="AEROCARRY_FAILSAFE_ACTION_DISARM"><description>Disarm (only on the ground or by operator command).</description></entry>
+    </enum>
   </enums>
   <messages>
     <message id="43000" name="AEROCARRY_TRAJECTORY">
@@ -78,6 +110,14 @@
       <field type="uint8_t" name="arm_hardware_error">Dynamixel hardware-error bits of both servos (OR).</field>
       <field type="uint16_t" name="mocap_age_ms" units="ms">Age of the newest mocap pose.</field>
       <field type="uint32_t" name="signing_rejected">Radio frames refused by signing so far.</field>
+    </message>
+    <message id="43006" name="AEROCARRY_FAILSAFE">
+      <description>A failsafe event: a vehicle's (vehicle to groundstation) or the fleet's (groundstation to every vehicle, vehicle_id 0).</description>
+      <field type="uint64_t" name="time_usec" units="us">Time of the event at its sender.</field>
+      <field type="uint8_t" name="vehicle_id">System id of the vehicle that decided it; 0: the groundstation.</field>
+      <field type="uint8_t" name="subject_id">System id of the vehicle the trigger is about; 0: the fleet.</field>
+      <field type="uint8_t" name="trigger" enum="AEROCARRY_FAILSAFE_TRIGGER">What set it off.</field>
+      <field type="uint8_t" name="action" enum="AEROCARRY_FAILSAFE_ACTION">What is done.</field>
     </message>
   </messages>
 </mavlink>

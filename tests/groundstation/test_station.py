@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -25,10 +26,11 @@ def station(i_rod: Setup):
     return gs, radios, vehicles
 
 
-def _report(radio: Pipe, mav, phase: int, mass_kg: float, sid: int) -> None:
+def _report(radio: Pipe, mav, phase: int, mass_kg: float, sid: int, q=None) -> None:
     d = mavproto.dialect()
+    q = [0.0] * 8 if q is None else list(q)
     radio.inbox += mavproto.pack(
-        mav, d.MAVLink_aerocarry_state_message(0, phase, [0.0] * 8, [0.0] * 8, mass_kg)
+        mav, d.MAVLink_aerocarry_state_message(0, phase, q, [0.0] * 8, mass_kg)
     )
     radio.inbox += mavproto.pack(mav, d.MAVLink_aerocarry_mass_estimate_message(0, sid, mass_kg))
 
@@ -80,7 +82,8 @@ def _ready(station, t_ns: int, phase: int = Phase.PREFLIGHT, mass_kg: float = 0.
     _see(gs, t_ns)
     for i in range(2):
         _status(radios[i], vehicles[i], phase, fc_armed=int(phase != Phase.PREFLIGHT))
-        _report(radios[i], vehicles[i], phase, mass_kg, i + 1)
+        plan = gs.state.last_plan[i].setpoint.q if gs.state.last_plan else None
+        _report(radios[i], vehicles[i], phase, mass_kg, i + 1, plan)  # where it was sent
 
 
 def _fly_to_hover(station) -> int:
@@ -101,6 +104,19 @@ def _fly_to_hover(station) -> int:
     return 120 * MS
 
 
+def _fly_until(station, t_from: int, t_to: int, mass_kg: float = 0.0) -> None:
+    """Step at 25 Hz from t_from to t_to (both included), every vehicle reporting the
+    phase the groundstation sends, as vehicles that follow it do."""
+    gs, _, _ = station
+    t = t_from
+    while t < t_to:
+        _ready(station, t, gs.state.phase, mass_kg)
+        gs.step(t)
+        t += 40 * MS
+    _ready(station, t_to, gs.state.phase, mass_kg)
+    gs.step(t_to)
+
+
 def test_the_mission_arms_hovers_flies_and_lands(station) -> None:
     gs, radios, vehicles = station
     d = mavproto.dialect()
@@ -110,22 +126,24 @@ def test_the_mission_arms_hovers_flies_and_lands(station) -> None:
     np.testing.assert_allclose(traj[0].qdot, 0.0, atol=1e-9)  # holding the start
     assert gs.state.stage == "connecting"
     t0 = _fly_to_hover(station)
-    gs.step(t0 + 2_000_000_000 + MS)
+    _fly_until(station, t0 + 40 * MS, t0 + 2_000_000_000 + MS)
     assert gs.state.stage == "transport" and gs.state.phase == Phase.TRANSPORT
-    gs.step(t0 + 4_000_000_000 + MS)
+    _fly_until(station, t0 + 2_040_000_000, t0 + 4_000_000_000 + MS)
     assert gs.state.stage == "landing" and gs.state.phase == Phase.LANDING
     z = [gs._object_target(t0 + 4_000_000_000 + k * 500 * MS).p_WO_m[2] for k in range(2, 5)]
     assert z[0] == z[1] == z[2]  # the paper's trajectory stays at its height: nothing to descend
-    gs.step(t0 + 4_100_000_000)
+    _fly_until(station, t0 + 4_040_000_000, t0 + 4_100_000_000)
     assert gs.state.stage == "touchdown"
-    gs.step(t0 + 4_200_000_000)
+    _fly_until(station, t0 + 4_140_000_000, t0 + 4_200_000_000)
+    _commands(radios[0]), _commands(radios[1])  # the first NAV_LAND went with the stage
+    _fly_until(station, t0 + 4_240_000_000, t0 + 4_400_000_000)
     for radio in radios:
         assert [c.command for c in _commands(radio)] == [d.MAV_CMD_NAV_LAND]
     for i, radio in enumerate(radios):
         radio.inbox += mavproto.pack(
             vehicles[i], d.MAVLink_command_ack_message(d.MAV_CMD_NAV_LAND, d.MAV_RESULT_ACCEPTED)
         )
-    gs.step(t0 + 4_300_000_000)
+    gs.step(t0 + 4_440_000_000)
     assert gs.state.stage == "landed" and gs.state.phase == Phase.DONE and gs.state.finished
 
 
@@ -165,8 +183,11 @@ def test_transport_is_refused_when_the_fleet_cannot_carry_the_estimate(station) 
     heavy = gs.state.capacity_kg + 0.5
     for i in range(2):
         _report(radios[i], vehicles[i], Phase.HOVER, heavy, i + 1)
-    gs.step(t0 + 2_000_000_000 + MS)
-    assert gs.state.stage == "landing"
+    # heavy, not wrong: here the refusal at the end of the hover, not the failsafes that
+    # the estimate and the envelope it shrinks would set off first
+    gs.failsafe_params = replace(gs.failsafe_params, mass_margin_kg=1.0, envelope_margin_m=1.0)
+    _fly_until(station, t0 + 40 * MS, t0 + 2_000_000_000 + MS, heavy)
+    assert gs.state.stage in ("landing", "touchdown") and not gs.state.failsafe
     assert f"consensus mass {heavy:.3f} kg exceeds" in gs.state.refusal
     assert f"{gs.state.capacity_kg:.3f} kg the fleet can carry" in gs.state.refusal
 
@@ -175,7 +196,8 @@ def test_abort_holds_every_vehicle_then_lands(station) -> None:
     gs, radios, _ = station
     d = mavproto.dialect()
     t0 = _fly_to_hover(station)
-    gs.step(t0 + 2_500_000_000)  # transport
+    _fly_until(station, t0 + 40 * MS, t0 + 2_500_000_000)  # transport
+    _commands(radios[0]), _commands(radios[1])
     gs.abort()
     gs.step(t0 + 2_540_000_000)
     assert gs.state.stage == "hold" and gs.state.phase == Phase.HOLD

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from onboard.failsafe import Action
 from onboard.mode import (
     PHASE_TABLE,
     CommandResult,
@@ -44,15 +45,19 @@ EVENTS = [
     Event.STREAM_OTHER,
     Event.FC_OFFBOARD,
     Event.SHUTDOWN_LOITER,
+    Event.GCS_RESUME,
+    Event.FAILSAFE_HOLD,
+    Event.FAILSAFE_LAND,
+    Event.FAILSAFE_FC_LAND,
 ]
 # rows: the phase before; columns: EVENTS in that order; cells: the phase after
 DOCUMENTED = {
-    P: [P, P, P, LA, P, P, P, P, HV, HO],
-    HV: [HV, HV, HO, LA, HV, TR, LA, HV, HV, HO],
-    TR: [TR, TR, HO, LA, HV, TR, LA, TR, TR, HO],
-    HO: [HO, HO, HO, LA, HO, HO, HO, HO, HO, HO],
-    DN: [DN, DN, DN, LA, DN, DN, DN, DN, DN, HO],
-    LA: [LA, LA, LA, LA, HV, TR, LA, LA, LA, HO],
+    P: [P, P, P, LA, P, P, P, P, HV, HO, P, P, P, LA],
+    HV: [HV, HV, HO, LA, HV, TR, LA, HV, HV, HO, HV, HO, LA, LA],
+    TR: [TR, TR, HO, LA, HV, TR, LA, TR, TR, HO, TR, HO, LA, LA],
+    HO: [HO, HO, HO, LA, HO, HO, LA, HO, HO, HO, HV, HO, LA, LA],
+    DN: [DN, DN, DN, LA, DN, DN, DN, DN, DN, HO, DN, DN, DN, LA],
+    LA: [LA, LA, LA, LA, LA, LA, LA, LA, LA, HO, LA, LA, LA, LA],
 }
 
 
@@ -68,6 +73,10 @@ def _fire(m: ModeMachine, event: Event) -> None:
         Event.STREAM_LANDING: lambda: m.stream_phase(Phase.LANDING),
         Event.STREAM_OTHER: lambda: m.stream_phase(Phase.HOLD),
         Event.FC_OFFBOARD: lambda: m.fc_heartbeat(True, px4.MODE_OFFBOARD),
+        Event.GCS_RESUME: m.gcs_resume,
+        Event.FAILSAFE_HOLD: lambda: m.failsafe(Action.HOLD),
+        Event.FAILSAFE_LAND: lambda: m.failsafe(Action.LAND),
+        Event.FAILSAFE_FC_LAND: lambda: m.failsafe(Action.FC_LAND),
     }
     if event == Event.SHUTDOWN_LOITER:
         m.fc_armed, m.fc_mode = True, px4.MODE_HOLD

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 from typing import Any
 
 import can
@@ -35,6 +36,7 @@ class Harness:
         self.fc_mav, self.gcs_mav = mavproto.new_link(1, 1), mavproto.new_link(255, 190)
         self.rx = mavproto.new_link(0, 0)
         self.q = q_start(setup, 0)
+        self.stream = False
 
     def close(self) -> None:
         self.bus.shutdown()
@@ -53,7 +55,7 @@ class Harness:
                 t_ns // 1000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 1013.0, 0, 0, 20.0, 63
             ),
         )
-        p = mavproto.vec_to_ned(q[:3])
+        p = mavproto.vec_to_ned(q[:3] + 1e-4 * math.sin(t_ns * 1e-8))  # a mocap's noise
         self.radio.inbox += mavproto.pack(
             self.gcs_mav, d.MAVLink_att_pos_mocap_message(t_ns // 1000, quat.tolist(), *p.tolist())
         )
@@ -67,6 +69,22 @@ class Harness:
             },
         )
         self.bridge.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+        fid, data = arm_can.encode(arm_can.HEARTBEAT, {"counter": 0, "mode": 1})
+        self.bridge.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+    def step(self, t_ns: int) -> object:
+        """One node step, with its sensors every 10 ms as the hardware keeps them coming
+        (and the groundstation's stream, at the start pose, when self.stream)."""
+        if t_ns % (10 * MS) == 0:
+            self.feed_sensors(t_ns)
+            if self.stream:
+                self.radio.inbox += mavproto.pack(
+                    self.gcs_mav,
+                    self.d.MAVLink_aerocarry_trajectory_message(
+                        t_ns // 1000, 1, Phase.HOVER, self.q.tolist(), [0.0] * 8, [0.0] * 8
+                    ),
+                )
+        return self.node.step(t_ns)
 
     def fc_frames(self) -> list[Any]:
         msgs = [m for data in self.fc.sent for m in mavproto.parse(self.rx, data)]
@@ -107,16 +125,16 @@ def test_no_commands_before_every_sensor_has_spoken(harness: Harness) -> None:
 def test_preflight_arms_then_switches_to_offboard(harness: Harness) -> None:
     h, d = harness, harness.d
     h.feed_sensors(0)
-    assert h.node.step(0) is not None  # the core starts from the first pose and joints
+    assert h.step(0) is not None  # the core starts from the first pose and joints
     frames = h.fc_frames()
     kinds = [m.get_type() for m in frames]
     assert "SET_ATTITUDE_TARGET" in kinds  # setpoints stream before offboard, as PX4 wants
     assert "COMMAND_LONG" not in kinds  # nothing armed until the groundstation asks
     for k in range(1, 300):
-        h.node.step(k * MS)
+        h.step(k * MS)
     assert not [m for m in h.fc_frames() if m.get_type() == "COMMAND_LONG"]
     h.gcs_command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-    h.node.step(300 * MS)
+    h.step(300 * MS)
     cmds = [m for m in h.fc_frames() if m.get_type() == "COMMAND_LONG"]
     assert [c.command for c in cmds] == [d.MAV_CMD_COMPONENT_ARM_DISARM] and cmds[0].param1 == 1
     acks = [m for m in h.radio_frames() if m.get_type() == "COMMAND_ACK"]
@@ -127,19 +145,19 @@ def test_preflight_arms_then_switches_to_offboard(harness: Harness) -> None:
     t = 301 * MS
     cmds = []
     while t < 600 * MS:
-        h.node.step(t)
+        h.step(t)
         cmds += [m for m in h.fc_frames() if m.get_type() == "COMMAND_LONG"]
         t += MS
     assert [c.command for c in cmds] == [d.MAV_CMD_DO_SET_MODE]
     assert int(cmds[0].param2) == 6  # PX4 main mode OFFBOARD
     assert h.node.phase == Phase.PREFLIGHT
     h.ack(d.MAV_CMD_DO_SET_MODE)
-    h.node.step(t)
+    h.step(t)
     assert (h.node.fc_mode, h.node.phase) == (px4.MODE_OFFBOARD, Phase.HOVER)
     h.fc_frames()
     sent_at = []
     for k in range(1, 101):  # 250 Hz, each a sane unit quaternion and thrust
-        h.node.step(t + k * MS)
+        h.step(t + k * MS)
         for m in h.fc_frames():
             if m.get_type() == "SET_ATTITUDE_TARGET":
                 sent_at.append(k)
@@ -151,7 +169,7 @@ def test_preflight_arms_then_switches_to_offboard(harness: Harness) -> None:
 def test_setpoints_are_extrapolated_and_held_when_stale(harness: Harness) -> None:
     h, d = harness, harness.d
     h.feed_sensors(0)
-    h.node.step(0)
+    h.step(0)
     q = h.q + 0.01
     qd = np.linspace(0.1, 0.8, 8)
     h.radio.inbox += mavproto.pack(
@@ -160,7 +178,7 @@ def test_setpoints_are_extrapolated_and_held_when_stale(harness: Harness) -> Non
             0, 1, Phase.HOVER, q.tolist(), qd.tolist(), [0.0] * 8
         ),
     )
-    h.node.step(MS)
+    h.step(MS)
     sp = h.node._current_setpoint(21 * MS, h.q)
     np.testing.assert_allclose(sp.q, q + qd * 0.020, atol=1e-6)
     np.testing.assert_allclose(sp.qdot, qd, atol=1e-6)
@@ -182,7 +200,7 @@ def test_neighbour_estimates_reach_the_estimator_only_with_consensus(
             other, d.MAVLink_aerocarry_mass_estimate_message(0, 1, 9.9)
         )  # own
         h.feed_sensors(0)
-        h.node.step(0)
+        h.step(0)
         nb = h.node._neighbours(10 * MS)
         if consensus:
             assert len(nb) == 1 and nb[0].age_ns == 10 * MS
@@ -198,7 +216,7 @@ def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> 
     t = 0
     for k in range(2100):
         t += 2 * MS if k == 1500 else MS  # one late step
-        h.node.step(t)
+        h.step(t)
     assert h.node.period_stats_us() == (1000.0, 1000.0, 1000.0)  # since the last report
     assert h.node.overruns == 1
     health = [
@@ -218,13 +236,13 @@ def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> 
 def _to_hover(h: Harness) -> int:
     d = h.d
     h.feed_sensors(0)
-    h.node.step(0)
+    h.step(0)
     h.gcs_command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-    h.node.step(MS)
+    h.step(MS)
     h.ack(d.MAV_CMD_COMPONENT_ARM_DISARM)
     t = 2 * MS
     while h.node.phase != Phase.HOVER:
-        h.node.step(t)
+        h.step(t)
         if any(m.get_type() == "COMMAND_LONG" for m in h.fc_frames()):
             h.ack(d.MAV_CMD_DO_SET_MODE)
         t += MS
@@ -237,11 +255,11 @@ def test_groundstation_commands_hold_land_and_refuse_disarm_in_flight(harness: H
     h, d = harness, harness.d
     t = _to_hover(h)
     h.gcs_command(d.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
-    h.node.step(t)
+    h.step(t)
     acks = [m for m in h.radio_frames() if m.get_type() == "COMMAND_ACK"]
     assert [a.result for a in acks] == [d.MAV_RESULT_DENIED]
     h.gcs_command(d.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
-    h.node.step(t + MS)
+    h.step(t + MS)
     assert h.node.phase == Phase.HOLD
     core = h.node.core
     assert core is not None
@@ -253,7 +271,7 @@ def test_groundstation_commands_hold_land_and_refuse_disarm_in_flight(harness: H
             0, 1, Phase.TRANSPORT, (held + 0.5).tolist(), [0.0] * 8, [0.0] * 8
         ),
     )
-    h.node.step(t + 2 * MS)
+    h.step(t + 2 * MS)
     now = h.node._current_setpoint(t + 2 * MS, core.filter.X[:, 0]).q
     assert np.allclose(now, held)
     assert h.node.phase == Phase.HOLD
@@ -261,14 +279,14 @@ def test_groundstation_commands_hold_land_and_refuse_disarm_in_flight(harness: H
     h.gcs_command(d.MAV_CMD_NAV_LAND)
     lands = 0
     for k in range(3, 450):
-        h.node.step(t + k * MS)
+        h.step(t + k * MS)
         lands += sum(
             m.get_type() == "COMMAND_LONG" and m.command == d.MAV_CMD_NAV_LAND
             for m in h.fc_frames()
         )
     assert lands == 3  # resent every 200 ms until the flight controller acknowledges
     h.ack(d.MAV_CMD_NAV_LAND)
-    h.node.step(t + 450 * MS)
+    h.step(t + 450 * MS)
     assert h.node.fc_mode == px4.MODE_LAND and h.node.fc_request == FcRequest.NONE
 
 

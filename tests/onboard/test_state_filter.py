@@ -10,11 +10,14 @@ from onboard.core.state_filter import (
     AttitudeSample,
     ImuSample,
     JointSample,
+    MocapGate,
     MocapPose,
     StateFilter,
     ca_matrices,
 )
 from onboard.model.frames import euler_rate_matrix, quat_wxyz_from_rotation, rotation_zyx
+
+OPEN_GATE = MocapGate(min_m=1e9, min_rad=1e9)
 
 AMP = np.array([0.3, 0.2, 0.1, 0.1, 0.1, 0.5, 0.3, 0.3])
 W = np.array([1.0, 1.3, 0.7, 2.0, 1.7, 0.5, 1.1, 0.9])
@@ -91,7 +94,7 @@ def _filterpy_reference(q0: np.ndarray, f: StateFilter):
 def test_compiled_filter_equals_filterpy_on_the_same_data() -> None:
     rng = np.random.default_rng(3)
     q0 = rng.normal(0, 0.3, 8)
-    f = StateFilter(q0)
+    f = StateFilter(q0, gate=OPEN_GATE)  # random poses: the Kalman update alone
     kf, F, Q = _filterpy_reference(q0, f)
     n = f.noise
     for k in range(300):
@@ -141,3 +144,51 @@ def test_predict_takes_any_period_and_keeps_no_cache() -> None:
             np.testing.assert_allclose(f.X[j], F @ X0[j], rtol=1e-12, atol=1e-15)
             np.testing.assert_allclose(f.P[j], F @ P0[j] @ F.T + Q, rtol=1e-12, atol=1e-18)
     assert not hasattr(f, "_cache")
+
+
+def _settled(p_m: np.ndarray) -> StateFilter:
+    f = StateFilter(np.concatenate((p_m, np.zeros(5))))
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    for k in range(200):
+        f.predict(1_000_000)
+        if k % 10 == 0:
+            f.update(MocapPose(k, p_m, level))
+    return f
+
+
+def test_the_innovation_gate_rejects_and_counts_a_1_m_glitch() -> None:
+    p = np.array([0.5, -0.2, 1.0])
+    f = _settled(p)
+    before = f.X.copy()
+    for k in range(3):
+        f.update(MocapPose(k, p + np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 0.0])))
+    assert f.rejected == 3
+    np.testing.assert_array_equal(f.X, before)  # nothing of the glitch reached the state
+    f.update(MocapPose(9, p + 0.002, np.array([1.0, 0.0, 0.0, 0.0])))  # a true pose again
+    assert f.rejected == 3 and abs(f.X[0, 0] - p[0]) < 0.005
+
+
+def test_the_gate_rejects_an_attitude_jump_and_passes_noise() -> None:
+    p = np.array([0.0, 0.0, 1.0])
+    f = _settled(p)
+    rng = np.random.default_rng(0)
+    for k in range(100):  # mocap noise: 1 mm, 0.2 deg
+        f.predict(10_000_000)
+        f.update(MocapPose(k, p + rng.normal(0, 1e-3, 3), np.array([1.0, 0.0, 0.0, 0.0])))
+    assert f.rejected == 0
+    yawed = quat_wxyz_from_rotation(rotation_zyx(0.0, 0.0, np.radians(30.0)))
+    f.update(MocapPose(100, p, yawed))
+    assert f.rejected == 1
+
+
+def test_after_reset_after_rejections_in_a_row_the_filter_realigns() -> None:
+    """A filter that drifted (here: moved 1 m while it coasted) takes mocap back."""
+    p = np.array([0.0, 0.0, 1.0])
+    f = _settled(p)
+    moved = p + np.array([1.0, 0.0, 0.0])
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    for k in range(f.gate.reset_after):
+        f.update(MocapPose(k, moved, level))
+    assert f.rejected == f.gate.reset_after and f.X[0, 0] < 0.01
+    f.update(MocapPose(99, moved, level))  # the next one is taken
+    assert f.X[0, 0] > 0.5 and f.rejected == f.gate.reset_after

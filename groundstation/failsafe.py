@@ -1,0 +1,128 @@
+"""The fleet's failsafe rows, decided at the groundstation: one vehicle's fault is
+everyone's, because they hold one object together. Configured by the [failsafe]
+table of a mission file; the triggers, actions and the latch are shared with the
+vehicles (`onboard.failsafe`). Pure: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Annotated, NamedTuple
+
+from onboard.config import TABLE, In
+from onboard.failsafe import ACTION_NAMES, NS, Action, ActionName, Key, Seconds, Trigger
+
+__all__ = ["FLEET_ROWS", "FleetFailsafeParams", "FleetRow", "PeerObservation", "fleet_conditions"]
+
+
+@dataclass(frozen=True)
+class FleetFailsafeParams:
+    """[failsafe] of a mission file: each fleet row's timeout (s) or bound and its action.
+    The defaults and why: README "Failsafes"."""
+
+    __pydantic_config__ = TABLE
+    peer_timeout_s: Seconds = 0.5  # no frame from a vehicle
+    peer_lost_action: ActionName = "hold"
+    peer_failsafe_action: ActionName = "hold"  # a vehicle reports hold or worse
+    mass_margin_kg: Annotated[float, In(0.0, 100.0)] = 0.2  # beyond [0, fleet capacity]
+    estimate_timeout_s: Seconds = 0.5
+    estimate_action: ActionName = "hold"
+    # the estimates' spread (max - min) beyond this fraction of their mean, and beyond
+    # spread_min_kg, for disagree_s, in transport (after the hover has converged them)
+    spread_max: Annotated[float, In(0.0, 10.0)] = 0.25
+    spread_min_kg: Annotated[float, In(0.0, 100.0)] = 0.05
+    disagree_s: Seconds = 1.0
+    disagree_action: ActionName = "hold"
+    envelope_margin_m: Annotated[float, In(0.0, 1.0)] = 0.02  # measured beyond the limit
+    envelope_s: Seconds = 0.5
+    envelope_action: ActionName = "hold"
+
+
+class PeerObservation(NamedTuple):
+    """One vehicle as the groundstation sees it at t_ns: the age of its newest frame
+    (ns), the failsafe action it reports (its AEROCARRY_FAILSAFE, or a hold or landing
+    it was not asked for), its mass estimate (kg, None: none yet) and how far its
+    measured end effector is beyond its envelope (m, <= 0 inside)."""
+
+    system_id: int
+    radio_age_ns: int
+    reported: Action
+    mass_kg: float | None
+    envelope_excess_m: float
+
+
+class FleetRow(NamedTuple):
+    """One fleet failsafe: its trigger, how it is detected, its parameters, and its test
+    on one vehicle (subject: that vehicle) or on the fleet (subject 0)."""
+
+    trigger: Trigger
+    detected_by: str
+    limit: str
+    action: str
+    hold_for: str  # the parameter the test must hold for ("": it has its own timeout)
+    per_vehicle: Callable[[PeerObservation, FleetFailsafeParams, float], bool] | None
+    fleet: Callable[[Sequence[PeerObservation], FleetFailsafeParams], bool] | None = None
+
+
+def _diverged(o: PeerObservation, p: FleetFailsafeParams, capacity_kg: float) -> bool:
+    m = o.mass_kg
+    if m is None:
+        return False
+    return not math.isfinite(m) or not -p.mass_margin_kg <= m <= capacity_kg + p.mass_margin_kg
+
+
+def _disagree(peers: Sequence[PeerObservation], p: FleetFailsafeParams) -> bool:
+    masses = [o.mass_kg for o in peers if o.mass_kg is not None and math.isfinite(o.mass_kg)]
+    if len(masses) < 2:
+        return False
+    spread = max(masses) - min(masses)
+    return spread > max(p.spread_min_kg, p.spread_max * abs(sum(masses) / len(masses)))
+
+
+FLEET_ROWS: tuple[FleetRow, ...] = (
+    FleetRow(Trigger.PEER_LOST, "no frame from the vehicle on its radio", "peer_timeout_s",
+             "peer_lost_action", "",
+             lambda o, p, _c: o.radio_age_ns > p.peer_timeout_s * NS),
+    FleetRow(Trigger.PEER_FAILSAFE, "AEROCARRY_FAILSAFE, or a hold or landing not asked for",
+             "", "peer_failsafe_action", "", lambda o, _p, _c: o.reported >= Action.HOLD),
+    FleetRow(Trigger.ESTIMATE_DIVERGED, "m-hat not finite or outside [0, fleet capacity]",
+             "mass_margin_kg", "estimate_action", "estimate_timeout_s", _diverged),
+    FleetRow(Trigger.ESTIMATES_DISAGREE, "estimates' spread beyond spread_max of their mean",
+             "spread_max", "disagree_action", "disagree_s", None, _disagree),
+    FleetRow(Trigger.ENVELOPE_BREACH, "measured end effector (reported joints) beyond x-bar_e "
+             "or z-bar_e", "envelope_margin_m", "envelope_action", "envelope_s",
+             lambda o, p, _c: o.envelope_excess_m > p.envelope_margin_m),
+)  # fmt: skip
+
+
+def fleet_conditions(
+    p: FleetFailsafeParams,
+    peers: Sequence[PeerObservation],
+    capacity_kg: float,
+    transport: bool,
+    since_ns: dict[Key, int],
+    t_ns: int,
+) -> dict[Key, Action]:
+    """The fleet's active rows (key -> action; subject: the vehicle's system id, 0 for the
+    fleet). A test with hold_for must hold that long (since_ns keeps when it first held);
+    the disagreement is judged in transport only."""
+    tests: list[tuple[FleetRow, int, bool]] = []
+    for row in FLEET_ROWS:
+        if row.per_vehicle is not None:
+            tests += [(row, o.system_id, row.per_vehicle(o, p, capacity_kg)) for o in peers]
+        elif row.fleet is not None:
+            tests.append((row, 0, transport and row.fleet(peers, p)))
+    out: dict[Key, Action] = {}
+    for row, subject, on in tests:
+        key = (row.trigger, subject)
+        if row.hold_for:
+            if not on:
+                since_ns.pop(key, None)
+                continue
+            first = since_ns.setdefault(key, t_ns)
+            on = t_ns - first >= getattr(p, row.hold_for) * NS
+        if on:
+            out[key] = ACTION_NAMES[getattr(p, row.action)]
+    return out
