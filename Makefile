@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out
 
-.PHONY: test test-slow lint demo bench clean
+.PHONY: test test-slow fuzz lint demo bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,10 @@ test: lint
 # the full 62 s paper scenarios (a few minutes)
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
+
+# the long fuzz campaign: 100,000 hostile inputs on every receiving path (minutes)
+fuzz: $(STAMP)
+	$(PY) -m tests.fuzz --inputs 100000
 
 # The paper's experiment in the HIL bench (both rods; the 'I' rod again without
 # consensus for Fig. 8(d)), the 'I' rod on the FMU plant and both plants' open-loop

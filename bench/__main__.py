@@ -23,6 +23,7 @@ from groundstation.trajectory import PaperTrajectory
 from onboard.core.controller import Setpoint
 from onboard.core.state_filter import MocapPose
 from onboard.core.step import OnboardCore
+from onboard.failsafe import Monitor, Trigger, VehicleObservation, vehicle_conditions
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces
 from onboard.model.params import resolve_setup
 
@@ -88,8 +89,21 @@ def benchmarks() -> dict[str, Callable[[], object]]:
     def payload_step() -> object:
         return payload_forces(grasp, vt, X, 2, 2)
 
+    fs = setup.vehicle.failsafe
+    obs = VehicleObservation(40_000_000, 40_000_000, 4_000_000, False, False, 40_000_000, 0,
+                             0, 100_000_000, 5_000_000, 0, 0, 0, 0.28, 6.1, 0)  # fmt: skip
+    monitor, since = Monitor(fs.hold_delay_s), dict[Trigger, int]()
+    tick_fs = {"t_ns": 0}
+
+    def failsafe_rows() -> object:
+        """One evaluation of the vehicle's rows (the node runs it at 100 Hz: a tenth of
+        this per 1 kHz step)."""
+        tick_fs["t_ns"] += 10_000_000
+        return monitor.update(vehicle_conditions(fs, obs, since, tick_fs["t_ns"]), tick_fs["t_ns"])
+
     return {
         "onboard_step": onboard_step,
+        "failsafe_rows": failsafe_rows,
         "onboard_step_with_mocap": onboard_step_with_mocap,
         "planner_step": planner_step,
         "vehicle_terms": vehicle_terms,

@@ -41,7 +41,8 @@ def status_table(gs: GroundStation) -> str:
     """The live table: one row per vehicle."""
     head = (
         f"{'veh':>3} {'phase':9} {'mode':8} {'arm':3} {'pos err m':>9} {'m-hat kg':>8} "
-        f"{'margin m':>8} {'frames':>7} {'loss %':>6} {'rejected':>8} {'loop p99 us':>11}"
+        f"{'margin m':>8} {'frames':>7} {'loss %':>6} {'rejected':>8} {'loop p99 us':>11} "
+        f"failsafe"
     )
     lines = [head]
     for r in gs.vehicle_rows():
@@ -54,8 +55,11 @@ def status_table(gs: GroundStation) -> str:
             f"{'yes' if r['armed'] else 'no':3} {num(r['pos_err_m'], '.3f'):>9} "
             f"{num(r['mass_kg'], '.4f'):>8} {num(r['margin_m'], '.3f'):>8} {r['frames_in']:>7} "
             f"{r['link_loss_pct']:>6.1f} "
-            f"{r['signing_rejected']:>8} {num(r['loop_p99_us'], '.0f'):>11}"
+            f"{r['signing_rejected']:>8} {num(r['loop_p99_us'], '.0f'):>11} "
+            f"{r['failsafe'] or '-'}"
         )
+    if gs.state.failsafe:
+        lines.append(f"fleet failsafe: {gs.state.failsafe}")
     return "\n".join(lines)
 
 
@@ -86,8 +90,9 @@ class Flight:
         except LinkError:
             self.close()
             raise
+        links = mission.file.signing.link_ids or (0, *(v.system_id for v in mission.vehicles))
         self.signing = self.runner.sign(
-            mission.key_path, 0, mission.signing_state_path, unix_now_ns
+            mission.key_path, 0, mission.signing_state_path, unix_now_ns, frozenset(links)
         )
         self.gs = GroundStation(
             mission.setup,
@@ -104,6 +109,7 @@ class Flight:
         self._out: TextIO | None = None
         self._table = Periodic(1_000_000_000)  # the live table
         self._last_stage = ""
+        self._events_shown = (0, 0)  # the vehicles' and the fleet's events printed so far
 
     def _open(self, uri: str, where: str) -> Link:
         return self.runner.open(uri, where)
@@ -130,6 +136,16 @@ class Flight:
             "consensus_mass_kg": st.consensus_mass_kg,
             "capacity_kg": st.capacity_kg,
             "armed_any": st.armed_any,
+            "failsafe": st.failsafe,
+            "failsafe_events": [
+                {
+                    "t_ns": e.t_ns,
+                    "subject": e.subject,
+                    "trigger": e.trigger.label,
+                    "action": e.action.label,
+                }
+                for e in gs.failsafe.events
+            ],
             "vehicles": gs.vehicle_rows(),
             "loop": self.loop.stats.summary(),
         }
@@ -153,6 +169,12 @@ class Flight:
         if gs.state.stage != self._last_stage:
             self._last_stage = gs.state.stage
             print(f"groundstation: {gs.state.stage}", file=out, flush=True)
+        for sid, ev in gs.vehicle_events[self._events_shown[0] :]:
+            print(f"vehicle {sid} failsafe: {ev.trigger.label} -> {ev.action.label}", file=out)
+        for ev in gs.failsafe.events[self._events_shown[1] :]:
+            who = f" (vehicle {ev.subject})" if ev.subject else ""
+            print(f"fleet failsafe: {ev.trigger.label}{who} -> {ev.action.label}", file=out)
+        self._events_shown = (len(gs.vehicle_events), len(gs.failsafe.events))
         if self._table.due(t_ns):
             print(status_table(gs), file=out)
             print(_progress(gs, now), file=out, flush=True)

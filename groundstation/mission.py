@@ -17,7 +17,7 @@ from groundstation.trajectory import PaperTrajectory
 from onboard.config import TABLE, In, load
 from onboard.errors import ConfigError
 from onboard.links.uri import parse_uri
-from onboard.model.params import Setup, resolve_setup, setup_reference
+from onboard.model.params import Setup, setup_named_by
 from onboard.protocol.signing import SigningTable, signing_paths
 
 __all__ = ["Mission", "MissionFile", "VehicleEntry", "load_mission"]
@@ -113,7 +113,7 @@ def load_mission(path: str | Path) -> Mission:
     path = Path(path)
     base = path.parent
     f = load(MissionFile, path)
-    setup = resolve_setup(setup_reference(f.mission.setup, base))
+    setup = setup_named_by(f.mission.setup, base, path, "mission.setup")
     for i, v in enumerate(f.vehicles):
         parse_uri(v.radio, f"{path}: field 'vehicles[{i}].radio'")
     if len(f.vehicles) != setup.n_vehicles:

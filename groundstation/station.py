@@ -29,6 +29,7 @@ from groundstation.planner import PlannerOutput, VehiclePlanner
 from groundstation.trajectory import LandingTrajectory, ObjectSample, PaperTrajectory
 from onboard.config import TABLE, In
 from onboard.core.allocation import fleet_capacity_kg
+from onboard.decode import MAX_POSITION_M, sane, unit_quat
 from onboard.failsafe import Action, FailsafeEvent, Key, Monitor, Trigger
 from onboard.links.transport import Link
 from onboard.mode import Phase
@@ -89,6 +90,7 @@ class VehicleLink:
     health: Any = None  # the newest AEROCARRY_LOOP_HEALTH
     acked: set[int] = field(default_factory=set)  # commands acknowledged as accepted
     last_rx_ns: int | None = None  # its newest frame of its own
+    forwarded_ns: int | None = None  # when the pose it was last sent had arrived
     eta_rad: Array | None = None  # its arm joints, as its AEROCARRY_STATE reports them
     reported: Action = Action.NONE  # the most severe failsafe it reported (latched)
     failsafe: str = ""  # its latest failsafe, "trigger -> action"
@@ -178,6 +180,7 @@ class GroundStation:
         self._fs_since: dict[Key, int] = {}
         self._fs_out: list[FailsafeEvent] = []
         self._dynamics = VehicleDynamics(setup.vehicle)  # the measured end effector
+        self.refused = 0  # mocap poses refused (NaN or out of range)
         self.dialect = mavproto.dialect()
         self.vehicles = [
             VehicleLink(sid, radio, mavproto.new_link(GCS_SYSTEM_ID, 190))
@@ -217,8 +220,12 @@ class GroundStation:
             sid = msg.get_srcSystem()
             for v in self.vehicles:
                 if v.system_id == sid:
-                    q = mavproto.quat_from_ned(np.array(msg.q, dtype=np.float64))
-                    p = mavproto.vec_to_ned(np.array([msg.x, msg.y, msg.z]))
+                    unit = unit_quat(np.array(msg.q, dtype=np.float64))
+                    p = mavproto.vec_to_ned(np.array([msg.x, msg.y, msg.z], dtype=np.float64))
+                    if unit is None or not sane(p, MAX_POSITION_M):
+                        self.refused += 1  # NaN or out of range: not a pose
+                        continue
+                    q = mavproto.quat_from_ned(unit)
                     v.pose = MocapFrame(
                         int(msg.time_usec) * 1000, f"v{sid - 1}", p, rotation_from_quat_wxyz(q)
                     )
@@ -469,8 +476,11 @@ class GroundStation:
             self._enter(Stage.TOUCHDOWN)
 
     def _touchdown(self, t_ns: int) -> list[list[Any]] | None:
+        """NAV_LAND to every vehicle until each acknowledges it (or is lost: its own
+        failsafe lands it)."""
         land = self.dialect.MAV_CMD_NAV_LAND
-        if all(land in v.acked for v in self.vehicles):
+        lost = {s for trig, s in self.failsafe.state.active if trig == Trigger.PEER_LOST}
+        if all(land in v.acked or v.system_id in lost for v in self.vehicles):
             self._enter(Stage.LANDED)
             return None
         return self._command_all(t_ns, land)
@@ -510,8 +520,13 @@ class GroundStation:
             self.signing.tick(t_ns)
         relays = self._read_radio()
         self._check_failsafes(t_ns)
-        estimates = [  # a vehicle's non-finite estimate fails its checks, never the planner
-            m for v in self.vehicles if (m := v.mass_estimate_kg) is not None and math.isfinite(m)
+        margin = self.failsafe_params.mass_margin_kg
+        estimates = [  # an insane estimate sets off its failsafe, never reaches the planner
+            m
+            for v in self.vehicles
+            if (m := v.mass_estimate_kg) is not None
+            and math.isfinite(m)
+            and -margin <= m <= st.capacity_kg + margin
         ]
         st.consensus_mass_kg = float(np.mean(estimates)) if estimates else 0.0
         commands = self._sequence(t_ns)
@@ -545,8 +560,9 @@ class GroundStation:
                     plan.h_z,
                 ),
             ]
-            if self.forward_mocap and v.pose is not None:
-                frames.append(_mocap_message(d, v.pose))
+            if self.forward_mocap and v.pose is not None and v.pose_rx_ns != v.forwarded_ns:
+                frames.append(_mocap_message(d, v.pose))  # each pose once, as it came
+                v.forwarded_ns = v.pose_rx_ns
             frames += [  # the fleet's failsafe events, to every vehicle
                 d.MAVLink_aerocarry_failsafe_message(
                     ev.t_ns // 1000, 0, ev.subject, ev.trigger, ev.action

@@ -8,7 +8,7 @@ import heapq
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Generic, TypeVar
+from typing import Annotated, Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -35,6 +35,14 @@ class Impairment:
         check(self, name)
 
 
+class ChannelFault(Protocol):
+    """An injected fault on a channel (`hil.faults.RadioFault`)."""
+
+    def copies(self) -> tuple[list[int], bool] | None:
+        """None: no fault now; else the extra delay (ns) of each copy to deliver (none:
+        lost) and whether the packet is held back behind the next one."""
+
+
 @dataclass
 class ChannelStats:
     """What a channel did (one direction)."""
@@ -43,6 +51,9 @@ class ChannelStats:
     delivered: int = 0
     lost: int = 0
     overflow: int = 0
+    fault_lost: int = 0  # by an injected fault
+    fault_duplicated: int = 0
+    injected: int = 0  # from outside the link (see Channel.inject)
     bytes_sent: int = 0
     bytes_delivered: int = 0
     latency_sum_ns: int = 0
@@ -57,6 +68,9 @@ class ChannelStats:
             "delivered": self.delivered,
             "lost": self.lost,
             "overflow": self.overflow,
+            "fault_lost": self.fault_lost,
+            "fault_duplicated": self.fault_duplicated,
+            "injected": self.injected,
             "bytes_sent": self.bytes_sent,
             "bytes_delivered": self.bytes_delivered,
             "mean_latency_s": self.mean_latency_s,
@@ -87,6 +101,10 @@ class Channel:
         self._perfect = (
             impairment.loss == 0.0 and self._jitter_ns == 0.0 and impairment.bytes_per_s == 0.0
         )
+        self.fault: ChannelFault | None = None
+        self._late: list[tuple[int, int, int, bytes]] = []  # delayed by a fault: a heap
+        self._held: tuple[int, bytes] | None = None  # (sent ns, data) behind the next
+        self._n_late = 0
 
     def send(self, data: bytes) -> None:
         if not data:
@@ -95,6 +113,10 @@ class Channel:
         s = self.stats
         s.sent += 1
         s.bytes_sent += len(data)
+        faulty = None if self.fault is None else self.fault.copies()
+        if faulty is not None:
+            self._send_faulty(now, data, *faulty)
+            return
         if self._perfect:
             self._queue.append((now + self._latency_ns, now, data))
             return
@@ -115,15 +137,49 @@ class Channel:
         self._last_deliver_ns = deliver
         self._queue.append((deliver, now, data))
 
+    def _send_faulty(self, now: int, data: bytes, delays: list[int], hold: bool) -> None:
+        """A packet under an injected fault: its copies after their delays (none: lost);
+        held back, it goes out right behind the next packet."""
+        s = self.stats
+        if not delays:
+            s.fault_lost += 1
+            return
+        s.fault_duplicated += len(delays) - 1
+        held, self._held = self._held, None
+        if hold and held is None:
+            self._held = (now, data)
+            return
+        for extra in delays:
+            self._late_put(now + self._latency_ns + extra, now, data)
+        if held is not None:
+            self._late_put(now + self._latency_ns + max(delays), held[0], held[1])
+
+    def inject(self, data: bytes) -> None:
+        """Bytes that appear at the far end now, from outside the link (an attacker's
+        transmitter, hostile input): no impairment, no budget, counted apart."""
+        if data:
+            self.stats.injected += 1
+            self._late_put(self.now_ns(), self.now_ns(), data)
+
+    def _late_put(self, deliver_ns: int, sent_ns: int, data: bytes) -> None:
+        heapq.heappush(self._late, (deliver_ns, self._n_late, sent_ns, data))
+        self._n_late += 1
+
     def receive(self) -> bytes:
         now = self.now_ns()
         q = self._queue
-        if not q or q[0][0] > now:
+        if (not q or q[0][0] > now) and (not self._late or self._late[0][0] > now):
             return b""
         parts = []
         s = self.stats
         while q and q[0][0] <= now:
             _, sent, data = q.popleft()
+            parts.append(data)
+            s.delivered += 1
+            s.bytes_delivered += len(data)
+            s.latency_sum_ns += now - sent
+        while self._late and self._late[0][0] <= now:
+            _, _, sent, data = heapq.heappop(self._late)
             parts.append(data)
             s.delivered += 1
             s.bytes_delivered += len(data)

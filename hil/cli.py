@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import FmuInterfaceError
+from hil.faults import KINDS, check_faults, parse_fault
 from hil.plants import PLANTS, PlantStopped
 from hil.plants.fmu_plant import FmuOptions
 from onboard.cli import run_command
@@ -77,6 +78,18 @@ def cmd_scenarios(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse h
     width = max(len(n) for n in SCENARIOS)
     for name, sc in SCENARIOS.items():
         print(f"{name:{width}s}  {sc.duration_s:5.1f} s  {sc.description}")
+    return 0
+
+
+def cmd_faults(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
+    print("hil run --fault KIND[:key=value,...][@T[+D]]   (repeatable)")
+    print("  T: start, D: duration, in mission seconds (from the grasped hover's start; no D:")
+    print("  to the end); vehicle=N: that vehicle's system id only (default: every vehicle)\n")
+    for kind in KINDS.values():
+        where = [w for w, ok in (("lockstep", kind.lockstep), ("realtime", kind.realtime)) if ok]
+        print(f"{kind.name}: {kind.help}  [{', '.join(where)}; {', '.join(kind.plants)}]")
+        for prm in kind.params:
+            print(f"    {prm.name}={prm.default:g}  {prm.help}, in [{prm.lo:g}, {prm.hi:g}]")
     return 0
 
 
@@ -223,12 +236,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / "hil" / scenario.name
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: {out} exists and is not a directory")
+    faults = tuple(parse_fault(text) for text in args.fault)
+    check_faults(faults, args.realtime, args.plant, scenario.setup().n_vehicles)
     options = RunOptions(
         seed=args.seed,
         consensus=not args.no_consensus,
         plant=args.plant,
         duration_s=args.duration,
         fmu=fmu_options(args, args.plant == "fmu"),
+        faults=faults,
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
@@ -299,6 +315,12 @@ def parser() -> argparse.ArgumentParser:
         "scenarios", help="list the scenarios", description="Every scenario with a line on each."
     )
     s.set_defaults(func=cmd_scenarios)
+    f = sub.add_parser(
+        "faults",
+        help="list the faults `hil run --fault` injects",
+        description="Every fault kind with its parameters, defaults and ranges.",
+    )
+    f.set_defaults(func=cmd_faults)
     r = sub.add_parser(
         "run",
         help="run a scenario in lockstep",
@@ -335,6 +357,14 @@ def parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--out", default=None, metavar="DIR", help="output directory; default out/hil/SCENARIO"
+    )
+    r.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND[:K=V,...][@T[+D]]",
+        help="inject a fault (repeatable), e.g. radio-cut@30, mocap-dropout:vehicle=1@20+3, "
+        "radio-loss:p=0.5,burst=10@18; `hil faults` lists the kinds",
     )
     r.add_argument("--no-log", action="store_true", help="skip the rosbag2 log (metrics only)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")

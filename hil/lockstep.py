@@ -12,6 +12,7 @@ the jig, the recorder, the checks) and the plant steps.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ import can
 
 from groundstation.station import GroundStation
 from hil.channels import Channel, ChannelEnd, Impairment
+from hil.faults import BusOffBus
 from hil.plant_side import PlantSide, RunOptions, SeedStreams
 from hil.programs import InProcessPrograms, mission_time_s
 from hil.recorder import Recorder
@@ -33,6 +35,8 @@ from onboard.protocol.signing import Signing
 __all__ = ["InProcessWiring", "Lockstep", "RunResult", "SimClock"]
 
 _bus_ids = itertools.count()
+HANDED_OVER_NS = 1_000_000_000  # a run ends this long after every FC lands on its own
+FAILSAFE_GRACE_NS = 60_000_000_000  # a failsafe's landing may run past the scenario's end
 
 
 class SimClock:
@@ -83,6 +87,10 @@ class InProcessWiring:
                 buses.append(
                     can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
                 )
+            if any(f.kind == "can-bus-off" for f in side.options.faults):
+                self.buses_onboard[i] = BusOffBus(
+                    self.buses_onboard[i], functools.partial(side.bus_off, i)
+                )
             if side.scenario.mocap_path == "direct":
                 ch = Channel(now_ns, Impairment(), side.streams.vehicles[i].radio, f"mocap{i}")
                 self.direct_mocap.append(ch)
@@ -106,6 +114,11 @@ class InProcessWiring:
         for j, packet in packets if self.direct_mocap else ():
             self.direct_mocap[j].send(packet)
 
+    def reopen(self, i: int) -> Callable[[], can.BusABC] | None:
+        """How vehicle i's node reopens its bus after a bus-off (None: never needed)."""
+        bus = self.buses_onboard[i]
+        return bus.reopen if isinstance(bus, BusOffBus) else None
+
     def close(self) -> None:
         for bus in (*self.buses_onboard, *self.buses_bridge):
             bus.shutdown()
@@ -127,6 +140,8 @@ class Lockstep:
         self.setup, self.trajectory = side.setup, side.trajectory
         self.wiring = wiring = InProcessWiring(side, clock.now_ns)
 
+        links = frozenset(range(setup.n_vehicles + 1))  # 0: the groundstation
+
         def sim(name: str) -> Link:
             return open_link(f"sim://{name}", "lockstep", wiring.channels)
 
@@ -138,7 +153,8 @@ class Lockstep:
                 sim(f"radio{i}"),
                 wiring.buses_onboard[i],
                 mocap=sim(f"mocap{i}") if wiring.direct_mocap else None,
-                signing=Signing(fleet_key, link_id=i + 1),
+                signing=Signing(fleet_key, link_id=i + 1, known_link_ids=links),
+                arm_bus_reopen=wiring.reopen(i),
             )
             for i in range(setup.n_vehicles)
         ]
@@ -148,7 +164,7 @@ class Lockstep:
             [i + 1 for i in range(setup.n_vehicles)],
             self.trajectory,
             forward_mocap=scenario.mocap_path == "radio",
-            signing=Signing(fleet_key, link_id=0),
+            signing=Signing(fleet_key, link_id=0, known_link_ids=links),
         )
         self.programs = InProcessPrograms(self.gs, self.nodes)
         side.connect(wiring, self.programs)
@@ -162,15 +178,27 @@ class Lockstep:
     def close(self) -> None:
         self.side.close()
 
+    def _done(self, t_ns: int) -> bool:
+        """The run is over: every flight controller has been landing on its own for
+        HANDED_OVER_NS, or the scenario's time is up (a failsafe's landing may run on)."""
+        side, view = self.side, self.programs
+        over = side.handed_over_ns
+        if over is not None and t_ns - over >= HANDED_OVER_NS:
+            return True
+        start = view.mission_start_ns
+        if start is None:
+            return False
+        end_ns = start + round(self.scenario.duration_s * 1e9)
+        return t_ns >= end_ns and (not view.failsafe or t_ns >= end_ns + FAILSAFE_GRACE_NS)
+
     def run(self, progress: Callable[[float, float], None] | None = None) -> RunResult:
-        """Run to the scenario's end or the first failsafe; progress(mission_s, total_s)
-        each simulated second."""
+        """Run to the scenario's end, a loss of control, or the failsafe's landing;
+        progress(mission_s, total_s) each simulated second."""
         side, clock, view = self.side, self.clock, self.programs
         total_s = self.scenario.duration_s
         outcome = "completed"
         gs_task = Periodic(self.gs_period_ns, grid=True)  # the groundstation, 25 Hz
         progress_task = Periodic(1_000_000_000, grid=True)
-        end_ns: int | None = None
         k = 0
         try:
             while True:
@@ -186,16 +214,15 @@ class Lockstep:
                 if reason:
                     outcome = reason
                     break
-                start = view.mission_start_ns
-                if end_ns is None and start is not None:
-                    end_ns = start + round(total_s * 1e9)
-                if end_ns is not None and t >= end_ns:
+                if self._done(t):
                     break
                 if progress is not None and progress_task.due(t):
                     progress(mission_time_s(view, t), total_s)
                 k += 1
         finally:
             self.close()
+        if outcome == "completed" and view.failsafe:
+            outcome = f"failsafe: {view.failsafe}"
         start = view.mission_start_ns
         return RunResult(
             outcome=outcome,

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.recorder import Series
+from hil.recorder import Series, VehicleSeries
 from onboard.model.frames import Array
 
 SPREAD_WINDOW_S = 5.0  # consensus_spread_pct: the largest spread over the hover's last 5 s
@@ -97,3 +97,56 @@ def rounded(metrics: dict[str, Any], digits: int = 6) -> dict[str, Any]:
         return x
 
     return r(metrics)
+
+
+def _tilt_deg(R_a: Array, R_b: Array) -> float:
+    """The angle between two orientations' z axes (deg)."""
+    c = float(R_a[:, 2] @ R_b[:, 2])
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
+def failsafe_figures(
+    series: Series,
+    events: list[dict[str, Any]],
+    release_s: float | None,
+    fault_s: float | None,
+    handed_over_s: float | None,
+) -> dict[str, Any]:
+    """What a fault and its failsafe did to the flight, from the truth, from the first
+    fault (or failsafe of hold or worse) until every flight controller landed on its
+    own: the payload's largest tilt (deg) from the attitude wanted (the trajectory's, and
+    once a failsafe holds, the one it had then), its largest travel from where it was
+    (m), and each vehicle's largest departure from its place relative to the payload at
+    release (m, in the payload's frame)."""
+    out: dict[str, Any] = {}
+    t = np.array(series.t_s)
+    serious = [e["t_s"] for e in events if e["action"] not in ("none", "warn")]
+    starts = serious + ([] if fault_s is None else [fault_s])
+    if release_s is None or t.size == 0 or not starts:
+        return out
+    t0 = max(min(starts), release_s)
+    t1 = handed_over_s if handed_over_s is not None else float(t[-1])
+    k_rel = int(np.argmax(t >= release_s))
+    window = [int(k) for k in np.flatnonzero((t >= t0) & (t <= t1))]
+    if not window:
+        return out
+
+    def place(k: int, v: VehicleSeries) -> Array:
+        return series.R_WO[k].T @ (v.p_WB_m[k] - series.p_WO_m[k])
+
+    first = window[0]
+    held = [k for k in window if serious and t[k] >= min(serious)]
+
+    def wanted(k: int) -> Array:  # the trajectory's attitude; in a failsafe, where it was
+        return series.R_WO[held[0]] if held and k >= held[0] else series.R_WO_des[k]
+
+    out["failsafe_window_s"] = [t0, t1]
+    out["payload_tilt_max_deg"] = max(_tilt_deg(series.R_WO[k], wanted(k)) for k in window)
+    out["payload_travel_max_m"] = float(
+        max(np.linalg.norm(series.p_WO_m[k] - series.p_WO_m[first]) for k in window)
+    )
+    out["grasp_departure_max_m"] = [
+        float(max(np.linalg.norm(place(k, v) - place(k_rel, v)) for k in window))
+        for v in series.vehicles
+    ]
+    return out

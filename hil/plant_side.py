@@ -31,13 +31,17 @@ from groundstation.station import MocapBridge, MocapFrame
 from hil.channels import Channel, DelayLine
 from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
+from hil.faults import Fault, Faults, MocapFaults, RadioFault
+from hil.hostile import RADIO_MESSAGES, Forger, Hostile
 from hil.plants import Plant, PlantStopped, make_plant
 from hil.plants.base import VehicleTruth
 from hil.programs import ProgramsView, mission_over
 from hil.recorder import Recorder
 from hil.scenarios import Scenario, initial_state
 from hil.sensors import MocapSimulator
+from onboard.failsafe import Action, Trigger
 from onboard.links.transport import Link
+from onboard.protocol import px4
 
 if TYPE_CHECKING:
     from hil.plants.fmu_plant import FmuOptions
@@ -64,6 +68,7 @@ class RunOptions:
     plant: str = "mujoco"
     duration_s: float | None = None  # None: the scenario's
     fmu: FmuOptions | None = None  # the fmu plant's FMUs and parameters (None: ours)
+    faults: tuple[Fault, ...] = ()  # injected (hil.faults)
 
 
 @dataclass(frozen=True)
@@ -82,17 +87,19 @@ class SeedStreams:
 
     mocap: np.random.Generator
     key: np.random.Generator  # the run's radio signing key
+    faults: np.random.Generator  # injected faults' randomness (a spare run stream)
     vehicles: tuple[VehicleStreams, ...]
 
     @classmethod
     def from_seed(cls, seed: int, n_vehicles: int) -> SeedStreams:
-        # the layout is fixed: 4 run streams (2 spare), then 4 per vehicle
+        # the layout is fixed: 4 run streams (1 spare), then 4 per vehicle
         g = [
             np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4 + 4 * n_vehicles)
         ]
         return cls(
             mocap=g[0],
             key=g[1],
+            faults=g[2],
             vehicles=tuple(VehicleStreams(*g[4 + 4 * i : 8 + 4 * i]) for i in range(n_vehicles)),
         )
 
@@ -174,6 +181,25 @@ class PlantSide:
         self.release_ns: int | None = None
         self.t_ns = 0  # the plant step being taken
         self._truths: list[VehicleTruth] = []
+        self.faults = Faults(options.faults, streams.faults)
+        kinds = {f.kind for f in options.faults}
+        if kinds & {"radio-cut", "radio-loss"}:
+            for i in range(n):
+                self.radio_up[i].fault = RadioFault(self.faults, i)
+                self.radio_down[i].fault = RadioFault(self.faults, i)
+        if any(k.startswith("mocap-") for k in kinds):
+            self.mocap.edit = MocapFaults(self.faults).edit
+        self._gusts = "gust" in kinds
+        self._injectors: list[tuple[str, int, Callable[[], bytes]]] = []  # (kind, i, make)
+        if kinds & {"radio-forge", "radio-fuzz"}:
+            rng = self.faults.rng
+            for i in range(n):
+                forger, hostile = Forger(rng, i + 1), Hostile(rng, RADIO_MESSAGES)
+                self._injectors += [("radio-forge", i, forger.frame)]
+                self._injectors += [("radio-fuzz", i, hostile.mavlink)]
+        self._inject_credit = [0.0] * len(self._injectors)
+        self._fc_failsafe_done: set[int] = set()
+        self.handed_over_ns: int | None = None  # every flight controller lands on its own
 
     def connect(self, wiring: Wiring, view: ProgramsView) -> None:
         """Attach the links' far ends and what the programs say (before the first step)."""
@@ -195,14 +221,23 @@ class PlantSide:
         assert wiring is not None, "connect() first"
         self.t_ns = t_ns
         truths = self._truths = [plant.vehicle(i) for i in range(self.setup.n_vehicles)]
+        assert self.view is not None
+        start = self.view.mission_start_ns
+        self.faults.mission_s = -1.0 if start is None else (t_ns - start) * 1e-9
         for i, fc in enumerate(self.fcs):
             link = wiring.fc_link(i)
-            fc.receive(t_ns, link.receive())
+            cut = self.faults.active("fc-link-cut", i) is not None
+            data = link.receive()
+            self._fc_faults(t_ns, i, fc)
+            fc.receive(t_ns, b"" if cut else data)
             frames, rpm = fc.tick(t_ns, self.dt_ns, truths[i])
-            link.send(frames)
-            plant.command_rotors(i, rpm)
+            if not cut:
+                link.send(frames)
+            plant.command_rotors(i, self._rotors(i, rpm))
+            self._bridge_faults(i)
             self.bridges[i].tick(t_ns, truths[i])
             wiring.after_bridge(i)
+        self._inject()
         if self.mocap.due(t_ns):
             self.mocap.sample(t_ns, {f"v{i}": (tr.p_WB_m, tr.R_WB) for i, tr in enumerate(truths)})
         for batch in self.mocap_out.take():  # through the mocap bridge: MAVLink
@@ -210,6 +245,73 @@ class PlantSide:
                 (int(f.body[1:]), self.mocap_bridge.frame(f, int(f.body[1:]) + 1)) for f in batch
             ]
             wiring.deliver_mocap(t_ns, packets)
+
+    # -- injected faults, where the hardware fails ------------------------------------
+
+    def _fc_faults(self, t_ns: int, i: int, fc: FlightControllerEmulator) -> None:
+        if i not in self._fc_failsafe_done and self.faults.active("fc-failsafe", i):
+            self._fc_failsafe_done.add(i)
+            fc.leave_offboard(t_ns, "injected failsafe")
+        if self._gusts:
+            f = self.faults.active("gust", i)
+            force = np.zeros(3)
+            if f is not None:
+                heading, up = math.radians(f.get("heading")), math.radians(f.get("up"))
+                c = math.cos(up)
+                direction = np.array([c * math.cos(heading), c * math.sin(heading), math.sin(up)])
+                force = f.get("force") * direction
+            self.plant.apply_force(i, force)  # type: ignore[attr-defined]
+
+    def _inject(self) -> None:
+        """radio-forge and radio-fuzz: frames at the vehicle's radio from outside the link."""
+        for k, (kind, i, make) in enumerate(self._injectors):
+            f = self.faults.active(kind, i)
+            if f is None:
+                continue
+            self._inject_credit[k] += f.get("rate") * self.dt_ns * 1e-9
+            while self._inject_credit[k] >= 1.0:
+                self._inject_credit[k] -= 1.0
+                self.radio_down[i].inject(make())
+
+    def _rotors(self, i: int, rpm: np.ndarray) -> np.ndarray:
+        f = self.faults.active("rotor-degrade", i)
+        if f is None:
+            return rpm
+        out = np.array(rpm, dtype=np.float64)
+        out[round(f.get("rotor")) - 1] *= math.sqrt(f.get("k"))  # thrust ~ speed^2
+        return out
+
+    def _bridge_faults(self, i: int) -> None:
+        b, fs = self.bridges[i], self.faults
+        b.servo_offline = fs.active("servo-offline", i) is not None
+        b.silent = fs.active("arm-bridge-cut", i) is not None
+        err = fs.active("servo-error", i)
+        b.hardware_error = [0, 0]
+        if err is not None:
+            b.hardware_error[round(err.get("joint")) - 1] = 1 << round(err.get("bit"))
+        storm = fs.active("can-error-frames", i)
+        b.error_frames_per_s = 0.0 if storm is None else storm.get("rate")
+
+    def bus_off(self, i: int) -> bool:
+        """Whether vehicle i's onboard CAN controller is bus-off now (an injected fault)."""
+        return self.faults.active("can-bus-off", i) is not None
+
+    def fc_events(self) -> list[dict[str, object]]:
+        """The flight controllers' own failsafes, as failsafe events (bench time)."""
+        out: list[dict[str, object]] = []
+        for i, fc in enumerate(self.fcs):
+            if fc.failsafe_ns is not None:
+                action = Action.FC_LAND if fc.custom_mode == px4.MODE_LAND else Action.HOLD
+                out.append(
+                    {
+                        "t_s": fc.failsafe_ns * 1e-9,
+                        "vehicle": i + 1,
+                        "by": "flight controller",
+                        "trigger": Trigger.FC_OFFBOARD_LOSS.label,
+                        "action": action.label,
+                    }
+                )
+        return out
 
     def actuate(self, t_ns: int) -> str:
         """After the programs' turn: servos, jig, recorder, checks, plant step. Why the
@@ -241,14 +343,16 @@ class PlantSide:
                 self.release_ns = t_ns
 
     def check(self, t_ns: int) -> str:
-        """A flight controller's failsafe, or a loss of control after the jig opened;
-        nothing once the mission is over (the flight controllers land: no longer ours)."""
+        """A loss of control after the jig opened, until every flight controller lands
+        on its own (no longer ours; handed_over_ns says since when) or the mission is
+        over without a failsafe."""
         assert self.view is not None
-        if mission_over(self.view, t_ns, self.scenario.duration_s):
+        if all(not fc.armed or fc.custom_mode == px4.MODE_LAND for fc in self.fcs):
+            if self.handed_over_ns is None and self.release_ns is not None:
+                self.handed_over_ns = t_ns
             return ""
-        for fc in self.fcs:
-            if fc.failsafe_reason:
-                return f"failsafe: {fc.failsafe_reason}"
+        if not self.view.failsafe and mission_over(self.view, t_ns, self.scenario.duration_s):
+            return ""
         return "" if self.release_ns is None else lost_control(self._truths)
 
     def close(self) -> None:

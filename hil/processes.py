@@ -69,6 +69,15 @@ class Supervisor:
         if p is not None and p.running:
             p.popen.send_signal(signal.SIGINT)
 
+    def signal(self, name: str, sig: int) -> bool:
+        """Send sig to one process (an injected fault: SIGKILL, SIGSTOP, SIGCONT);
+        whether it was running."""
+        p = self.get(name)
+        if p is None or not p.running:
+            return False
+        p.popen.send_signal(sig)
+        return True
+
     def all_exited(self) -> bool:
         return all(not p.running for p in self.processes)
 

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from groundstation.station import GroundStation, Stage
+from onboard.failsafe import Action, FailsafeEvent, Trigger
 from onboard.mode import Phase
 from onboard.model.frames import Array
 from onboard.node import VehicleNode
@@ -61,6 +62,14 @@ class ProgramsView(Protocol):
     def preflight_failure(self) -> str:
         """Why the mission stopped before flying ("" when it did not)."""
 
+    @property
+    def failsafe(self) -> str:
+        """The most severe failsafe of hold or worse so far, "TRIGGER -> ACTION" ("")."""
+
+    def failsafe_events(self) -> list[dict[str, Any]]:
+        """Every failsafe event: t_s (bench time), vehicle (system id, 0: the
+        groundstation), subject, trigger, action."""
+
     def plan(self, i: int) -> PlanView | None: ...
 
     def vehicle(self, i: int) -> VehicleView | None: ...
@@ -70,6 +79,27 @@ def mission_time_s(view: ProgramsView, t_ns: int) -> float:
     """Seconds since the mission started (0 before)."""
     start = view.mission_start_ns
     return 0.0 if start is None else (t_ns - start) * 1e-9
+
+
+def event_dict(t_ns: int, by: int, ev: FailsafeEvent) -> dict[str, Any]:
+    return {
+        "t_s": t_ns * 1e-9,
+        "vehicle": by,
+        "subject": ev.subject or by,
+        "trigger": ev.trigger.label,
+        "action": ev.action.label,
+    }
+
+
+def worst(events: Sequence[dict[str, Any]]) -> str:
+    """The first of the most severe events of hold or worse, "TRIGGER -> ACTION" ("")."""
+    rank = {a.label: a for a in Action}
+    serious = [e for e in events if rank[e["action"]] >= Action.HOLD]
+    if not serious:
+        return ""
+    top = max(rank[e["action"]] for e in serious)
+    e = min((e for e in serious if rank[e["action"]] == top), key=lambda e: e["t_s"])
+    return f"{e['trigger']} -> {e['action']}"
 
 
 def mission_over(view: ProgramsView, t_ns: int, duration_s: float) -> bool:
@@ -103,6 +133,20 @@ class InProcessPrograms:
         st = self.gs.state
         return st.failure if st.stage == Stage.FAILED else ""
 
+    def failsafe_events(self) -> list[dict[str, Any]]:
+        out = [event_dict(e.t_ns, 0, e) for e in self.gs.failsafe.events]
+        for i, node in enumerate(self.nodes):
+            out += [event_dict(e.t_ns, i + 1, e) for e in node.failsafe.events]
+        return sorted(out, key=lambda e: (e["t_s"], e["vehicle"]))
+
+    @property
+    def failsafe(self) -> str:
+        if self.gs.failsafe.action < Action.HOLD and all(
+            n.failsafe.action < Action.HOLD for n in self.nodes
+        ):
+            return ""  # the common case, without building the events
+        return worst(self.failsafe_events())
+
     def plan(self, i: int) -> PlanView | None:
         plans = self.gs.state.last_plan
         if not plans:
@@ -134,6 +178,8 @@ class RadioTap:
         self._vehicles: list[VehicleView | None] = [None] * n
         self._up = [mavproto.new_link(0, 0) for _ in range(n)]
         self._down = [mavproto.new_link(0, 0) for _ in range(n)]
+        self._events: list[dict[str, Any]] = []
+        self._seen: set[tuple[int, int, int, int]] = set()  # resent events, kept once
 
     @property
     def mission_start_ns(self) -> int | None:
@@ -151,6 +197,24 @@ class RadioTap:
     def preflight_failure(self) -> str:
         return ""  # the groundstation's process says so by exiting
 
+    @property
+    def failsafe(self) -> str:
+        return worst(self._events)
+
+    def failsafe_events(self) -> list[dict[str, Any]]:
+        return list(self._events)
+
+    def _failsafe(self, msg: Any) -> None:
+        key = (int(msg.vehicle_id), int(msg.subject_id), int(msg.trigger), int(msg.action))
+        if key in self._seen:
+            return
+        try:
+            ev = FailsafeEvent(0, Trigger(msg.trigger), Action(msg.action), int(msg.subject_id))
+        except ValueError:
+            return
+        self._seen.add(key)
+        self._events.append(event_dict(int(msg.time_usec) * 1000 - self.t0_ns, key[0], ev))
+
     def plan(self, i: int) -> PlanView | None:
         return self._plans[i]
 
@@ -163,6 +227,8 @@ class RadioTap:
             if msg.get_type() == "AEROCARRY_STATE" and msg.get_srcSystem() == i + 1:
                 q = np.array(msg.q, dtype=np.float64)
                 self._vehicles[i] = VehicleView(q, float(msg.mass_estimate_kg), math.nan)
+            elif msg.get_type() == "AEROCARRY_FAILSAFE":
+                self._failsafe(msg)
 
     def downstream(self, i: int, data: bytes) -> None:
         """Frames from the groundstation towards vehicle i."""
@@ -174,6 +240,8 @@ class RadioTap:
                     self._start_ns = int(msg.time_usec) * 1000 - self.t0_ns
                 eta = np.array(msg.q[6:8], dtype=np.float64)
                 self._plans[i] = self._plans[i]._replace(eta_goal_rad=eta)
+            elif kind == "AEROCARRY_FAILSAFE" and i == 0:  # the same to every vehicle
+                self._failsafe(msg)
             elif kind == "AEROCARRY_ENVELOPE":
                 self._plans[i] = self._plans[i]._replace(
                     x_e_m=float(msg.x_e_m),

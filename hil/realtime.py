@@ -15,6 +15,7 @@ from __future__ import annotations
 import gc
 import json
 import os
+import signal
 import socket
 import sys
 import time
@@ -271,6 +272,9 @@ class RealtimeBench:
         self.abort_at_s = procs.abort_at_s
         self.phases_seen: set[int] = set()
         self.plant_cpu: int | None = None
+        self._signalled: set[tuple[str, int]] = set()  # (fault, vehicle index) done
+        self.link_ids = tuple(range(self.setup.n_vehicles + 1))  # 0: the groundstation
+        self.process_faults: list[dict[str, Any]] = []  # what was signalled, when
 
     @property
     def fcs(self) -> list[FlightControllerEmulator]:
@@ -293,7 +297,7 @@ class RealtimeBench:
                 radio=f"udpout://127.0.0.1:{w.radio_vehicle[i].local_port}",
             ),
             can=CanTable("slcan", w.slcan[i].tty_path, 1_000_000),
-            signing=SigningTable(key=KEY_FILE),
+            signing=SigningTable(key=KEY_FILE, link_ids=self.link_ids),
             realtime=RealtimeTable(
                 rate_hz=1000.0,
                 spin_us=self.spin_us,
@@ -314,7 +318,7 @@ class RealtimeBench:
                 for i, link in enumerate(w.radio_gs)
             ),
             mocap=MocapTable(f"udpin://127.0.0.1:{w.mocap_port}", sc.mocap_path == "radio"),
-            signing=SigningTable(key=KEY_FILE),
+            signing=SigningTable(key=KEY_FILE, link_ids=self.link_ids),
             rules=MissionRules(connect_timeout_s=60.0, checks_timeout_s=30.0),
             output=OutputTable("groundstation"),
         )
@@ -389,11 +393,33 @@ class RealtimeBench:
             loop.shutdown_ns = loop.now_ns
             self.supervisor.terminate_all()
 
+    def _process_faults(self, now_ns: int) -> None:
+        """kill-onboard (SIGKILL) and stall-onboard (SIGSTOP for D, then SIGCONT)."""
+        faults = self.side.faults
+        for i in range(self.setup.n_vehicles):
+            name = f"vehicle{i + 1}"
+            for kind, sig in (("kill-onboard", signal.SIGKILL), ("stall-onboard", signal.SIGSTOP)):
+                if (kind, i) in self._signalled or faults.active(kind, i) is None:
+                    continue
+                self._signalled.add((kind, i))
+                if self.supervisor.signal(name, sig):
+                    what = {"t_s": now_ns * 1e-9, "vehicle": i + 1, "signal": sig.name}
+                    self.process_faults.append(what)
+            stalled = ("stall-onboard", i) in self._signalled
+            if stalled and faults.active("stall-onboard", i) is None:
+                self._signalled.discard(("stall-onboard", i))
+                self._signalled.add(("stall-onboard-over", i))
+                if self.supervisor.signal(name, signal.SIGCONT):
+                    self.process_faults.append(
+                        {"t_s": now_ns * 1e-9, "vehicle": i + 1, "signal": "SIGCONT"}
+                    )
+
     def _supervise(self, loop: _LoopState, startup_timeout_s: float) -> bool:
         """The processes' side of the loop: the operator's abort, the groundstation's exit,
         the start-up timeout and the shutdown grace. Whether the run is over."""
         sup, tap, now = self.supervisor, self.tap, loop.now_ns
         started = tap.mission_start_ns is not None
+        self._process_faults(now)
         if self.abort_at_s is not None and started and mission_time_s(tap, now) >= self.abort_at_s:
             self.abort_at_s = None
             sup.interrupt("groundstation")  # the operator's Ctrl-C
@@ -459,6 +485,8 @@ class RealtimeBench:
 
     def _result(self, outcome: str, k: int, lag: LagStats) -> RealtimeResult:
         daemons, gs_status = self._collect() if self.spawn else ([], {})
+        if outcome == "completed" and self.tap.failsafe:
+            outcome = f"failsafe: {self.tap.failsafe}"
         landed = gs_status.get("stage") == "landed" and gs_status.get("exit_code") == 0
         if outcome == "completed" and self.spawn and not landed:
             outcome = (

@@ -49,7 +49,20 @@ def run_fields(
     sc: Scenario, options: RunOptions, rec: Recorder, side: PlantSide, sim_s: float, outcome: str
 ) -> dict[str, Any]:
     """The fields every metrics.json has, lockstep or real time."""
+    assert side.view is not None
+    events = sorted(
+        side.view.failsafe_events() + side.fc_events(), key=lambda e: (e["t_s"], e["vehicle"])
+    )
+    handed = None if side.handed_over_ns is None else side.handed_over_ns * 1e-9
+    release = None if side.release_ns is None else side.release_ns * 1e-9
+    start = side.view.mission_start_ns
+    fault_s = None
+    if options.faults and start is not None:
+        fault_s = start * 1e-9 + min(f.start_s for f in options.faults)
     return {
+        "failsafe_events": events,
+        "faults": [f.as_dict() for f in options.faults],
+        **metrics.failsafe_figures(rec.series, events, release, fault_s, handed),
         "scenario": sc.name,
         "plant": options.plant,
         "seed": options.seed,
@@ -101,6 +114,12 @@ def run_scenario(
                         "radio": n.counters.radio_frames,
                         "can": n.counters.can_frames,
                         "can_unknown": n.counters.can_unknown,
+                        "can_error_frames": n.counters.can_error_frames,
+                        "can_failures": n.counters.can_failures,
+                        "can_reopened": n.counters.can_reopened,
+                        "mocap_rejected": n.core.filter.rejected if n.core else 0,
+                        "refused": n.counters.refused,
+                        "signing_rejected": n.signing.rejected if n.signing else 0,
                     }
                     for n in bench.nodes
                 ],
@@ -174,6 +193,7 @@ def run_realtime(
             ],
             "groundstation": result.groundstation,
             "phases_seen": sorted(bench.phases_seen),
+            "process_faults": bench.process_faults,
             "plant_loop": {**result.plant_loop, "cpu_s": time.process_time() - cpu0},
             "can_dropped": [dev.dropped for dev in bench.wiring.slcan],
             "wall_s": wall_s,

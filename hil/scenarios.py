@@ -93,6 +93,13 @@ SCENARIOS: dict[str, Scenario] = {
             transport_s=8.0,
         ),
         Scenario(
+            "grasped-hover",
+            "the 'I' rod held in a grasped hover for 10 minutes (no transport)",
+            "paper-i-rod",
+            hover_s=600.0,
+            transport_s=0.0,
+        ),
+        Scenario(
             "paper-i-rod-direct-mocap",
             "the 'I' rod with mocap sent straight to the vehicles at 100 Hz",
             "paper-i-rod",

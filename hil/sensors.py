@@ -4,6 +4,7 @@ position and attitude noise, a latency, and dropped frames; seeded."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -57,6 +58,8 @@ class MocapSimulator:
         self._task = Periodic(self.period_ns, grid=True)
         self.frames = 0
         self.dropped = 0
+        # injected faults: the captured batch -> (extra latency ns, frames) groups
+        self.edit: Callable[[list[MocapFrame]], list[tuple[int, list[MocapFrame]]]] | None = None
 
     def due(self, t_ns: int) -> bool:
         """Whether a frame is captured at t_ns (call once a step, then sample())."""
@@ -75,4 +78,8 @@ class MocapSimulator:
             p_noisy = p + rng.normal(0.0, m.position_noise_m, 3)
             R_noisy = R @ small_rotation(rng.normal(0.0, sd_att, 3))
             frames.append(MocapFrame(t_ns, name, p_noisy, R_noisy))
-        self.out.put(t_ns + self.latency_ns, frames)
+        if self.edit is None:
+            self.out.put(t_ns + self.latency_ns, frames)
+            return
+        for extra_ns, batch in self.edit(frames):  # injected faults
+            self.out.put(t_ns + self.latency_ns + extra_ns, batch)

@@ -7,6 +7,7 @@ then exits. Every path is relative to the daemon file's folder.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import signal
@@ -26,7 +27,7 @@ from onboard.links.can_bus import open_can
 from onboard.links.transport import Link, LinkError
 from onboard.links.uri import parse_uri
 from onboard.mode import ShutdownAction, ShutdownStage
-from onboard.model.params import N_DOF, Setup, resolve_setup, setup_reference
+from onboard.model.params import N_DOF, Setup, setup_named_by, setup_reference
 from onboard.node import NodeConfig, VehicleNode
 from onboard.periodic import Periodic, period_ns
 from onboard.protocol import px4
@@ -152,7 +153,7 @@ class DaemonConfig:
         return self.base / d if d else None
 
     def load_setup(self) -> Setup:
-        return resolve_setup(self.setup)
+        return setup_named_by(self.file.vehicle.setup, self.base, self.path, "vehicle.setup")
 
 
 def load_daemon_config(path: str | Path) -> DaemonConfig:
@@ -183,8 +184,13 @@ class Daemon:
         rt = f.realtime
         self.runner = Runner(clock, period_ns(rt.rate_hz), rt.spin_us * 1000)
         self.loop = self.runner.loop
+        links = f.signing.link_ids
         signing = self.runner.sign(
-            cfg.key_path, cfg.system_id, cfg.signing_state_path, unix_now_ns()
+            cfg.key_path,
+            cfg.system_id,
+            cfg.signing_state_path,
+            unix_now_ns(),
+            frozenset(links) if links else None,
         )
         self.signing = signing
         try:
@@ -208,6 +214,7 @@ class Daemon:
             self.bus,
             mocap=mocap,
             signing=signing,
+            arm_bus_reopen=self._reopen_bus,
         )
         q0 = np.zeros(N_DOF)
         q0[2], q0[6:8] = 1.0, np.radians(self.setup.grasps[cfg.vehicle_index].initial_arm_deg)
@@ -218,6 +225,19 @@ class Daemon:
         self._p99_us = 0.0
         self._shutdown_started_ns: int | None = None
         self._duration_ns: int | None = None
+        self._events_logged = 0
+
+    def _reopen_bus(self) -> can.BusABC:
+        """After a bus-off: close the bus and open it again (CanError: not yet)."""
+        c = self.cfg.file.can
+        with contextlib.suppress(can.CanError, OSError):
+            self.bus.shutdown()
+        try:
+            self.bus = open_can(c.interface, c.channel, c.bitrate or None)
+        except (LinkError, ConfigError) as exc:
+            raise can.CanOperationError(str(exc)) from exc
+        log.warning("CAN bus %s reopened", c.channel)
+        return self.bus
 
     def _open(self, uri: str, where: str) -> Link:
         return self.runner.open(uri, f"{self.cfg.path}: field '{where}'")
@@ -235,6 +255,11 @@ class Daemon:
             self._shutdown_started_ns = t_ns
             self.node.mode.request_shutdown(ShutdownAction(self.cfg.file.shutdown.action))
         self.node.step(t_ns)
+        events = self.node.failsafe.events
+        for ev in events[self._events_logged :]:  # the log: every failsafe event
+            t_s = ev.t_ns * 1e-9
+            log.warning("failsafe: %s -> %s at %.3f s", ev.trigger.label, ev.action.label, t_s)
+        self._events_logged = len(events)
         if self._log_task.due(t_ns):
             self._record(t_ns)
 
@@ -296,6 +321,10 @@ class Daemon:
                 "can": n.counters.can_frames,
             },
             "signing_rejected": self.signing.rejected if self.signing else 0,
+            "failsafe_events": [
+                {"t_s": e.t_ns * 1e-9, "trigger": e.trigger.label, "action": e.action.label}
+                for e in n.failsafe.events
+            ],
             "cpu_s": round(time.process_time(), 3),
             "loop": self.loop.stats.summary(),
         }

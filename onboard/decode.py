@@ -4,6 +4,7 @@ the arm's last servo torque (ARM_STATE carries none; ARM_CURRENT does)."""
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import can
@@ -24,6 +25,7 @@ __all__ = [
     "FcHeartbeat",
     "GcsCommand",
     "NeighbourMass",
+    "Refused",
     "TrajectorySetpoint",
     "UnknownCan",
     "decode_fc",
@@ -78,9 +80,36 @@ class GcsCommand(NamedTuple):
     param1: float
 
 
-FcEvent = ImuSample | AttitudeSample | FcHeartbeat | FcAck
+class Refused(NamedTuple):
+    """A frame whose values the node does not take (NaN, infinite or out of range):
+    refused and counted, it never reaches the core."""
+
+    kind: str
+
+
+# what a sane frame can hold (SI): beyond, it is refused
+MAX_POSITION_M = 1e3
+MAX_RATE = 1e2  # m/s, rad/s
+MAX_ACCEL = 2e3  # m/s^2, rad/s^2 (a 16 g accelerometer reads 157 m/s^2)
+MAX_MASS_KG = 1e3
+
+
+def sane(x: Array, limit: float) -> bool:
+    """Every value finite and within +-limit."""
+    return bool(np.all(np.isfinite(x)) and np.all(np.abs(x) <= limit))
+
+
+def unit_quat(q: Array) -> Array | None:
+    """q normalised, or None when it is not near a unit quaternion (or not finite)."""
+    if not np.all(np.isfinite(q)):
+        return None
+    n = float(np.linalg.norm(q))
+    return q / n if 0.5 <= n <= 1.5 else None
+
+
+FcEvent = ImuSample | AttitudeSample | FcHeartbeat | FcAck | Refused
 ArmEvent = JointSample | ArmHeartbeat | ArmStatus | UnknownCan | CanErrorFrame | None
-RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMass | GcsCommand
+RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMass | GcsCommand | Refused
 
 
 def decode_fc(dialect: Any, msg: Any, t_ns: int) -> FcEvent | None:
@@ -89,10 +118,12 @@ def decode_fc(dialect: Any, msg: Any, t_ns: int) -> FcEvent | None:
     if kind == "HIGHRES_IMU":
         acc = mavproto.vec_to_ned(np.array([msg.xacc, msg.yacc, msg.zacc]))
         gyro = mavproto.vec_to_ned(np.array([msg.xgyro, msg.ygyro, msg.zgyro]))
+        if not (sane(acc, MAX_ACCEL) and sane(gyro, MAX_RATE)):
+            return Refused(kind)
         return ImuSample(t_ns, acc, gyro)
     if kind == "ATTITUDE_QUATERNION":
-        q = mavproto.quat_from_ned(np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
-        return AttitudeSample(t_ns, q)
+        q = unit_quat(np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=np.float64))
+        return Refused(kind) if q is None else AttitudeSample(t_ns, mavproto.quat_from_ned(q))
     if kind == "HEARTBEAT":
         return FcHeartbeat(
             bool(msg.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED),
@@ -104,25 +135,59 @@ def decode_fc(dialect: Any, msg: Any, t_ns: int) -> FcEvent | None:
     return None
 
 
+def _mocap(msg: Any, t_ns: int, _sid: int) -> RadioEvent | None:
+    p = mavproto.vec_to_ned(np.array([msg.x, msg.y, msg.z], dtype=np.float64))
+    q = unit_quat(np.array(msg.q, dtype=np.float64))
+    if q is None or not sane(p, MAX_POSITION_M):
+        return Refused(msg.get_type())
+    return MocapPose(t_ns, p, mavproto.quat_from_ned(q))
+
+
+def _trajectory(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
+    if msg.target_system != sid:
+        return None
+    sp = TrajectorySetpoint(
+        np.array(msg.q, dtype=np.float64),
+        np.array(msg.qdot, dtype=np.float64),
+        np.array(msg.qddot, dtype=np.float64),
+        int(msg.phase),
+    )
+    ok = sane(sp.q, MAX_POSITION_M) and sane(sp.qdot, MAX_RATE) and sane(sp.qddot, MAX_ACCEL)
+    return sp if ok else Refused(msg.get_type())
+
+
+def _mass(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
+    if msg.vehicle_id == sid:
+        return None
+    m = float(msg.mass_kg)
+    ok = math.isfinite(m) and abs(m) <= MAX_MASS_KG
+    return NeighbourMass(int(msg.vehicle_id), m) if ok else Refused(msg.get_type())
+
+
+def _command(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
+    if msg.target_system != sid:
+        return None
+    p1 = float(msg.param1)
+    return GcsCommand(int(msg.command), p1) if math.isfinite(p1) else Refused(msg.get_type())
+
+
+def _setup_signing(msg: Any, _t_ns: int, _sid: int) -> RadioEvent | None:
+    return Refused(msg.get_type())  # keys are set on the ground, never over the radio
+
+
+_RADIO = {
+    "ATT_POS_MOCAP": _mocap,
+    "AEROCARRY_TRAJECTORY": _trajectory,
+    "AEROCARRY_MASS_ESTIMATE": _mass,
+    "COMMAND_LONG": _command,
+    "SETUP_SIGNING": _setup_signing,
+}
+
+
 def decode_radio(msg: Any, t_ns: int, system_id: int) -> RadioEvent | None:
     """One radio (or direct mocap) frame for vehicle system_id (None: not for it)."""
-    kind = msg.get_type()
-    if kind == "ATT_POS_MOCAP":
-        p = mavproto.vec_to_ned(np.array([msg.x, msg.y, msg.z]))
-        q = mavproto.quat_from_ned(np.array(msg.q, dtype=np.float64))
-        return MocapPose(t_ns, p, q)
-    if kind == "AEROCARRY_TRAJECTORY" and msg.target_system == system_id:
-        return TrajectorySetpoint(
-            np.array(msg.q, dtype=np.float64),
-            np.array(msg.qdot, dtype=np.float64),
-            np.array(msg.qddot, dtype=np.float64),
-            int(msg.phase),
-        )
-    if kind == "AEROCARRY_MASS_ESTIMATE" and msg.vehicle_id != system_id:
-        return NeighbourMass(int(msg.vehicle_id), float(msg.mass_kg))
-    if kind == "COMMAND_LONG" and msg.target_system == system_id:
-        return GcsCommand(int(msg.command), float(msg.param1))
-    return None
+    decode = _RADIO.get(msg.get_type())
+    return None if decode is None else decode(msg, t_ns, system_id)
 
 
 class ArmDecoder:

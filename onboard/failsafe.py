@@ -175,7 +175,7 @@ class FailsafeParams:
     land_speed_m_s: Annotated[float, In(0.02, 1.0)] = 0.15  # the groundstation's speed
     radio_timeout_s: Seconds = 0.5
     radio_action: ActionName = "hold"
-    setpoint_timeout_s: Seconds = 0.5
+    setpoint_timeout_s: Seconds = 0.6  # past the radio's, and a 25 Hz period
     setpoint_action: ActionName = "hold"
     fc_timeout_s: Seconds = 0.5
     fc_link_action: ActionName = "fc-land"
@@ -188,7 +188,8 @@ class FailsafeParams:
     gate_min_m: Annotated[float, In(0.01, 10.0)] = 0.15  # the innovation gate's floor
     gate_min_deg: Annotated[float, In(0.5, 180.0)] = 10.0
     gate_sigma: Annotated[float, In(1.0, 100.0)] = 6.0  # and its width in innovation sigmas
-    gate_reset_after: Annotated[int, In(1, 1000)] = 10  # consecutive rejections: re-align
+    # consecutive rejections (2 s of radio mocap): re-align, long after the glitch row
+    gate_reset_after: Annotated[int, In(1, 1000)] = 50
     glitch_window_s: Annotated[float, In(0.01, 60.0)] = 1.0
     glitch_count: Annotated[int, In(1, 10_000)] = 5
     glitch_action: ActionName = "hold"

@@ -48,6 +48,7 @@ from onboard.decode import (
     FcHeartbeat,
     GcsCommand,
     NeighbourMass,
+    Refused,
     TrajectorySetpoint,
     UnknownCan,
     decode_fc,
@@ -203,7 +204,9 @@ class VehicleNode:
             self.counters.fc_frames += 1
             self.counters.last_fc_ns = t_ns
             ev = decode_fc(d, msg, t_ns)
-            if isinstance(ev, ImuSample):
+            if isinstance(ev, Refused):
+                self.counters.refused += 1
+            elif isinstance(ev, ImuSample):
                 self._pending.append(ev)
                 self._have_fc = True
             elif isinstance(ev, AttitudeSample):
@@ -278,7 +281,9 @@ class VehicleNode:
         for msg in msgs:
             c.radio_frames += 1
             ev = decode_radio(msg, t_ns, sid)
-            if isinstance(ev, MocapPose):
+            if isinstance(ev, Refused):
+                c.refused += 1
+            elif isinstance(ev, MocapPose):
                 self._mocap_pose(ev, t_ns)
             elif isinstance(ev, TrajectorySetpoint):
                 self._setpoint = (ev.q, ev.qdot, ev.qddot)
@@ -419,8 +424,9 @@ class VehicleNode:
     def _check_failsafes(self, t_ns: int, core: OnboardCore) -> None:
         """The failsafe rows at 100 Hz once in flight: new events go out on the radio
         (and stay in failsafe.events); the latched action goes to the mode machine."""
-        if not self.mode.flying or not self._fs_task.due(t_ns):
-            return
+        mode = self.mode
+        if not mode.flying or mode.handed_over or not self._fs_task.due(t_ns):
+            return  # on the ground, or the flight controller lands it: nothing to decide
         before = self.failsafe.action
         conditions = vehicle_conditions(
             self.failsafe_params, self._observe(t_ns, core), self._fs_since, t_ns

@@ -32,16 +32,23 @@ class Runner:
         return link
 
     def sign(
-        self, key_path: Path | None, link_id: int, state_path: Path | None, unix_now_ns: int
+        self,
+        key_path: Path | None,
+        link_id: int,
+        state_path: Path | None,
+        unix_now_ns: int,
+        known_link_ids: frozenset[int] | None = None,
     ) -> Signing | None:
         """MAVLink 2 signing with the fleet key (None: no key, unsigned); the send
-        timestamp starts from the UTC time given (only that seeds signing's clock)."""
+        timestamp starts from the UTC time given (only that seeds signing's clock);
+        frames signed from a link id not in known_link_ids are refused (None: any)."""
         if key_path is not None:
             self.signing = Signing(
                 read_key(key_path),
                 link_id=link_id,
                 state_path=state_path,
                 initial_timestamp=timestamp_from_unix_ns(unix_now_ns),
+                known_link_ids=known_link_ids,
             )
         return self.signing
 

@@ -60,6 +60,7 @@ class LinkCounters:
     can_frames: int = 0
     can_unknown: int = 0
     can_error_frames: int = 0
+    refused: int = 0  # frames whose values were NaN or out of range
     can_failures: int = 0  # python-can sends or receives that raised (bus off)
     can_reopened: int = 0
     last_radio_ns: int | None = None

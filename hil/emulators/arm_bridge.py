@@ -36,6 +36,14 @@ class ArmBridgeEmulator:
         self.goal_rad: Array | None = None
         self.goal_rate_rad_s = np.zeros(2)
         self.frames_in = 0
+        # injected faults: a servo that does not answer the sync read (no ARM_STATE or
+        # ARM_CURRENT), hardware-error bits per servo, error frames per second
+        self.servo_offline = False
+        self.silent = False  # the whole bridge: no frame at all
+        self.hardware_error = [0, 0]
+        self.error_frames_per_s = 0.0
+        self._error_credit = 0.0
+        self._last_tick_ns: int | None = None
         self._state = Periodic(self.state_period_ns, grid=True)  # ARM_STATE, ARM_CURRENT
         self._status = Periodic(100_000_000, grid=True)  # ARM_STATUS, ARM_HEARTBEAT (10 Hz)
         self._counter = 0
@@ -65,7 +73,16 @@ class ArmBridgeEmulator:
 
     def tick(self, t_ns: int, truth: VehicleTruth) -> None:
         """Send what is due at t_ns."""
-        if self._state.due(t_ns):
+        if self.silent:
+            self._state.due(t_ns), self._status.due(t_ns)  # their grids go on
+            return
+        dt_s = 0.0 if self._last_tick_ns is None else (t_ns - self._last_tick_ns) * 1e-9
+        self._last_tick_ns = t_ns
+        self._error_credit += self.error_frames_per_s * dt_s
+        while self._error_credit >= 1.0:  # an error frame as a CAN controller reports one
+            self._error_credit -= 1.0
+            self.bus.send(can.Message(arbitration_id=0x20000080, is_error_frame=True, dlc=8))
+        if self._state.due(t_ns) and not self.servo_offline:
             eta = truth.eta_rad + self.rng.normal(0.0, self.position_noise_rad, 2)
             rate = truth.eta_dot_rad_s + self.rng.normal(0.0, self.velocity_noise_rad_s, 2)
             current = truth.servo_torque_nm / self.torque_constant
@@ -89,8 +106,8 @@ class ArmBridgeEmulator:
                 {
                     "torque_enabled": float(self.torque_enabled),
                     "moving": float(bool(np.any(np.abs(truth.eta_dot_rad_s) > 0.05))),
-                    "hardware_error_1": 0.0,
-                    "hardware_error_2": 0.0,
+                    "hardware_error_1": float(self.hardware_error[0]),
+                    "hardware_error_2": float(self.hardware_error[1]),
                     "temperature_max": 38.0,
                 },
             )

@@ -5,8 +5,9 @@ SET_ATTITUDE_TARGET (quaternion, normalised thrust) in offboard mode, runs its
 own attitude loop (attitude P -> rate PI, as PX4's mc_att_control and
 mc_rate_control) and the hexacopter mixer (30), and sends HEARTBEAT (1 Hz),
 SYS_STATUS (1 Hz), ATTITUDE_QUATERNION and HIGHRES_IMU (telemetry_hz). With no
-setpoint for setpoint_timeout_s in offboard it fails safe to hold (PX4's
-AUTO.LOITER), level at the last thrust. Standard messages are NED/FRD.
+setpoint for offboard_loss_timeout_s in offboard (PX4's COM_OF_LOSS_T, 1 s) it
+fails safe to land (COM_OBL_RC_ACT = 4, as a lab sets it for offboard flight with
+no RC), level at the last thrust, descending. Standard messages are NED/FRD.
 Thrust 1.0 is six rotors at full speed.
 """
 
@@ -122,7 +123,7 @@ class FlightControllerEmulator:
         vehicle: VehicleParams,
         rng: np.random.Generator,
         telemetry_hz: float = 250.0,
-        setpoint_timeout_s: float = 0.5,
+        offboard_loss_timeout_s: float = 1.0,
         gains: AttitudeGains | None = None,
         noise: FcNoise | None = None,
         ground_station_hz: float = 0.0,
@@ -138,10 +139,12 @@ class FlightControllerEmulator:
         self.inertia = np.array(vehicle.hexacopter.inertia_kgm2)
         self.max_thrust_n = max_collective_thrust_n(vehicle.hexacopter)
         self.telemetry_period_ns = round(1e9 / telemetry_hz)
-        self.setpoint_timeout_ns = round(setpoint_timeout_s * 1e9)
+        self.setpoint_timeout_ns = round(offboard_loss_timeout_s * 1e9)
         self.armed = False
         self.custom_mode = px4.MODE_MANUAL
         self.failsafe_reason = ""
+        self.failsafe_ns: int | None = None  # when it left offboard on its own
+        self.critical = False
         self._R_sp = np.eye(3)  # attitude setpoint R_WB (W z up, FLU)
         g = self.gains
         self._gain_table = np.array([g.attitude_p, g.rate_p, g.rate_i, g.rate_max_rad_s])
@@ -175,6 +178,14 @@ class FlightControllerEmulator:
                 self._setpoint_t_ns = t_ns
             elif kind == "COMMAND_LONG" and msg.target_system in (0, self.system_id):
                 self._command(t_ns, msg)
+
+    def leave_offboard(self, t_ns: int, reason: str) -> None:
+        """Its own failsafe (an injected one): out of offboard into its position hold."""
+        if self.offboard:
+            self.custom_mode = px4.MODE_HOLD
+            self.failsafe_reason = f"vehicle {self.system_id}: {reason}"
+            self.failsafe_ns = t_ns
+            self.critical = True  # HEARTBEAT system_status: MAV_STATE_CRITICAL
 
     def _ack(self, command: int, result: int) -> None:
         self._send(self.dialect.MAVLink_command_ack_message(command, result))
@@ -245,8 +256,9 @@ class FlightControllerEmulator:
             and self._setpoint_t_ns is not None
             and t_ns - self._setpoint_t_ns > self.setpoint_timeout_ns
         ):
-            self.custom_mode = px4.MODE_HOLD
+            self.custom_mode = px4.MODE_LAND
             self.failsafe_reason = f"vehicle {self.system_id}: offboard setpoint timeout"
+            self.failsafe_ns = t_ns
         if not self.armed:
             self.rotor_speed_cmd_rpm = np.zeros(6)
             self._integral[:] = 0.0
@@ -293,6 +305,8 @@ class FlightControllerEmulator:
             d.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
         )
         state = d.MAV_STATE_ACTIVE if self.armed else d.MAV_STATE_STANDBY
+        if self.critical:
+            state = d.MAV_STATE_CRITICAL
         self._send(
             d.MAVLink_heartbeat_message(
                 d.MAV_TYPE_HEXAROTOR, d.MAV_AUTOPILOT_PX4, base, self.custom_mode, state, 3

@@ -273,6 +273,11 @@ class MujocoPlant:
             r = abs(float(goal_rate_rad_s[j]))
             self._goal_rate[vehicle, j] = top if r == 0.0 else min(r, top)
 
+    def apply_force(self, vehicle: int, f_W_n: Array) -> None:
+        """An external force (N, world frame) on the vehicle's body at its CoM, held
+        until changed (a gust)."""
+        self.data.xfrc_applied[self._body[vehicle], :3] = f_W_n
+
     def release(self) -> None:
         self.data.eq_active[self._jig] = 0
 

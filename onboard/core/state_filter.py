@@ -162,7 +162,7 @@ class MocapGate:
     min_m: float = 0.15
     min_rad: float = math.radians(10.0)
     sigma: float = 6.0
-    reset_after: int = 10
+    reset_after: int = 50
 
 
 class StateFilter:

@@ -334,3 +334,14 @@ def resolve_setup(name_or_path: str) -> Setup:
     raise ConfigError(
         f"unknown setup '{name_or_path}': give a TOML file or one of {', '.join(known)}"
     )
+
+
+def setup_named_by(name_or_path: str, base: Path, path: Path, field: str) -> Setup:
+    """The setup a file names in `field` (a built-in name, or a path relative to base,
+    the file's folder); a ConfigError names the file and the field."""
+    try:
+        return resolve_setup(setup_reference(name_or_path, base))
+    except ConfigError as exc:
+        if str(path) in str(exc):
+            raise
+        raise ConfigError(f"{path}: field '{field}': {exc}") from None

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import cantools
+from cantools.database.errors import DecodeError
 
 DBC = Path(__file__).with_name("arm_bridge.dbc")
 
@@ -56,4 +57,8 @@ def decode(arbitration_id: int, data: bytes) -> tuple[str, dict[str, float]] | N
         msg = database().get_message_by_frame_id(arbitration_id)
     except KeyError:
         return None
-    return str(msg.name), {k: float(v) for k, v in msg.decode(data, decode_choices=False).items()}
+    try:
+        signals = msg.decode(data, decode_choices=False)
+    except (DecodeError, ValueError, IndexError):  # short or malformed: not the DBC's frame
+        return None
+    return str(msg.name), {k: float(v) for k, v in signals.items()}

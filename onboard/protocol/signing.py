@@ -27,7 +27,7 @@ from typing import Annotated, Any
 
 from pydantic import Strict
 
-from onboard.config import TABLE
+from onboard.config import TABLE, In
 from onboard.errors import ConfigError
 from onboard.periodic import Periodic
 
@@ -132,6 +132,7 @@ class Signing:
         link_id: int,
         state_path: Path | None = None,
         initial_timestamp: int = 0,
+        known_link_ids: frozenset[int] | None = None,
     ) -> None:
         if len(key) != KEY_BYTES:
             raise ValueError(f"a signing key is {KEY_BYTES} bytes")
@@ -144,9 +145,15 @@ class Signing:
         self._mavs: list[Any] = []
         self._save = Periodic(round(PERSIST_PERIOD_S * 1e9))
         self._t0_ns: int | None = None
-        self.rejected = 0  # every frame refused: unsigned, badly signed or replayed
+        # every frame refused (unsigned, badly signed, replayed, from an unknown link); the
+        # counters below are the kinds of the signed ones among them
+        self.rejected = 0
         self.rejected_bad_signature = 0
         self.rejected_replay = 0
+        self.rejected_link_id = 0
+        # the fleet's link ids (the groundstation's 0, the vehicles'): a frame signed with
+        # the key from any other is refused (a leaked key on a stranger's link); None: any
+        self.known_link_ids = known_link_ids
 
     def attach(self, mav: Any) -> Any:
         """Sign mav's frames and check its incoming ones; mav returned."""
@@ -206,6 +213,10 @@ def _make_check(signing: Signing) -> Any:
         if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
             signing.rejected_bad_signature += 1
             return False
+        known = signing.known_link_ids
+        if known is not None and msgbuf[-13] not in known:
+            signing.rejected_link_id += 1
+            return False
         lo, hi = _SIG_UNPACK.unpack(bytes(msgbuf[-12:-6]))
         timestamp = lo + (hi << 32)
         key = (msgbuf[-13], src_system, src_component)
@@ -230,6 +241,9 @@ class SigningTable:
     __pydantic_config__ = TABLE
     key: Annotated[str, Strict()] = ""
     state: Annotated[str, Strict()] = ""
+    # the fleet's link ids (0 the groundstation, each vehicle its system id): a frame
+    # signed from any other is refused; empty: any
+    link_ids: tuple[Annotated[int, In(0, 255)], ...] = ()
 
 
 def signing_paths(

@@ -15,7 +15,7 @@ from groundstation.failsafe import (
     PeerObservation,
     fleet_conditions,
 )
-from onboard.failsafe import Action, Monitor, Trigger
+from onboard.failsafe import Action, Key, Monitor, Trigger
 
 MS = 1_000_000
 P = FleetFailsafeParams()
@@ -43,7 +43,8 @@ FAULTS: dict[Trigger, tuple[Callable[[PeerObservation, float], PeerObservation],
 
 
 def _run(fault, until_s: float, transport: bool = True):
-    m, since, out = Monitor(2.0), {}, []
+    m, out = Monitor(2.0), []
+    since: dict[Key, int] = {}
     for k in range(round(until_s * 25) + 1):
         t_ns = k * 40 * MS
         peers = _fleet(k * 0.04, fault)
@@ -81,7 +82,7 @@ def test_estimates_disagreeing_in_the_hover_are_not_a_failsafe() -> None:
 
 def test_a_non_finite_estimate_diverges() -> None:
     peers = _fleet(0.0, lambda o, _s: o._replace(mass_kg=math.inf))
-    since: dict = {}
+    since: dict[Key, int] = {}
     fleet_conditions(P, peers, CAPACITY_KG, True, since, 0)
     cond = fleet_conditions(P, peers, CAPACITY_KG, True, since, 600 * MS)
     assert cond[(Trigger.ESTIMATE_DIVERGED, 2)] == Action.HOLD

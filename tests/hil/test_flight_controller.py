@@ -109,14 +109,17 @@ def test_arming_and_offboard_are_acknowledged(i_rod: Setup, plant: MujocoPlant) 
     assert hb[0].custom_mode == px4.MODE_OFFBOARD and hb[0].base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED
 
 
-def test_offboard_setpoint_timeout_fails_safe_to_hold(i_rod: Setup, plant: MujocoPlant) -> None:
+def test_offboard_loss_lands_after_com_of_loss_t(i_rod: Setup, plant: MujocoPlant) -> None:
+    """PX4's COM_OF_LOSS_T (1 s) with COM_OBL_RC_ACT = land: offboard, then land."""
     fc, gcs = _fc(i_rod), Companion()
     fc.receive(0, gcs.arm() + gcs.setpoint(0.0, 0.0, 0.4) + gcs.offboard())
     t = 0
-    while t <= 600 * MS:
+    while t <= 1_000 * MS:
         fc.tick(t, MS, plant.vehicle(0))
         t += MS
-    assert fc.custom_mode == px4.MODE_HOLD
+    assert fc.custom_mode == px4.MODE_OFFBOARD and fc.failsafe_ns is None
+    fc.tick(t, MS, plant.vehicle(0))
+    assert fc.custom_mode == px4.MODE_LAND and fc.failsafe_ns == 1_001 * MS
     assert "setpoint timeout" in fc.failsafe_reason
 
 

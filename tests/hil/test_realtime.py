@@ -175,3 +175,37 @@ def test_the_configs_the_bench_writes_are_the_typed_configs_serialised(tmp_path:
         assert "slcan" in daemons[0].read_text()  # TOML, from tomli-w
     finally:
         bench.close()
+
+
+def test_kill_onboard_mid_transport_the_fleet_holds_and_lands(tmp_path: Path) -> None:
+    """SIGKILL of vehicle 1's daemon in the transport: its flight controller leaves
+    offboard on its own (COM_OF_LOSS_T), the groundstation declares it lost, and the
+    other vehicle holds, then lands."""
+    from hil.faults import parse_fault
+    from hil.run import run_realtime
+
+    kill_at = 17.0
+    faults = []
+    for attempt in range(ATTEMPTS):
+        m = run_realtime(
+            get_scenario("paper-i-rod-short"),
+            RunOptions(faults=(parse_fault(f"kill-onboard:vehicle=1@{kill_at}"),)),
+            tmp_path / f"rt{attempt}",
+            write_log=False,
+        ).metrics
+        if m["bench_valid"]:
+            break
+        faults.append(m["bench_fault"])
+    assert m["bench_valid"], f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
+    killed = [f for f in m["process_faults"] if f["signal"] == "SIGKILL"]
+    assert [f["vehicle"] for f in killed] == [1]
+    t_kill = killed[0]["t_s"]
+    fc = [e for e in m["failsafe_events"] if e.get("by") == "flight controller"]
+    assert [(e["vehicle"], e["action"]) for e in fc] == [(1, "fc-land")]
+    assert fc[0]["t_s"] - t_kill <= 1.0 + 0.1  # COM_OF_LOSS_T + 0.1 s
+    lost = [e for e in m["failsafe_events"] if e["vehicle"] == 0 and e["trigger"] == "peer-lost"]
+    assert lost and lost[0]["subject"] == 1 and lost[0]["action"] == "hold"
+    assert lost[0]["t_s"] - t_kill <= 0.5 + 0.1  # peer_timeout_s, a 25 Hz step and latency
+    assert [e["action"] for e in lost] == ["hold", "land"]
+    assert "lost control" not in m["outcome"] and m["outcome"].startswith("failsafe: ")
+    assert m["daemons"][1]["exit_code"] == 0  # the other one landed and shut down

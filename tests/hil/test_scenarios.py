@@ -20,7 +20,8 @@ from tests.hil.conftest import PaperRuns
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _check_must_show(m: dict[str, Any]) -> None:
+def check_thresholds(m: dict[str, Any]) -> None:
+    """The paper scenarios' thresholds (the radio's loss is the run's own)."""
     assert m["outcome"] == "completed"
     assert m["mass_error_pct"] <= 5.0, m["mass_estimate_kg"]
     assert m["consensus_spread_pct"] <= 1.0
@@ -29,6 +30,10 @@ def _check_must_show(m: dict[str, Any]) -> None:
     assert m["envelope_violation_m"] <= 0.005
     assert m["envelope_active_s"] > 0.0
     assert 1200.0 - 1e-6 <= m["rotor_rpm_min"] <= m["rotor_rpm_max"] <= 9200.0 + 1e-6
+
+
+def _check_must_show(m: dict[str, Any]) -> None:
+    check_thresholds(m)
     assert m["radio_loss_pct"] == pytest.approx(5.0, abs=1.5)  # the default impairment is on
 
 

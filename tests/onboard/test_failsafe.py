@@ -99,7 +99,7 @@ FAULTS: dict[Trigger, tuple[Fault, float]] = {
 
 def _run(fault: Fault, until_s: float) -> tuple[list[tuple[float, Trigger, Action]], Monitor]:
     """The monitor at 100 Hz on the fault's observations; the events with their times."""
-    m, since = Monitor(P.hold_delay_s), {}
+    m, since = Monitor(P.hold_delay_s), dict[Trigger, int]()
     out = []
     for k in range(round(until_s * 100) + 1):
         t_ns = k * 10 * MS
@@ -153,7 +153,7 @@ def test_a_hold_escalates_to_a_land_after_the_hold_delay_even_if_the_cause_clear
 
 def test_the_most_severe_active_row_wins_and_latches() -> None:
     obs = HEALTHY._replace(radio_age_ns=10**9, fc_left_offboard=True)  # hold and fc-land
-    m, since = Monitor(P.hold_delay_s), {}
+    m, since = Monitor(P.hold_delay_s), dict[Trigger, int]()
     events = m.update(vehicle_conditions(P, obs, since, 0), 0)
     assert {(e.trigger, e.action) for e in events} == {
         (Trigger.RADIO_LOST, Action.HOLD),
@@ -196,3 +196,20 @@ def test_the_event_window_counts_only_its_window() -> None:
     assert w.count(900 * MS) == 4
     assert w.count(1_200 * MS) == 1
     assert w.count(2_000 * MS) == 0
+
+
+def test_the_readme_table_has_every_row_with_its_parameter() -> None:
+    from pathlib import Path
+
+    from groundstation.failsafe import FLEET_ROWS
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    lines = {
+        line.split("|")[1].strip(): line for line in readme.splitlines() if line.startswith("| ")
+    }
+    rows: list[tuple[Trigger, str]] = [(r.trigger, r.limit or r.action) for r in VEHICLE_ROWS]
+    rows += [(r.trigger, r.limit or r.action) for r in FLEET_ROWS]
+    for trigger, param in rows:
+        line = lines.get(trigger.label)
+        assert line is not None, f"README: no row for {trigger.label}"
+        assert f"`{param}`" in line, (trigger.label, line)

@@ -135,3 +135,56 @@ def test_keys_are_stored_0600_and_loose_ones_refused(tmp_path: Path):
         sg.read_key(tmp_path / "none.key")
     assert sg.fingerprint(key) != sg.fingerprint(OTHER)
     assert key.hex() not in sg.fingerprint(key)
+
+
+def test_a_mavlink_1_downgrade_is_refused_and_counted():
+    """MAVLink 1 carries no signature: a downgraded frame is unsigned, so refused."""
+    _, tx_mav, rx, rx_mav = _pair()
+    d = mavproto.dialect()
+    plain = mavproto.new_link(255, 190)
+    msg = d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+    v1 = bytes(msg.pack(plain, force_mavlink1=True))
+    assert v1[0] == 0xFE  # a MAVLink 1 frame
+    assert _types(rx_mav, v1) == []
+    assert rx.rejected == 1
+    assert _types(rx_mav, _heartbeat(tx_mav)) == ["HEARTBEAT"]  # genuine traffic goes on
+
+
+def test_a_frame_from_an_unknown_link_id_is_refused_even_with_the_key():
+    rx_mav = mavproto.new_link(1, 191)
+    rx = sg.Signing(KEY, link_id=1, known_link_ids=frozenset({0, 1, 2}))
+    rx.attach(rx_mav)
+    stranger = mavproto.new_link(255, 190)
+    sg.Signing(KEY, link_id=9).attach(stranger)  # the fleet's key, on a link not the fleet's
+    assert _types(rx_mav, _heartbeat(stranger)) == []
+    assert rx.rejected_link_id == 1 and rx.rejected == 1
+    gcs = mavproto.new_link(255, 190)
+    sg.Signing(KEY, link_id=0).attach(gcs)
+    assert _types(rx_mav, _heartbeat(gcs)) == ["HEARTBEAT"]
+
+
+def test_setup_signing_over_the_radio_changes_no_key_and_is_counted():
+    """Even signed with the fleet's key, SETUP_SIGNING is refused by the node (keys are
+    set on the ground): the key stays, frames signed with the offered key are refused."""
+    from onboard.model.params import resolve_setup
+    from tests.onboard.test_node import MS, Harness
+
+    h = Harness(resolve_setup("paper-i-rod"))
+    node_mav = mavproto.new_link(1, 191)
+    signing = sg.Signing(KEY, link_id=1)
+    h.node.signing = signing
+    signing.attach(h.node.radio_mav)
+    gcs = mavproto.new_link(255, 190)
+    sg.Signing(KEY, link_id=0).attach(gcs)
+    d = mavproto.dialect()
+    new_key = bytes(32)
+    h.radio.inbox += mavproto.pack(gcs, d.MAVLink_setup_signing_message(1, 191, list(new_key), 0))
+    h.step(0)
+    assert h.node.counters.refused == 1 and h.node.signing is signing
+    assert h.node.radio_mav.signing.secret_key == KEY
+    attacker = mavproto.new_link(255, 190)
+    sg.Signing(new_key, link_id=0).attach(attacker)
+    h.radio.inbox += _heartbeat(attacker)
+    h.step(MS)
+    assert signing.rejected_bad_signature == 1
+    del node_mav

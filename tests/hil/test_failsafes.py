@@ -1,0 +1,221 @@
+"""Faults injected in lockstep flights, and what the failsafes did about them: every
+failsafe row with a bench fault is set off by it, no vehicle loses control, the
+payload stays within 20 deg of where it was, and the outcome names the failsafe.
+
+Most runs are the short 'I' rod scenario with the fault in its transport (mission
+time 17 s of 24); the issue's 30 s radio cut flies the full scenario."""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Any
+
+import pytest
+
+from hil.faults import parse_fault
+from hil.plant_side import RunOptions
+from hil.run import run_scenario
+from hil.scenarios import get_scenario
+
+SHORT = "paper-i-rod-short"
+T_FAULT = 17.0  # mission s: in the short scenario's transport
+HOLD_DELAY_S = 2.0  # the vehicles' default, and the groundstation's hold_s
+
+
+@cache
+def _run(scenario: str, *faults: str, duration_s: float | None = None) -> dict[str, Any]:
+    options = RunOptions(faults=tuple(parse_fault(f) for f in faults), duration_s=duration_s)
+    return run_scenario(get_scenario(scenario), options, None).metrics
+
+
+def _events(m: dict[str, Any], **match: Any) -> list[dict[str, Any]]:
+    return [e for e in m["failsafe_events"] if all(e[k] == v for k, v in match.items())]
+
+
+def _mission_start_s(m: dict[str, Any]) -> float:
+    return m["sim_s"] - m["mission_s"]
+
+
+def _held_then_landed(m: dict[str, Any], trigger: str) -> None:
+    """The outcome names the trigger's land; the payload stayed within 20 deg, nobody
+    lost control; the trigger held first, then landed after the hold delay."""
+    assert m["outcome"].startswith("failsafe: ") and trigger in m["outcome"], m["outcome"]
+    assert "lost control" not in m["outcome"]
+    assert m["payload_tilt_max_deg"] <= 20.0
+    holds = [e for e in _events(m, trigger=trigger) if e["action"] == "hold"]
+    lands = [e for e in _events(m, trigger=trigger) if e["action"] == "land"]
+    assert holds and lands, m["failsafe_events"]
+    assert lands[0]["t_s"] - holds[0]["t_s"] == pytest.approx(HOLD_DELAY_S, abs=0.011)
+
+
+def test_radio_cut_of_all_at_30_s_holds_then_lands_together_keeping_the_grasp() -> None:
+    m = _run("paper-i-rod", "radio-cut@30")
+    cut_s = _mission_start_s(m) + 30.0
+    assert m["outcome"] == "failsafe: radio-lost -> land"
+    for sid in (1, 2):
+        lost = _events(m, vehicle=sid, trigger="radio-lost")
+        assert [e["action"] for e in lost] == ["hold", "land"]
+        assert cut_s + 0.5 - 1e-9 <= lost[0]["t_s"] <= cut_s + 0.5 + 0.040  # timeout + 40 ms
+        assert lost[1]["t_s"] - lost[0]["t_s"] == pytest.approx(HOLD_DELAY_S, abs=1e-6)
+    lands = [_events(m, vehicle=sid, action="land")[0]["t_s"] for sid in (1, 2)]
+    assert abs(lands[0] - lands[1]) <= 0.040  # together
+    assert max(m["grasp_departure_max_m"]) <= 0.05  # each in its place on the payload
+    assert m["payload_tilt_max_deg"] <= 20.0
+
+
+def test_radio_cut_of_one_vehicle_the_groundstation_holds_and_lands_the_fleet() -> None:
+    m = _run(SHORT, f"radio-cut:vehicle=1@{T_FAULT}")
+    cut_s = _mission_start_s(m) + T_FAULT
+    fleet = _events(m, vehicle=0, trigger="peer-lost", subject=1)
+    assert [e["action"] for e in fleet] == ["hold", "land"]
+    assert fleet[0]["t_s"] <= cut_s + 0.5 + 0.040 + 0.040  # its timeout, a 25 Hz step late
+    own = _events(m, vehicle=1, trigger="radio-lost")
+    assert [e["action"] for e in own] == ["hold", "land"]  # vehicle 1 on its own timeout
+    assert abs(own[1]["t_s"] - fleet[1]["t_s"]) <= 0.1  # they land together
+    assert not _events(m, vehicle=2)  # vehicle 2 was told: no failsafe of its own
+    assert "lost control" not in m["outcome"] and m["payload_tilt_max_deg"] <= 20.0
+    assert max(m["grasp_departure_max_m"]) <= 0.05
+
+
+def test_no_false_failsafe_in_a_minute_of_grasped_hover_at_20_percent_loss() -> None:
+    m = _run("grasped-hover", "radio-loss:p=0.2,latency=0.1", duration_s=60.0)
+    assert m["failsafe_events"] == [] and m["outcome"] == "completed"
+
+
+@pytest.mark.slow
+def test_no_false_failsafe_in_ten_minutes_of_grasped_hover_at_20_percent_loss() -> None:
+    m = _run("grasped-hover", "radio-loss:p=0.2,latency=0.1")
+    assert m["failsafe_events"] == [] and m["outcome"] == "completed"
+    assert m["mission_s"] >= 600.0
+
+
+@pytest.mark.parametrize("scenario", ["paper-i-rod-short", "paper-l-rod-short"])
+def test_the_paper_scenarios_meet_their_thresholds_at_20_percent_loss(scenario: str) -> None:
+    from tests.hil.test_scenarios import check_thresholds
+
+    m = _run(scenario, "radio-loss:p=0.2,latency=0.1")
+    assert m["failsafe_events"] == []
+    check_thresholds(m)
+
+
+def test_50_percent_burst_loss_ends_in_a_hold_or_landing_never_a_loss_of_control() -> None:
+    m = _run(SHORT, f"radio-loss:p=0.5,burst=10@{T_FAULT}")
+    assert "lost control" not in m["outcome"]
+    assert m["outcome"] == "completed" or m["outcome"].startswith("failsafe: ")
+    assert m["payload_tilt_max_deg"] <= 20.0
+
+
+def test_a_half_second_mocap_dropout_is_ridden_through() -> None:
+    m = _run(SHORT, f"mocap-dropout@{T_FAULT}+0.5")
+    assert m["failsafe_events"] == [] and m["outcome"] == "completed"
+    assert m["track_rms_pos_m"] <= 0.05
+
+
+def test_a_three_second_mocap_dropout_holds_then_lands() -> None:
+    _held_then_landed(_run(SHORT, f"mocap-dropout@{T_FAULT}+3"), "mocap-stale")
+
+
+def test_a_1_m_mocap_glitch_is_rejected_by_the_gate_and_the_object_stays() -> None:
+    m = _run(SHORT, f"mocap-glitch:m=1,frames=10@{T_FAULT}")  # 0.1 s of mocap's 100 Hz
+    assert m["failsafe_events"] == [] and m["outcome"] == "completed"
+    rejected = [v["mocap_rejected"] for v in m["frames_received"]["onboard"]]
+    assert all(r >= 2 for r in rejected), rejected  # counted: the 25 Hz poses forwarded
+    assert m["track_max_pos_m"] <= 0.1
+
+
+def test_a_long_mocap_glitch_sets_off_the_glitch_row() -> None:
+    _held_then_landed(_run(SHORT, f"mocap-glitch:m=1,frames=100@{T_FAULT}"), "mocap-glitch")
+
+
+def test_a_one_second_mocap_freeze_is_detected_as_stale() -> None:
+    m = _run(SHORT, f"mocap-freeze@{T_FAULT}+1")
+    frozen = _events(m, trigger="mocap-frozen", action="hold")
+    assert {e["vehicle"] for e in frozen} == {1, 2}
+    start = _mission_start_s(m) + T_FAULT
+    assert all(e["t_s"] <= start + 1.0 for e in frozen)
+    _held_then_landed(m, "mocap-frozen")
+
+
+@pytest.mark.parametrize("fault", ["servo-offline:joint=1", "servo-error:joint=2,bit=5"])
+def test_a_servo_fault_is_detected_in_three_heartbeats_then_hold_and_land(fault: str) -> None:
+    m = _run(SHORT, f"{fault},vehicle=1@{T_FAULT}")
+    trigger = "servo-offline" if fault.startswith("servo-offline") else "servo-error"
+    first = _events(m, vehicle=1, trigger=trigger)[0]
+    assert first["t_s"] - (_mission_start_s(m) + T_FAULT) <= 0.3 + 0.011
+    _held_then_landed(m, trigger)
+
+
+def test_an_arm_bridge_that_goes_silent_is_lost() -> None:
+    _held_then_landed(_run(SHORT, f"arm-bridge-cut:vehicle=2@{T_FAULT}"), "arm-lost")
+
+
+def test_a_short_bus_off_is_reopened_and_the_flight_carries_on() -> None:
+    m = _run(SHORT, f"can-bus-off:vehicle=1@{T_FAULT}+0.2")
+    v1 = m["frames_received"]["onboard"][0]
+    assert v1["can_failures"] >= 1 and v1["can_reopened"] == 1
+    assert m["failsafe_events"] == [] and m["outcome"] == "completed"
+
+
+def test_a_long_bus_off_declares_the_arm_lost() -> None:
+    m = _run(SHORT, f"can-bus-off:vehicle=1@{T_FAULT}+3")
+    assert m["frames_received"]["onboard"][0]["can_reopened"] <= 1
+    assert _events(m, vehicle=1, trigger="can-bus-off", action="hold")
+    # its heartbeat stops with the bus: the arm is declared lost as the bus goes off
+    trigger = "arm-lost" if "arm-lost" in m["outcome"] else "can-bus-off"
+    _held_then_landed(m, trigger)
+
+
+def test_a_can_error_frame_storm_sets_off_its_row() -> None:
+    m = _run(SHORT, f"can-error-frames:rate=500,vehicle=1@{T_FAULT}")
+    assert m["frames_received"]["onboard"][0]["can_error_frames"] > 100
+    _held_then_landed(m, "can-error-storm")
+
+
+def test_fc_link_cut_the_fc_lands_on_its_own_and_the_others_hold_then_land() -> None:
+    m = _run(SHORT, f"fc-link-cut:vehicle=1@{T_FAULT}")
+    cut_s = _mission_start_s(m) + T_FAULT
+    own = [e for e in m["failsafe_events"] if e.get("by") == "flight controller"]
+    assert [(e["vehicle"], e["action"]) for e in own] == [(1, "fc-land")]
+    assert own[0]["t_s"] - cut_s <= 1.0 + 0.011  # COM_OF_LOSS_T
+    assert _events(m, vehicle=1, trigger="fc-link-lost")
+    fleet = _events(m, vehicle=0, trigger="peer-failsafe", subject=1)
+    assert [e["action"] for e in fleet] == ["hold", "land"]
+    assert "lost control" not in m["outcome"] and m["payload_tilt_max_deg"] <= 20.0
+
+
+def test_an_fc_that_leaves_offboard_on_its_own_is_acted_on() -> None:
+    m = _run(SHORT, f"fc-failsafe:vehicle=2@{T_FAULT}")
+    assert _events(m, vehicle=2, trigger="fc-left-offboard")
+    assert _events(m, vehicle=2, trigger="fc-failsafe")  # its heartbeat: critical
+    assert _events(m, vehicle=0, trigger="peer-failsafe", subject=2)
+    assert "lost control" not in m["outcome"] and m["payload_tilt_max_deg"] <= 20.0
+
+
+def test_a_rotor_at_60_percent_never_tumbles() -> None:
+    m = _run(SHORT, f"rotor-degrade:rotor=1,k=0.6,vehicle=1@{T_FAULT}")
+    assert "lost control" not in m["outcome"]
+    assert m["payload_tilt_max_deg"] <= 20.0
+
+
+def test_a_gust_on_one_vehicle_is_ridden_through() -> None:
+    m = _run(SHORT, f"gust:force=1,vehicle=1@{T_FAULT}+1")
+    assert "lost control" not in m["outcome"]
+    assert m["payload_tilt_max_deg"] <= 20.0
+
+
+def test_a_flood_of_forged_frames_is_refused_and_setpoints_keep_arriving() -> None:
+    """1,000 forged frames a second at each vehicle's radio (signed with another key:
+    trajectories 5 m away, disarm, land, SETUP_SIGNING) for 5 s of the transport."""
+    m = _run(SHORT, f"radio-forge:rate=1000@{T_FAULT}+5")
+    assert m["failsafe_events"] == [] and m["outcome"] == "completed"
+    for v in m["frames_received"]["onboard"]:
+        assert v["signing_rejected"] >= 0.99 * 1000 * 5
+    assert m["track_rms_pos_m"] <= 0.05
+
+
+def test_a_fuzz_stream_on_the_radio_leaves_the_flight_within_its_thresholds() -> None:
+    from tests.hil.test_scenarios import check_thresholds
+
+    m = _run(SHORT, "radio-fuzz:rate=200")
+    assert m["failsafe_events"] == []
+    check_thresholds(m)
