@@ -48,6 +48,16 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         (["run", "--scenario", "nope"], "unknown scenario 'nope': choose one of"),
         (["run", "--seed", "-1"], "--seed: must be in [0, 4294967295]"),
         (["run", "--duration", "0"], "--duration: must be in (0, 3600] s"),
+        (["run", "--fault", "meteor"], "unknown kind 'meteor'; `hil faults` lists them"),
+        (["run", "--fault", "radio-loss:p=2"], "p = 2: must be in [0, 1]"),
+        (["run", "--fault", "radio-loss:q=1"], "'q=1': write key=value, key one of vehicle, p,"),
+        (["run", "--fault", "radio-cut@x"], "T: 'x' is not a finite number"),
+        (["run", "--fault", "radio-cut@3+0"], "D = 0: must be in (0, 3600] s"),
+        (["run", "--fault", "kill-onboard@3"], "kill-onboard needs --realtime"),
+        (["run", "--fault", "stall-onboard@3"], "stall-onboard needs a duration (@T+D)"),
+        (["run", "--realtime", "--fault", "can-bus-off@3"], "can-bus-off is injected in lockstep"),
+        (["run", "--plant", "fmu", "--fault", "gust@3"], "gust needs the mujoco plant"),
+        (["run", "--fault", "radio-cut:vehicle=3@3"], "vehicle = 3: the setup has 2"),
     ],
 )
 def test_run_refuses_bad_input(
@@ -131,3 +141,14 @@ def test_plot_refuses_a_directory_without_a_log(
 ) -> None:
     assert gs_main(["plot", str(tmp_path)]) == 2
     assert "not a rosbag2 log" in capsys.readouterr().err
+
+
+def test_faults_lists_every_kind_with_its_parameters(capsys: pytest.CaptureFixture[str]) -> None:
+    from hil.faults import KINDS
+
+    assert hil_main(["faults"]) == 0
+    out = capsys.readouterr().out
+    for kind in KINDS.values():
+        assert f"{kind.name}: {kind.help}" in out
+        for prm in kind.params:
+            assert f"    {prm.name}={prm.default:g}  {prm.help}" in out
