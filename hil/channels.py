@@ -38,9 +38,9 @@ class Impairment:
 class ChannelFault(Protocol):
     """An injected fault on a channel (`hil.faults.RadioFault`)."""
 
-    def copies(self) -> tuple[list[int], bool] | None:
-        """None: no fault now; else the extra delay (ns) of each copy to deliver (none:
-        lost) and whether the packet is held back behind the next one."""
+    def copies(self, data: bytes) -> tuple[list[int], bool] | None:
+        """None: no fault on this packet now; else the extra delay (ns) of each copy to
+        deliver (none: lost) and whether the packet is held back behind the next one."""
 
 
 @dataclass
@@ -113,7 +113,7 @@ class Channel:
         s = self.stats
         s.sent += 1
         s.bytes_sent += len(data)
-        faulty = None if self.fault is None else self.fault.copies()
+        faulty = None if self.fault is None else self.fault.copies(data)
         if faulty is not None:
             self._send_faulty(now, data, *faulty)
             return

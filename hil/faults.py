@@ -79,6 +79,8 @@ KINDS: dict[str, FaultKind] = {
         FaultKind("radio-fuzz", "hostile input on the radio: random bytes, truncated and "
                   "mutated frames (hil.hostile)",
                   (Param("rate", 100, 1, 20_000, "inputs per second"),)),
+        FaultKind("stream-stall", "the groundstation's trajectory stream to the vehicle stops; "
+                  "its other frames still flow"),
         FaultKind("mocap-dropout", "mocap loses sight of the vehicle"),
         FaultKind("mocap-freeze", "mocap repeats the vehicle's last pose"),
         FaultKind("mocap-glitch", "mocap reports the vehicle m metres off along x, for "
@@ -106,6 +108,8 @@ KINDS: dict[str, FaultKind] = {
                    Param("heading", 0.0, -360.0, 360.0, "direction in the horizontal plane "
                          "(deg from x)"),
                    Param("up", 0.0, -90.0, 90.0, "elevation (deg)")), plants=("mujoco",)),
+        FaultKind("loop-overrun", "the vehicle's 1 kHz loop runs late: every other step is "
+                  "missed", realtime=False),
         FaultKind("kill-onboard", "SIGKILL of the vehicle's daemon", lockstep=False),
         FaultKind("stall-onboard", "SIGSTOP of the vehicle's daemon for D, then SIGCONT",
                   lockstep=False),
@@ -216,20 +220,34 @@ def check_faults(faults: Sequence[Fault], realtime: bool, plant: str, n_vehicles
             raise ConfigError(f"{where}: vehicle = {f.vehicle}: the setup has {n_vehicles}")
 
 
+TRAJECTORY_MSGID = 43000  # AEROCARRY_TRAJECTORY
+
+
+def _msgid(frame: bytes) -> int:
+    """A MAVLink 2 frame's message id (-1: not one)."""
+    if len(frame) < 10 or frame[0] != 0xFD:
+        return -1
+    return frame[7] | frame[8] << 8 | frame[9] << 16
+
+
 class RadioFault:
     """The radio faults of one vehicle's channel (a `Channel` asks it for each packet):
     the copies to deliver and the delay each gets (none: lost)."""
 
-    def __init__(self, faults: Faults, index: int) -> None:
+    def __init__(self, faults: Faults, index: int, downlink: bool) -> None:
         self.faults = faults
         self.index = index
+        self.downlink = downlink  # groundstation to vehicle
         self._bad = False  # Gilbert-Elliott state
 
-    def copies(self) -> tuple[list[int], bool] | None:
+    def copies(self, data: bytes) -> tuple[list[int], bool] | None:
         """None: no fault now; else (extra delays in ns, one per copy; whether the packet
-        may be held back behind the next)."""
+        may be held back behind the next). A packet is one frame."""
         fs = self.faults
         if fs.active("radio-cut", self.index) is not None:
+            return [], False
+        stalled = self.downlink and fs.active("stream-stall", self.index) is not None
+        if stalled and _msgid(data) == TRAJECTORY_MSGID:
             return [], False
         f = fs.active("radio-loss", self.index)
         if f is None:

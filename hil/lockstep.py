@@ -206,8 +206,9 @@ class Lockstep:
                 side.sense(t)
                 if gs_task.due(t):
                     self.gs.step(t)
-                for node in self.nodes:
-                    node.step(t)
+                for i, node in enumerate(self.nodes):
+                    if not side.skips_step(i, t):
+                        node.step(t)
                 reason = side.actuate(t)
                 if not reason and side.release_ns is None and view.preflight_failure:
                     reason = f"preflight: {view.preflight_failure}"

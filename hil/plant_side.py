@@ -183,10 +183,10 @@ class PlantSide:
         self._truths: list[VehicleTruth] = []
         self.faults = Faults(options.faults, streams.faults)
         kinds = {f.kind for f in options.faults}
-        if kinds & {"radio-cut", "radio-loss"}:
+        if kinds & {"radio-cut", "radio-loss", "stream-stall"}:
             for i in range(n):
-                self.radio_up[i].fault = RadioFault(self.faults, i)
-                self.radio_down[i].fault = RadioFault(self.faults, i)
+                self.radio_up[i].fault = RadioFault(self.faults, i, downlink=False)
+                self.radio_down[i].fault = RadioFault(self.faults, i, downlink=True)
         if any(k.startswith("mocap-") for k in kinds):
             self.mocap.edit = MocapFaults(self.faults).edit
         self._gusts = "gust" in kinds
@@ -291,6 +291,10 @@ class PlantSide:
             b.hardware_error[round(err.get("joint")) - 1] = 1 << round(err.get("bit"))
         storm = fs.active("can-error-frames", i)
         b.error_frames_per_s = 0.0 if storm is None else storm.get("rate")
+
+    def skips_step(self, i: int, t_ns: int) -> bool:
+        """Whether vehicle i's program misses this step (loop-overrun: every other one)."""
+        return (t_ns // self.dt_ns) % 2 == 1 and self.faults.active("loop-overrun", i) is not None
 
     def bus_off(self, i: int) -> bool:
         """Whether vehicle i's onboard CAN controller is bus-off now (an injected fault)."""

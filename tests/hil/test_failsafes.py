@@ -219,3 +219,13 @@ def test_a_fuzz_stream_on_the_radio_leaves_the_flight_within_its_thresholds() ->
     m = _run(SHORT, "radio-fuzz:rate=200")
     assert m["failsafe_events"] == []
     check_thresholds(m)
+
+
+def test_a_stalled_trajectory_stream_with_the_radio_alive_is_stale() -> None:
+    m = _run(SHORT, f"stream-stall:vehicle=1@{T_FAULT}")
+    assert not _events(m, vehicle=1, trigger="radio-lost")  # the radio still speaks
+    _held_then_landed(m, "setpoint-stale")
+
+
+def test_a_storm_of_loop_overruns_sets_off_its_row() -> None:
+    _held_then_landed(_run(SHORT, f"loop-overrun:vehicle=2@{T_FAULT}"), "overrun-storm")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
@@ -83,6 +84,19 @@ class Flying:
 
 
 _flying: Flying | None = None
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _close_at_the_end() -> Iterator[None]:
+    """The shared node's CAN buses and the slcan bus, shut down after the module."""
+    yield
+    global _flying, _bus
+    if _flying is not None:
+        _flying.h.close()
+        _flying = None
+    if _bus is not None:
+        _bus[0].shutdown()
+        _bus = None
 
 
 def flying() -> Flying:
@@ -166,6 +180,7 @@ def test_a_bad_slcan_line_is_counted_and_the_next_frame_comes_through() -> None:
     frames = [m for m in got if m is not None]
     assert [(m.arbitration_id, bytes(m.data)) for m in frames] == [(0x123, b"\xab\xcd")]
     assert bus.bad_lines == before + 1  # type: ignore[attr-defined]
+    bus.shutdown()
 
 
 _bus: tuple[can.BusABC, FakeSerial] | None = None
