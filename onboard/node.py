@@ -464,8 +464,9 @@ class VehicleNode:
         (the first steps otherwise take hundreds of ms)."""
         core = OnboardCore(self.setup, self.config.vehicle_index, q0, realised_forces=True)
         hold = Setpoint.hold(q0)
+        pose = MocapPose(0, q0[:3].copy(), np.array([1.0, 0.0, 0.0, 0.0]))  # the gate too
         for k in range(steps):
-            core.step(k * self.config.control_period_ns, [], hold, [])
+            core.step(k * self.config.control_period_ns, [pose] if k % 5 == 0 else [], hold, [])
 
     def step(self, t_ns: int) -> OnboardOutput | None:
         """One control period at t_ns (integer ns from the injected clock)."""

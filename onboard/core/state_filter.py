@@ -165,6 +165,28 @@ class MocapGate:
     reset_after: int = 50
 
 
+@jit
+def gate_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
+    X: Array,
+    P: Array,
+    p: Array,
+    Phi: Array,
+    min_m: float,
+    min_rad: float,
+    sigma: float,
+    r_p: float,
+    r_a: float,
+) -> bool:
+    """Whether every position and attitude innovation is within max(floor, sigma * its
+    standard deviation)."""
+    for j in range(3):
+        lim_p = max(min_m, sigma * math.sqrt(P[j, 0, 0] + r_p))
+        lim_a = max(min_rad, sigma * math.sqrt(P[3 + j, 0, 0] + r_a))
+        if abs(p[j] - X[j, 0]) > lim_p or abs(Phi[j] - X[3 + j, 0]) > lim_a:
+            return False
+    return True
+
+
 class StateFilter:
     """q, q-dot, q-ddot from what the hardware sends; no clock reads (dt is given)."""
 
@@ -220,14 +242,12 @@ class StateFilter:
 
     def _gate_passes(self, p_WB_m: Array, Phi: Array) -> bool:
         """Whether a mocap pose passes the innovation gate (counts a rejection)."""
-        g, n, X, P = self.gate, self.noise, self.X, self.P
-        r_p, r_a = n.mocap_pos_m**2, n.mocap_att_rad**2
-        for j in range(3):
-            lim_p = max(g.min_m, g.sigma * math.sqrt(P[j, 0, 0] + r_p))
-            lim_a = max(g.min_rad, g.sigma * math.sqrt(P[3 + j, 0, 0] + r_a))
-            if abs(p_WB_m[j] - X[j, 0]) > lim_p or abs(Phi[j] - X[3 + j, 0]) > lim_a:
-                break
-        else:
+        g, n = self.gate, self.noise
+        ok = gate_kernel(
+            self.X, self.P, p_WB_m, Phi, g.min_m, g.min_rad, g.sigma,
+            n.mocap_pos_m**2, n.mocap_att_rad**2,
+        )  # fmt: skip
+        if ok:
             self._rejected_in_row = 0
             return True
         if self._rejected_in_row >= g.reset_after:
