@@ -193,9 +193,30 @@ def plot_joints(data: BagData, out: Path, title: str) -> Path:
     return _save(fig, out / "fig9_joints.png")
 
 
+def plot_daemon(data: BagData, topics: list[str], out: Path, title: str) -> Path:
+    """A daemon's own log (`onboard run`, or `onboard recover-log`): its mass estimate
+    over time."""
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for topic in topics:
+        t, m = data.arrays(topic)
+        ax.plot(t - t[0], m, "-", lw=1.5, label=topic)
+    ax.set_xlabel("daemon time (s)")
+    ax.set_ylabel("m-hat (kg)")
+    ax.set_title(f"{title}: the daemon's mass estimate")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out / "daemon_mass.png")
+
+
 def plot_bag(bag: Path, out: Path, compare: Path | None = None) -> list[Path]:
-    """Write the three figures into out; returns their paths."""
+    """Write the figures into out (a bench log: three; a daemon's: one); their paths."""
     data = read_bag(bag)
+    daemon = sorted(
+        t for t in data.series if t.startswith("/vehicle") and t.endswith("/mass_estimate")
+    )
+    if daemon and "/truth/payload/pose" not in data.series:
+        out.mkdir(parents=True, exist_ok=True)
+        return [plot_daemon(data, daemon, out, bag.parent.name)]
     other = read_bag(compare) if compare is not None else None
     out.mkdir(parents=True, exist_ok=True)
     title = bag.parent.name if bag.name == "log" else bag.name

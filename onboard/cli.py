@@ -113,6 +113,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_recover_log(args: argparse.Namespace) -> int:
+    from onboard.log import ROWS_FILE, recover
+
+    log_dir = Path(args.dir)
+    bag, n = recover(log_dir)
+    print(f"recovered {n} rows from {log_dir / ROWS_FILE} into {bag}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="onboard",
@@ -141,6 +150,15 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     r.add_argument("--quiet", action="store_true", help="warnings only")
     r.set_defaults(func=cmd_run)
+    g = sub.add_parser(
+        "recover-log",
+        help="a killed daemon's rosbag2 log, from its rows file",
+        description="A daemon writes its rosbag2 log (DIR/bag) when it exits; killed (SIGKILL, "
+        "a power loss) it leaves DIR/rows.jsonl, flushed once a second. This writes DIR/bag "
+        "from it, up to its last whole row: `groundstation plot DIR/bag` then opens it.",
+    )
+    g.add_argument("dir", metavar="DIR", help="the daemon's [log] dir")
+    g.set_defaults(func=cmd_recover_log)
     return p
 
 

@@ -26,6 +26,7 @@ from onboard.errors import ConfigError
 from onboard.links.can_bus import open_can
 from onboard.links.transport import Link, LinkError
 from onboard.links.uri import parse_uri
+from onboard.log import ROWS_FILE, RowLog
 from onboard.mode import ShutdownAction, ShutdownStage
 from onboard.model.params import N_DOF, Setup, setup_named_by, setup_reference
 from onboard.node import NodeConfig, VehicleNode
@@ -226,6 +227,9 @@ class Daemon:
         self._shutdown_started_ns: int | None = None
         self._duration_ns: int | None = None
         self._events_logged = 0
+        self.row_log: RowLog | None = None  # what a kill leaves: the rows, flushed at 1 Hz
+        if cfg.log_dir is not None:
+            self.row_log = RowLog(cfg.log_dir / ROWS_FILE, cfg.system_id)
 
     def _reopen_bus(self) -> can.BusABC:
         """After a bus-off: close the bus and open it again (CanError: not yet)."""
@@ -264,22 +268,26 @@ class Daemon:
             self._record(t_ns)
 
     def _record(self, t_ns: int) -> None:
-        if self._p99_task.due(t_ns):  # a histogram percentile costs tens of us: 1 Hz
+        second = self._p99_task.due(t_ns)
+        if second:  # a histogram percentile costs tens of us: 1 Hz
             self._p99_us = self.loop.stats.percentile_us(99)
         out = self.node.output
-        self.log_rows.append(
-            {
-                "t_ns": t_ns,
-                "phase": self.node.phase,
-                "fc_armed": self.node.fc_armed,
-                "fc_mode": self.node.fc_mode,
-                "mass_estimate_kg": out.mass_estimate_kg if out is not None else float("nan"),
-                "q": out.q.tolist() if out is not None else None,
-                "loops": self.node.loops,
-                "misses": self.loop.stats.misses,
-                "period_error_p99_us": self._p99_us,
-            }
-        )
+        row = {
+            "t_ns": t_ns,
+            "phase": self.node.phase,
+            "fc_armed": self.node.fc_armed,
+            "fc_mode": self.node.fc_mode,
+            "mass_estimate_kg": out.mass_estimate_kg if out is not None else float("nan"),
+            "q": out.q.tolist() if out is not None else None,
+            "loops": self.node.loops,
+            "misses": self.loop.stats.misses,
+            "period_error_p99_us": self._p99_us,
+        }
+        self.log_rows.append(row)
+        if self.row_log is not None:
+            self.row_log.append(row)
+            if second:
+                self.row_log.flush()
 
     def _done(self) -> bool:
         d = self._duration_ns
@@ -342,6 +350,9 @@ class Daemon:
 
     def close(self) -> None:
         self.runner.close()
+        row_log = getattr(self, "row_log", None)
+        if row_log is not None:
+            row_log.close()
         bus = getattr(self, "bus", None)
         if bus is not None:
             bus.shutdown()

@@ -1,12 +1,15 @@
 """The daemon's rosbag2 log (MCAP): its mass estimate, phase and loop health at
-25 Hz, as the daemon recorded them."""
+25 Hz, as the daemon recorded them; written at exit from the rows, which are also
+appended to a crash-safe rows file as they are recorded (`RowLog`, `recover`)."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
 
+from onboard.errors import ConfigError
 from onboard.protocol import rosmsg
 
 
@@ -46,3 +49,63 @@ def write_daemon_bag(path: Path, rows: list[dict[str, Any]], summary: dict[str, 
                 ),
             )
     return path
+
+
+ROWS_FILE = "rows.jsonl"  # beside the bag: the rows as they were recorded, flushed at 1 Hz
+ROWS_FORMAT = "aerocarry daemon rows 1"
+
+
+class RowLog:
+    """The daemon's rows as they are recorded, one JSON line each, flushed once a
+    second: what a killed daemon leaves behind (`onboard recover-log DIR` turns it into
+    the rosbag2 log)."""
+
+    def __init__(self, path: Path, system_id: int) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._f = path.open("w", encoding="utf-8")
+        self._f.write(json.dumps({"format": ROWS_FORMAT, "system_id": system_id}) + "\n")
+        self.flush()
+
+    def append(self, row: dict[str, Any]) -> None:
+        self._f.write(json.dumps(row) + "\n")
+
+    def flush(self) -> None:
+        """To the kernel: what a SIGKILL of the process cannot take back."""
+        self._f.flush()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.close()
+
+
+def read_rows(path: Path) -> tuple[int, list[dict[str, Any]]]:
+    """(system id, rows) of a RowLog file; a last line cut by a kill is left out
+    (ConfigError: not such a file)."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (FileNotFoundError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: no daemon rows there ({exc})") from None
+    try:
+        head = json.loads(lines[0])
+        if head.get("format") != ROWS_FORMAT:
+            raise ValueError(head)
+        system_id = int(head["system_id"])
+    except (IndexError, ValueError, KeyError, TypeError, AttributeError):
+        raise ConfigError(f"{path}: not a daemon's rows file ({ROWS_FORMAT})") from None
+    rows = []
+    for line in lines[1:]:
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            break  # the line the kill cut
+    return system_id, rows
+
+
+def recover(log_dir: Path) -> tuple[Path, int]:
+    """The rosbag2 log of a daemon that did not exit (killed, or the machine lost power)
+    from its rows file: (the bag's path, the rows in it)."""
+    system_id, rows = read_rows(log_dir / ROWS_FILE)
+    if not rows:
+        raise ConfigError(f"{log_dir / ROWS_FILE}: no rows recorded before it stopped")
+    return write_daemon_bag(log_dir / "bag", rows, {"system_id": system_id}), len(rows)

@@ -209,3 +209,15 @@ def test_kill_onboard_mid_transport_the_fleet_holds_and_lands(tmp_path: Path) ->
     assert [e["action"] for e in lost] == ["hold", "land"]
     assert "lost control" not in m["outcome"] and m["outcome"].startswith("failsafe: ")
     assert m["daemons"][1]["exit_code"] == 0  # the other one landed and shut down
+    # the killed daemon left its rows, flushed each second; recover-log makes its log
+    from groundstation.bagplot import read_bag
+    from onboard.cli import main as onboard_main
+    from onboard.log import ROWS_FILE, read_rows
+
+    v1 = tmp_path / f"rt{attempt}" / "realtime" / "vehicle1"
+    assert not (v1 / "bag").exists()
+    _, rows = read_rows(v1 / ROWS_FILE)
+    assert len(rows) >= 25 * (t_kill - 6.0)  # 25 Hz since its loop began, less a second
+    assert onboard_main(["recover-log", str(v1)]) == 0
+    t, _ = read_bag(v1 / "bag").arrays("/vehicle1/mass_estimate")
+    assert t.size >= len(rows) - 50  # the rows before its estimator ran have none

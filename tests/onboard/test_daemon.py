@@ -228,3 +228,35 @@ def test_onboard_check_validates_a_daemon_config(capsys: pytest.CaptureFixture[s
     out = capsys.readouterr().out
     assert "vehicle 1 (grasp 0) of paper-i-rod" in out and "socketcan can0" in out
     assert out.strip().endswith("ok")
+
+
+def test_a_killed_daemons_rows_become_its_log_up_to_the_last_whole_row(tmp_path: Path) -> None:
+    """What a SIGKILL leaves: the rows flushed so far, the last line cut. recover-log
+    writes the rosbag2 log from them, and `groundstation plot` opens it."""
+    from groundstation.bagplot import plot_bag, read_bag
+    from onboard.cli import main as onboard_main
+    from onboard.log import ROWS_FILE, RowLog
+
+    log_dir = tmp_path / "vehicle1"
+    rows = RowLog(log_dir / ROWS_FILE, system_id=1)
+    for k in range(50):
+        rows.append({"t_ns": k * 40_000_000, "phase": 1, "fc_armed": True, "fc_mode": 0,
+                     "mass_estimate_kg": 0.01 * k, "q": None, "loops": 40 * k, "misses": 0,
+                     "period_error_p99_us": 5.0})  # fmt: skip
+    rows.flush()
+    with (log_dir / ROWS_FILE).open("a") as f:
+        f.write('{"t_ns": 2000000000, "pha')  # the line the kill cut
+    assert not (log_dir / "bag").exists()
+    assert onboard_main(["recover-log", str(log_dir)]) == 0
+    data = read_bag(log_dir / "bag")
+    t, m = data.arrays("/vehicle1/mass_estimate")
+    assert t.size == 50 and m[-1] == pytest.approx(0.49)
+    figures = plot_bag(log_dir / "bag", tmp_path / "plots")
+    assert [p.name for p in figures] == ["daemon_mass.png"] and figures[0].stat().st_size > 5000
+
+
+def test_recover_log_refuses_a_directory_without_rows(tmp_path: Path, capsys) -> None:
+    from onboard.cli import main as onboard_main
+
+    assert onboard_main(["recover-log", str(tmp_path)]) == 2
+    assert "no daemon rows there" in capsys.readouterr().err
