@@ -45,6 +45,11 @@ def link_stats(bench: Lockstep) -> dict[str, dict[str, float]]:
     return out
 
 
+def _lost(stats: dict[str, float]) -> float:
+    """A channel's packets that never arrived: lost, over its budget, or to a fault."""
+    return stats["lost"] + stats["overflow"] + stats["fault_lost"]
+
+
 def run_fields(
     sc: Scenario, options: RunOptions, rec: Recorder, side: PlantSide, sim_s: float, outcome: str
 ) -> dict[str, Any]:
@@ -101,7 +106,7 @@ def run_scenario(
     rec = result.recorder
     links = link_stats(bench)
     radio_sent = sum(v["sent"] for k, v in links.items() if k.startswith("radio"))
-    radio_lost = sum(v["lost"] + v["overflow"] for k, v in links.items() if k.startswith("radio"))
+    radio_lost = sum(_lost(v) for k, v in links.items() if k.startswith("radio"))
     m.update(run_fields(sc, options, rec, bench.side, result.sim_s, result.outcome))
     m.update(
         {
@@ -175,7 +180,7 @@ def run_realtime(
     m = metrics.compute(series, bench.setup.payload.mass_kg, sc.hover_s, RECORD_PERIOD_NS * 1e-9)
     links = radio_stats(bench.side)
     sent = sum(v["sent"] for v in links.values())
-    lost = sum(v["lost"] + v["overflow"] for v in links.values())
+    lost = sum(_lost(v) for v in links.values())
     rec = result.recorder
     m.update(run_fields(sc, options, rec, bench.side, result.sim_s, result.outcome))
     m.update(
