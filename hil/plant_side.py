@@ -221,23 +221,28 @@ class PlantSide:
         assert wiring is not None, "connect() first"
         self.t_ns = t_ns
         truths = self._truths = [plant.vehicle(i) for i in range(self.setup.n_vehicles)]
-        assert self.view is not None
-        start = self.view.mission_start_ns
-        self.faults.mission_s = -1.0 if start is None else (t_ns - start) * 1e-9
+        faulty = bool(self.options.faults)  # without faults, none of their hooks runs
+        if faulty:
+            assert self.view is not None
+            start = self.view.mission_start_ns
+            self.faults.mission_s = -1.0 if start is None else (t_ns - start) * 1e-9
         for i, fc in enumerate(self.fcs):
             link = wiring.fc_link(i)
-            cut = self.faults.active("fc-link-cut", i) is not None
+            cut = faulty and self.faults.active("fc-link-cut", i) is not None
             data = link.receive()
-            self._fc_faults(t_ns, i, fc)
+            if faulty:
+                self._fc_faults(t_ns, i, fc)
             fc.receive(t_ns, b"" if cut else data)
             frames, rpm = fc.tick(t_ns, self.dt_ns, truths[i])
             if not cut:
                 link.send(frames)
-            plant.command_rotors(i, self._rotors(i, rpm))
-            self._bridge_faults(i)
+            plant.command_rotors(i, self._rotors(i, rpm) if faulty else rpm)
+            if faulty:
+                self._bridge_faults(i)
             self.bridges[i].tick(t_ns, truths[i])
             wiring.after_bridge(i)
-        self._inject()
+        if faulty:
+            self._inject()
         if self.mocap.due(t_ns):
             self.mocap.sample(t_ns, {f"v{i}": (tr.p_WB_m, tr.R_WB) for i, tr in enumerate(truths)})
         for batch in self.mocap_out.take():  # through the mocap bridge: MAVLink
@@ -294,7 +299,9 @@ class PlantSide:
 
     def skips_step(self, i: int, t_ns: int) -> bool:
         """Whether vehicle i's program misses this step (loop-overrun: every other one)."""
-        return (t_ns // self.dt_ns) % 2 == 1 and self.faults.active("loop-overrun", i) is not None
+        if not self.options.faults or (t_ns // self.dt_ns) % 2 == 0:
+            return False
+        return self.faults.active("loop-overrun", i) is not None
 
     def bus_off(self, i: int) -> bool:
         """Whether vehicle i's onboard CAN controller is bus-off now (an injected fault)."""
@@ -351,8 +358,10 @@ class PlantSide:
         on its own (no longer ours; handed_over_ns says since when) or the mission is
         over without a failsafe."""
         assert self.view is not None
-        if all(not fc.armed or fc.custom_mode == px4.MODE_LAND for fc in self.fcs):
-            if self.handed_over_ns is None and self.release_ns is not None:
+        if self.release_ns is not None and all(
+            not fc.armed or fc.custom_mode == px4.MODE_LAND for fc in self.fcs
+        ):
+            if self.handed_over_ns is None:
                 self.handed_over_ns = t_ns
             return ""
         if not self.view.failsafe and mission_over(self.view, t_ns, self.scenario.duration_s):

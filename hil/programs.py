@@ -93,6 +93,8 @@ def event_dict(t_ns: int, by: int, ev: FailsafeEvent) -> dict[str, Any]:
 
 def worst(events: Sequence[dict[str, Any]]) -> str:
     """The first of the most severe events of hold or worse, "TRIGGER -> ACTION" ("")."""
+    if not events:
+        return ""
     rank = {a.label: a for a in Action}
     serious = [e for e in events if rank[e["action"]] >= Action.HOLD]
     if not serious:
