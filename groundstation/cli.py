@@ -229,6 +229,16 @@ def cmd_fly(args: argparse.Namespace) -> int:
 def cmd_abort(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
     import signal
 
+    return _signal_fly(signal.SIGUSR1, "abort sent to fly (pid {pid}): hold, then land")
+
+
+def cmd_resume(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
+    import signal
+
+    return _signal_fly(signal.SIGUSR2, "resume sent to fly (pid {pid}): its answer is in its log")
+
+
+def _signal_fly(sig: int, done: str) -> int:
     from groundstation.fly import pid_file
 
     path = pid_file()
@@ -238,12 +248,12 @@ def cmd_abort(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handl
         print(f"groundstation: error: no running `groundstation fly` ({path})", file=sys.stderr)
         return 1
     try:
-        os.kill(pid, signal.SIGUSR1)
+        os.kill(pid, sig)
     except ProcessLookupError:
         print(f"groundstation: error: fly (pid {pid}) is gone", file=sys.stderr)
         path.unlink(missing_ok=True)
         return 1
-    print(f"groundstation: abort sent to fly (pid {pid}): hold, then land")
+    print("groundstation: " + done.format(pid=pid))
     return 0
 
 
@@ -416,6 +426,14 @@ def parser() -> argparse.ArgumentParser:
         "then land (as Ctrl-C in its terminal does).",
     )
     ab.set_defaults(func=cmd_abort)
+    rs = sub.add_parser(
+        "resume",
+        help="resume the running `fly` from a hold",
+        description="Tell the running `groundstation fly`, holding (an abort or a failsafe), to "
+        "go on with the mission from where it paused, before its hold delay lands the fleet. "
+        "Refused while a failsafe of hold or worse is still active, and after a landing began.",
+    )
+    rs.set_defaults(func=cmd_resume)
 
     st = sub.add_parser(
         "status",

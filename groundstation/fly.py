@@ -106,6 +106,7 @@ class Flight:
         )
         self.abort_reason = ""
         self.interrupts = 0
+        self.resume_requested = False
         self._out: TextIO | None = None
         self._table = Periodic(1_000_000_000)  # the live table
         self._last_stage = ""
@@ -113,6 +114,10 @@ class Flight:
 
     def _open(self, uri: str, where: str) -> Link:
         return self.runner.open(uri, where)
+
+    def request_resume(self) -> None:
+        """From a signal handler (`groundstation resume`): resume at the next step."""
+        self.resume_requested = True
 
     def interrupt(self, reason: str) -> None:
         self.interrupts += 1
@@ -163,6 +168,12 @@ class Flight:
         gs.on_mocap(self.mocap.receive(), now)
         if self.abort_reason and not gs.state.abort_reason:
             gs.abort(self.abort_reason)
+        if self.resume_requested:
+            self.resume_requested = False
+            self.abort_reason = ""  # the operator's resume ends the operator's abort
+            why = gs.resume()
+            if out is not None:
+                print(f"groundstation: resume {'refused: ' + why if why else 'sent'}", file=out)
         gs.step(now)
         if out is None:
             return
@@ -196,3 +207,4 @@ def install_abort_handlers(flight: Flight) -> None:
 
     for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
         signal.signal(s, handler)
+    signal.signal(signal.SIGUSR2, lambda _n, _f: flight.request_resume())  # groundstation resume

@@ -43,6 +43,7 @@ from onboard.protocol import px4
 from onboard.protocol.signing import Signing
 
 COMMAND_PERIOD_NS = 200_000_000
+REPORT_MAX_AGE_NS = 1_500_000_000  # a vehicle's latched failsafe, resent at 2 Hz, is current
 
 
 class MocapFrame(NamedTuple):
@@ -92,7 +93,8 @@ class VehicleLink:
     last_rx_ns: int | None = None  # its newest frame of its own
     forwarded_ns: int | None = None  # when the pose it was last sent had arrived
     eta_rad: Array | None = None  # its arm joints, as its AEROCARRY_STATE reports them
-    reported: Action = Action.NONE  # the most severe failsafe it reported (latched)
+    reported: Action = Action.NONE  # the failsafe it reports (resent at 2 Hz while latched)
+    reported_ns: int | None = None
     failsafe: str = ""  # its latest failsafe, "trigger -> action"
 
 
@@ -128,6 +130,7 @@ class StationState:
     abort_reason: str = ""
     armed_any: bool = False
     failsafe: str = ""  # the fleet's latched failsafe, "trigger (vehicle N) -> action"
+    held_from: Stage | None = None  # the stage a hold interrupted (an operator's resume)
 
     @property
     def finished(self) -> bool:
@@ -180,6 +183,7 @@ class GroundStation:
         self._fs_since: dict[Key, int] = {}
         self._fs_out: list[FailsafeEvent] = []
         self._dynamics = VehicleDynamics(setup.vehicle)  # the measured end effector
+        self._resuming = False  # DO_PAUSE_CONTINUE 1 to every vehicle, until acknowledged
         self.refused = 0  # mocap poses refused (NaN or out of range)
         self.dialect = mavproto.dialect()
         self.vehicles = [
@@ -242,6 +246,22 @@ class GroundStation:
         else:
             self._enter(Stage.HOLD)
 
+    def resume(self) -> str:
+        """The operator's resume from a hold (DO_PAUSE_CONTINUE 1 to every vehicle): the
+        mission goes on from where it paused. "" when done, else why it was refused (not
+        holding, or a failsafe of hold or worse still active)."""
+        st = self.state
+        if st.stage != Stage.HOLD or st.held_from is None:
+            return f"not holding (stage {st.stage})"
+        if not self.failsafe.resume():
+            return f"a failsafe is still active ({st.failsafe})"
+        assert st.stage_ns is not None and st.mission_start_ns is not None
+        st.mission_start_ns += self._t_ns - st.stage_ns  # the pause is not mission time
+        st.abort_reason, back = "", st.held_from
+        self._enter(back)
+        self._resuming = True
+        return ""
+
     def _read_radio(self) -> list[tuple[int, bytes]]:
         relays: list[tuple[int, bytes]] = []
         for i, v in enumerate(self.vehicles):
@@ -289,14 +309,16 @@ class GroundStation:
                 (v.system_id, FailsafeEvent(int(msg.time_usec) * 1000, trigger, action))
             )
         v.failsafe = label
-        v.reported = max(v.reported, action)
+        v.reported, v.reported_ns = action, self._t_ns
 
     # -- failsafes ----------------------------------------------------------------
 
     def _peer(self, v: VehicleLink, plan: PlannerOutput | None, t_ns: int) -> PeerObservation:
         st = self.state
-        reported = v.reported
-        if st.stage in (Stage.HOVER, Stage.TRANSPORT) and v.phase in (Phase.HOLD, Phase.LANDING):
+        fresh = v.reported_ns is not None and t_ns - v.reported_ns <= REPORT_MAX_AGE_NS
+        reported = v.reported if fresh else Action.NONE  # a vehicle resends a latched one
+        flying = st.stage in (Stage.HOVER, Stage.TRANSPORT) and not self._resuming
+        if flying and v.phase in (Phase.HOLD, Phase.LANDING):
             reported = max(reported, Action.HOLD)  # a hold or landing not asked for
         excess = -math.inf
         if plan is not None and v.eta_rad is not None and np.all(np.isfinite(v.eta_rad)):
@@ -345,6 +367,9 @@ class GroundStation:
         return 0.0 if start is None else (t_ns - start) * 1e-9
 
     def _enter(self, stage: Stage) -> None:
+        if stage == Stage.HOLD:
+            self.state.held_from = self.state.stage
+        self._resuming = False
         self.state.stage = stage
         self.state.stage_ns = self._t_ns
         self._commands.restart(self._t_ns)
@@ -445,10 +470,20 @@ class GroundStation:
             return self._disarm_or_land()
         return self._command_all(t_ns, self.dialect.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
 
-    def _hover(self, t_ns: int) -> None:
+    def _resume_commands(self, t_ns: int) -> list[list[Any]] | None:
+        """After an operator's resume: DO_PAUSE_CONTINUE 1 until each acknowledges."""
+        if not self._resuming:
+            return None
+        cmd = self.dialect.MAV_CMD_DO_PAUSE_CONTINUE
+        if all(cmd in v.acked for v in self.vehicles):
+            self._resuming = False
+            return None
+        return self._command_all(t_ns, cmd, 1.0)
+
+    def _hover(self, t_ns: int) -> list[list[Any]] | None:
         st = self.state
         if self.mission_time_s(t_ns) < self.trajectory.hover_s:
-            return
+            return self._resume_commands(t_ns)
         if st.consensus_mass_kg > st.capacity_kg:
             st.refusal = (
                 f"transport refused: consensus mass {st.consensus_mass_kg:.3f} kg exceeds the "
@@ -459,10 +494,13 @@ class GroundStation:
             self._enter(Stage.LANDING)
         else:
             self._enter(Stage.TRANSPORT)
+        return None
 
-    def _transport(self, t_ns: int) -> None:
+    def _transport(self, t_ns: int) -> list[list[Any]] | None:
         if self.mission_time_s(t_ns) > self.trajectory.duration_s:
             self._enter(Stage.LANDING)
+            return None
+        return self._resume_commands(t_ns)
 
     def _hold(self, t_ns: int) -> list[list[Any]] | None:
         if self._stage_s(t_ns) >= self.rules.hold_s:

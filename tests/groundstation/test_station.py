@@ -252,3 +252,49 @@ def test_link_loss_is_counted_from_the_vehicles_sequence_numbers(station) -> Non
     assert v.frames_lost == 2
     row = gs.vehicle_rows()[0]
     assert row["link_loss_pct"] == pytest.approx(100 * 2 / 10)
+
+
+def test_the_operator_resumes_a_hold_and_the_mission_goes_on_from_where_it_paused(
+    station,
+) -> None:
+    gs, radios, vehicles = station
+    d = mavproto.dialect()
+    t0 = _fly_to_hover(station)
+    _fly_until(station, t0 + 40 * MS, t0 + 2_500_000_000)  # transport, 0.5 s in
+    gs.abort()
+    _fly_until(station, t0 + 2_540_000_000, t0 + 3_500_000_000)  # held for a second
+    assert gs.state.stage == "hold"
+    paused_s = gs.mission_time_s(t0 + 3_500_000_000)
+    _commands(radios[0]), _commands(radios[1])
+    assert gs.resume() == ""
+    assert gs.state.stage == "transport" and not gs.state.abort_reason
+    _fly_until(station, t0 + 3_540_000_000, t0 + 3_540_000_000)
+    for radio in radios:
+        cmds = _commands(radio)
+        assert [(c.command, c.param1) for c in cmds] == [(d.MAV_CMD_DO_PAUSE_CONTINUE, 1.0)]
+    # the held second is not mission time: the trajectory goes on from the pause
+    assert gs.mission_time_s(t0 + 3_540_000_000) == pytest.approx(paused_s - 0.92, abs=0.05)
+    for i, radio in enumerate(radios):
+        radio.inbox += mavproto.pack(
+            vehicles[i],
+            d.MAVLink_command_ack_message(d.MAV_CMD_DO_PAUSE_CONTINUE, d.MAV_RESULT_ACCEPTED),
+        )
+    _fly_until(station, t0 + 3_580_000_000, t0 + 3_800_000_000)
+    assert not any(_commands(r) for r in radios)  # acknowledged: no more resends
+    assert gs.resume().startswith("not holding")
+
+
+def test_a_resume_is_refused_while_its_failsafe_is_active(station) -> None:
+    gs, radios, _ = station
+    t0 = _fly_to_hover(station)
+    _fly_until(station, t0 + 40 * MS, t0 + 2_500_000_000)
+    t = t0 + 2_500_000_000
+    while gs.state.stage != "hold":  # vehicle 2 goes silent: the fleet holds
+        t += 40 * MS
+        _ready(station, t, gs.state.phase)
+        radios[1].inbox = b""
+        gs.step(t)
+        assert t < t0 + 4_000_000_000
+    assert "peer-lost (vehicle 2)" in gs.state.failsafe
+    assert gs.resume().startswith("a failsafe is still active")
+    assert gs.state.stage == "hold"
