@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Annotated, NamedTuple
 
 from onboard.config import TABLE, In
-from onboard.failsafe import ACTION_NAMES, NS, Action, ActionName, Key, Seconds, Trigger
+from onboard.failsafe import ACTION_NAMES, NS, Action, ActionName, Key, Seconds, Trigger, held
 
 __all__ = ["FLEET_ROWS", "FleetFailsafeParams", "FleetRow", "PeerObservation", "fleet_conditions"]
 
@@ -117,12 +117,6 @@ def fleet_conditions(
     out: dict[Key, Action] = {}
     for row, subject, on in tests:
         key = (row.trigger, subject)
-        if row.hold_for:
-            if not on:
-                since_ns.pop(key, None)
-                continue
-            first = since_ns.setdefault(key, t_ns)
-            on = t_ns - first >= getattr(p, row.hold_for) * NS
-        if on:
+        if held(on, p, row.hold_for, key, since_ns, t_ns):
             out[key] = ACTION_NAMES[getattr(p, row.action)]
     return out

@@ -19,7 +19,7 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Annotated, Literal, NamedTuple
+from typing import Annotated, Any, Literal, NamedTuple
 
 from onboard.config import TABLE, In
 
@@ -250,6 +250,7 @@ class Row(NamedTuple):
     limit: str  # the FailsafeParams field of its timeout or threshold ("": immediate)
     action: str  # the FailsafeParams field of its action
     active: Callable[[VehicleObservation, FailsafeParams], bool]
+    hold_for: str = ""  # the field its test must hold for ("": the test has its own time)
 
 
 VEHICLE_ROWS: tuple[Row, ...] = (
@@ -282,7 +283,7 @@ VEHICLE_ROWS: tuple[Row, ...] = (
         "can_error_frames_per_s", "can_error_action",
         lambda o, p: o.can_error_frames >= p.can_error_frames_per_s),
     Row(Trigger.ESTIMATE_DIVERGED, "m-hat not finite or outside [0, fleet capacity]",
-        "mass_margin_kg", "estimate_action", _mass_off),
+        "mass_margin_kg", "estimate_action", _mass_off, "estimate_timeout_s"),
     Row(Trigger.OVERRUN_STORM, "loop overruns in the last second", "overruns_per_s",
         "overrun_action", lambda o, p: o.overruns >= p.overruns_per_s),
 )  # fmt: skip
@@ -291,21 +292,27 @@ VEHICLE_ROWS: tuple[Row, ...] = (
 def vehicle_conditions(
     p: FailsafeParams, o: VehicleObservation, since_ns: dict[Trigger, int], t_ns: int
 ) -> dict[Key, Action]:
-    """The vehicle's active rows (key -> action). A row whose own test has no time in
-    it (the estimate's) must hold for estimate_timeout_s: since_ns keeps when each
-    such test first held."""
+    """The vehicle's active rows (key -> action). A row with hold_for must have held
+    that long: since_ns keeps when each such test first held."""
     out: dict[Key, Action] = {}
     for row in VEHICLE_ROWS:
-        on = row.active(o, p)
-        if row.trigger == Trigger.ESTIMATE_DIVERGED:
-            if not on:
-                since_ns.pop(row.trigger, None)
-                continue
-            first = since_ns.setdefault(row.trigger, t_ns)
-            on = t_ns - first >= p.estimate_timeout_s * NS
-        if on:
+        if held(row.active(o, p), p, row.hold_for, row.trigger, since_ns, t_ns):
             out[(row.trigger, 0)] = ACTION_NAMES[getattr(p, row.action)]
     return out
+
+
+def held(
+    on: bool, params: object, hold_for: str, key: Any, since_ns: dict[Any, int], t_ns: int
+) -> bool:
+    """Whether a row's test is on, and has been for params' hold_for field (s; "": at
+    once); since_ns keeps when each key's test first held."""
+    if not hold_for:
+        return on
+    hold_s = float(getattr(params, hold_for))
+    if not on:
+        since_ns.pop(key, None)
+        return False
+    return t_ns - since_ns.setdefault(key, t_ns) >= hold_s * NS
 
 
 class Monitor:

@@ -161,15 +161,13 @@ def test_nan_and_out_of_range_values_are_refused_and_counted() -> None:
 def test_the_slcan_line_parser_takes_any_line(seed: int) -> None:
     hostile = Hostile(np.random.default_rng(seed), ())
     bus, port = _slcan()
-    before = bus.bad_lines  # type: ignore[attr-defined]
     lines = [hostile.slcan() for _ in range(8)]
     port.rx += b"".join(lines)
     got = 0
     with contextlib.suppress(can.CanError):  # python-can's own, documented
         while bus.recv(timeout=0.0) is not None:
             got += 1
-    assert got <= len(lines)
-    assert bus.bad_lines >= before  # type: ignore[attr-defined]
+    assert got <= len(lines)  # a frame only from a line, never made up
 
 
 def test_a_bad_slcan_line_is_counted_and_the_next_frame_comes_through() -> None:

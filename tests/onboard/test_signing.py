@@ -170,7 +170,6 @@ def test_setup_signing_over_the_radio_changes_no_key_and_is_counted():
     from tests.onboard.test_node import MS, Harness
 
     h = Harness(resolve_setup("paper-i-rod"))
-    node_mav = mavproto.new_link(1, 191)
     signing = sg.Signing(KEY, link_id=1)
     h.node.signing = signing
     signing.attach(h.node.radio_mav)
@@ -187,4 +186,3 @@ def test_setup_signing_over_the_radio_changes_no_key_and_is_counted():
     h.radio.inbox += _heartbeat(attacker)
     h.step(MS)
     assert signing.rejected_bad_signature == 1
-    del node_mav
