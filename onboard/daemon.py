@@ -281,6 +281,7 @@ class Daemon:
             "q": out.q.tolist() if out is not None else None,
             "loops": self.node.loops,
             "misses": self.loop.stats.misses,
+            "lost_periods": self.node.window.lost_periods,
             "period_error_p99_us": self._p99_us,
         }
         self.log_rows.append(row)

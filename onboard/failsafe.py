@@ -206,7 +206,7 @@ class FailsafeParams:
     mass_margin_kg: Annotated[float, In(0.0, 100.0)] = 0.2  # beyond [0, fleet capacity]
     estimate_timeout_s: Seconds = 0.5
     estimate_action: ActionName = "hold"
-    overruns_per_s: Annotated[int, In(1, 100_000)] = 50
+    lost_periods_per_s: Annotated[int, In(1, 1000)] = 200  # of the 1 kHz loop's 1,000
     overrun_action: ActionName = "hold"
 
 
@@ -229,7 +229,7 @@ class VehicleObservation(NamedTuple):
     can_error_frames: int  # in the last second
     mass_kg: float
     capacity_kg: float
-    overruns: int  # in the last second
+    lost_periods: int  # the loop's periods lost to overruns in the last second
 
 
 def _older(age_ns: int | None, timeout_s: float) -> bool:
@@ -284,8 +284,9 @@ VEHICLE_ROWS: tuple[Row, ...] = (
         lambda o, p: o.can_error_frames >= p.can_error_frames_per_s),
     Row(Trigger.ESTIMATE_DIVERGED, "m-hat not finite or outside [0, fleet capacity]",
         "mass_margin_kg", "estimate_action", _mass_off, "estimate_timeout_s"),
-    Row(Trigger.OVERRUN_STORM, "loop overruns in the last second", "overruns_per_s",
-        "overrun_action", lambda o, p: o.overruns >= p.overruns_per_s),
+    Row(Trigger.OVERRUN_STORM, "1 kHz periods lost to overruns in the last second",
+        "lost_periods_per_s", "overrun_action",
+        lambda o, p: o.lost_periods >= p.lost_periods_per_s),
 )  # fmt: skip
 
 

@@ -154,8 +154,8 @@ class VehicleNode:
         self._fs_out: list[FailsafeEvent] = []  # to send on the radio
         self._glitches = EventWindow(round(fs.glitch_window_s * 1e9))
         self._can_errors = EventWindow(1_000_000_000)
-        self._overrun_window = EventWindow(1_000_000_000)
-        self._seen_rejected = self._seen_overruns = 0
+        self._lost_window = EventWindow(1_000_000_000)
+        self._seen_rejected = self._seen_lost = 0
         self._fc_critical = False
         self._mocap_same_since_ns: int | None = None
         self._can_down_since_ns: int | None = None
@@ -398,8 +398,8 @@ class VehicleNode:
 
         rejected = core.filter.rejected
         self._glitches.add(t_ns, rejected - self._seen_rejected)
-        self._overrun_window.add(t_ns, self.window.overruns - self._seen_overruns)
-        self._seen_rejected, self._seen_overruns = rejected, self.window.overruns
+        self._lost_window.add(t_ns, self.window.lost_periods - self._seen_lost)
+        self._seen_rejected, self._seen_lost = rejected, self.window.lost_periods
         same = self._mocap_same_since_ns
         down = self._can_down_since_ns
         return VehicleObservation(
@@ -418,7 +418,7 @@ class VehicleNode:
             can_error_frames=self._can_errors.count(t_ns),
             mass_kg=core.mass_estimate_kg,
             capacity_kg=self.capacity_kg,
-            overruns=self._overrun_window.count(t_ns),
+            lost_periods=self._lost_window.count(t_ns),
         )
 
     def _check_failsafes(self, t_ns: int, core: OnboardCore) -> None:

@@ -89,12 +89,14 @@ class Schedule:
 
 class PeriodWindow:
     """The node's step periods since the last health report (a 1 us histogram), the
-    steps and the overruns (a step later than 1.5 nominal periods)."""
+    steps, the overruns (a step later than 1.5 nominal periods) and the periods they
+    lost (a 5 ms period loses 4)."""
 
     def __init__(self, nominal_ns: int) -> None:
         self.nominal_ns = nominal_ns
         self.loops = 0
         self.overruns = 0
+        self.lost_periods = 0
         self.periods = Histogram()
         self._last_ns: int | None = None
 
@@ -105,6 +107,7 @@ class PeriodWindow:
             self.periods.record_ns(period)
             if period > 1.5 * self.nominal_ns:
                 self.overruns += 1
+                self.lost_periods += max(1, round(period / self.nominal_ns) - 1)
         self._last_ns = t_ns
 
     def stats_us(self) -> tuple[float, float, float]:

@@ -43,7 +43,7 @@ HEALTHY = VehicleObservation(
     can_error_frames=0,
     mass_kg=0.28,
     capacity_kg=6.1,
-    overruns=0,
+    lost_periods=0,
 )
 
 # trigger -> (the observation at time s after the fault began, the row's timeout in s)
@@ -91,8 +91,8 @@ FAULTS: dict[Trigger, tuple[Fault, float]] = {
         P.estimate_timeout_s,
     ),
     Trigger.OVERRUN_STORM: (
-        lambda s: HEALTHY._replace(overruns=int(s * 1000 * 0.5)),  # every other step late
-        P.overruns_per_s / 500,
+        lambda s: HEALTHY._replace(lost_periods=int(s * 1000 * 0.5)),  # every other step lost
+        P.lost_periods_per_s / 500,
     ),
 }
 

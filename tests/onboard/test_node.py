@@ -314,3 +314,14 @@ def test_vehicle_status_tells_the_groundstation_what_its_checks_need(harness: Ha
     assert last.phase == Phase.PREFLIGHT and last.fc_armed == 0
     assert last.fc_age_ms == 1000 and last.arm_age_ms == 1000 and last.mocap_age_ms == 1000
     assert last.arm_hardware_error == 4
+
+
+def test_the_overrun_row_counts_the_periods_an_overrun_lost() -> None:
+    """A 1.4 ms period is jitter, a 2 ms one loses a period, a 50 ms stall 49."""
+    from onboard.telemetry import PeriodWindow
+
+    w, t = PeriodWindow(MS), 0
+    for period in (MS, 1.4 * MS, MS, 2 * MS, MS, 50 * MS, MS):
+        t += round(period)
+        w.step(t)
+    assert w.overruns == 2 and w.lost_periods == 1 + 49
