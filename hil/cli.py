@@ -252,15 +252,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         from hil.realtime import ProcessOptions
         from hil.run import run_realtime
 
-        if not 0 <= args.rt_priority <= 99 or not 0 <= args.rt_spin_us <= 1000:
-            raise ConfigError("--rt-priority must be in [0, 99] and --rt-spin-us in [0, 1000]")
+        prios = (args.rt_priority, args.plant_rt_priority)
+        if not all(0 <= p <= 99 for p in prios) or not 0 <= args.rt_spin_us <= 1000:
+            raise ConfigError(
+                "--rt-priority and --plant-rt-priority must be in [0, 99] "
+                "and --rt-spin-us in [0, 1000]"
+            )
         result = run_realtime(
             scenario,
             options,
             out,
             progress,
             not args.no_log,
-            ProcessOptions(fifo_priority=args.rt_priority, spin_us=args.rt_spin_us),
+            ProcessOptions(
+                fifo_priority=args.rt_priority,
+                spin_us=args.rt_spin_us,
+                plant_fifo_priority=args.plant_rt_priority,
+            ),
         )
     else:
         try:
@@ -381,6 +389,14 @@ def parser() -> argparse.ArgumentParser:
         default=10,
         metavar="P",
         help="--realtime: the daemons' SCHED_FIFO priority, 0 for none (default %(default)s)",
+    )
+    r.add_argument(
+        "--plant-rt-priority",
+        type=int,
+        default=5,
+        metavar="P",
+        help="--realtime: the plant loop's SCHED_FIFO priority, below the daemons', 0 for none "
+        "(default %(default)s)",
     )
     r.add_argument(
         "--rt-spin-us",

@@ -206,7 +206,9 @@ class RadioTap:
     def failsafe_events(self) -> list[dict[str, Any]]:
         return list(self._events)
 
-    def _failsafe(self, msg: Any) -> None:
+    def _failsafe(self, msg: Any, t_ns: int) -> None:
+        """An event, at t_ns on bench time (a vehicle stamps its own boot time: the bench
+        takes the time its frame crossed the relay)."""
         key = (int(msg.vehicle_id), int(msg.subject_id), int(msg.trigger), int(msg.action))
         if key in self._seen:
             return
@@ -215,7 +217,7 @@ class RadioTap:
         except ValueError:
             return
         self._seen.add(key)
-        self._events.append(event_dict(int(msg.time_usec) * 1000 - self.t0_ns, key[0], ev))
+        self._events.append(event_dict(t_ns, key[0], ev))
 
     def plan(self, i: int) -> PlanView | None:
         return self._plans[i]
@@ -223,14 +225,14 @@ class RadioTap:
     def vehicle(self, i: int) -> VehicleView | None:
         return self._vehicles[i]
 
-    def upstream(self, i: int, data: bytes) -> None:
-        """Frames from vehicle i towards the groundstation."""
+    def upstream(self, i: int, data: bytes, t_ns: int) -> None:
+        """Frames from vehicle i towards the groundstation, relayed at t_ns (bench time)."""
         for msg in mavproto.parse(self._up[i], data):
             if msg.get_type() == "AEROCARRY_STATE" and msg.get_srcSystem() == i + 1:
                 q = np.array(msg.q, dtype=np.float64)
                 self._vehicles[i] = VehicleView(q, float(msg.mass_estimate_kg), math.nan)
             elif msg.get_type() == "AEROCARRY_FAILSAFE":
-                self._failsafe(msg)
+                self._failsafe(msg, t_ns)
 
     def downstream(self, i: int, data: bytes) -> None:
         """Frames from the groundstation towards vehicle i."""
@@ -243,7 +245,7 @@ class RadioTap:
                 eta = np.array(msg.q[6:8], dtype=np.float64)
                 self._plans[i] = self._plans[i]._replace(eta_goal_rad=eta)
             elif kind == "AEROCARRY_FAILSAFE" and i == 0:  # the same to every vehicle
-                self._failsafe(msg)
+                self._failsafe(msg, int(msg.time_usec) * 1000 - self.t0_ns)
             elif kind == "AEROCARRY_ENVELOPE":
                 self._plans[i] = self._plans[i]._replace(
                     x_e_m=float(msg.x_e_m),

@@ -52,7 +52,7 @@ from onboard.links.uri import LinkUri, UdpLink
 from onboard.periodic import Periodic
 from onboard.protocol import px4, signing
 from onboard.protocol.signing import SigningTable
-from onboard.runtime import MonotonicClock
+from onboard.runtime import MonotonicClock, request_realtime
 
 __all__ = [
     "MAVSDK_PORT_BASE",
@@ -163,13 +163,14 @@ class RealtimeWiring:
     def deliver_mocap(self, t_ns: int, packets: list[tuple[int, bytes]]) -> None:  # noqa: ARG002
         self.mocap_link.send(b"".join(p for _, p in packets))
 
-    def relay(self) -> None:
-        """Radio packets across the impaired channels, both ways (one datagram a batch)."""
+    def relay(self, now_ns: int) -> None:
+        """Radio packets across the impaired channels, both ways (one datagram a batch);
+        now_ns: bench time."""
         side = self.side
         for i in range(side.setup.n_vehicles):
             up = self.radio_vehicle[i].receive()
             if up:
-                self.tap.upstream(i, up)
+                self.tap.upstream(i, up, now_ns)
                 side.radio_up[i].send(up)
             down = self.radio_gs[i].receive()
             if down:
@@ -193,7 +194,7 @@ class RealtimeResult:
     recorder: Recorder
     daemons: list[dict[str, Any]]
     groundstation: dict[str, Any]
-    plant_loop: dict[str, float]
+    plant_loop: dict[str, Any]
     release_s: float | None
     bench_fault: str = ""  # why the run is not a valid real-time run ("" when it is)
 
@@ -203,6 +204,9 @@ class ProcessOptions:
     """How the real-time bench runs the programs' processes."""
 
     fifo_priority: int = 10  # the daemons' SCHED_FIFO priority (0: do not ask)
+    # the plant's, below the daemons' (they preempt it as a companion computer's loop is
+    # never held up by the world) and above the groundstation's and the machine's others
+    plant_fifo_priority: int = 5
     spin_us: int = 0  # the daemons' spin before a deadline (SCHED_FIFO wakes on time)
     abort_at_s: float | None = None  # Ctrl-C to the groundstation at this mission time
     mavsdk_port_base: int = MAVSDK_PORT_BASE  # flight controller i on UDP BASE + i
@@ -271,7 +275,8 @@ class RealtimeBench:
         self.spin_us = procs.spin_us
         self.abort_at_s = procs.abort_at_s
         self.phases_seen: set[int] = set()
-        self.plant_cpu: int | None = None
+        self.plant_fifo_priority = procs.plant_fifo_priority
+        self.plant_warnings: list[str] = []
         self._signalled: set[tuple[str, int]] = set()  # (fault, vehicle index) done
         self.link_ids = tuple(range(self.setup.n_vehicles + 1))  # 0: the groundstation
         self.process_faults: list[dict[str, Any]] = []  # what was signalled, when
@@ -446,11 +451,11 @@ class RealtimeBench:
             self.start_processes()
         loop = _LoopState()
         sleeper = MonotonicClock()
-        if self.plant_cpu is not None:
-            os.sched_setaffinity(0, {self.plant_cpu})
         gc.collect()
         gc.freeze()  # no full collections over MuJoCo's and numba's objects mid-run
         self.clock.t0_ns = self.tap.t0_ns = time.monotonic_ns()  # plant time 0: now
+        policy = os.sched_getscheduler(0), os.sched_getparam(0)  # the caller's, restored
+        self.plant_warnings = request_realtime(self.plant_fifo_priority, None)
         try:
             while not self._iteration(loop, stop, startup_timeout_s):
                 if progress is not None and loop.now_ns >= loop.next_progress_ns:
@@ -458,6 +463,7 @@ class RealtimeBench:
                     progress(mission_time_s(self.tap, loop.now_ns), self.scenario.duration_s)
                 sleeper.sleep_ns(loop.k * self.side.dt_ns - self.clock.now_ns() - 100_000)
         finally:
+            os.sched_setscheduler(0, *policy)
             self.supervisor.reap()
             self.side.close()
         return self._result(loop.outcome, loop.k, loop.lag)
@@ -475,7 +481,7 @@ class RealtimeBench:
             loop.lag.record(now - loop.k * side.dt_ns, loop.k - k_before)
         if reason and loop.outcome == "completed":
             loop.outcome = reason
-        self.wiring.relay()
+        self.wiring.relay(now)
         if loop.outcome != "completed":
             self._shut_down(loop)
         if stop is not None and stop():
@@ -504,6 +510,8 @@ class RealtimeBench:
                 "steps": k,
                 "catch_up_iterations_in_flight": lag.catch_up_iterations,
                 "max_lag_in_flight_ms": lag.max_lag_ns / 1e6,
+                "fifo_priority": 0 if self.plant_warnings else self.plant_fifo_priority,
+                "warnings": self.plant_warnings,
             },
             release_s=None if release is None else release * 1e-9,
             bench_fault=lag.fault(),

@@ -58,6 +58,7 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         (["run", "--realtime", "--fault", "can-bus-off@3"], "can-bus-off is injected in lockstep"),
         (["run", "--plant", "fmu", "--fault", "gust@3"], "gust needs the mujoco plant"),
         (["run", "--fault", "radio-cut:vehicle=3@3"], "vehicle = 3: the setup has 2"),
+        (["run", "--realtime", "--plant-rt-priority", "100"], "--plant-rt-priority must be in"),
     ],
 )
 def test_run_refuses_bad_input(

@@ -221,3 +221,23 @@ def test_kill_onboard_mid_transport_the_fleet_holds_and_lands(tmp_path: Path) ->
     assert onboard_main(["recover-log", str(v1)]) == 0
     t, _ = read_bag(v1 / "bag").arrays("/vehicle1/mass_estimate")
     assert t.size >= len(rows) - 50  # the rows before its estimator ran have none
+
+
+def test_a_vehicles_failsafe_is_timed_when_it_crossed_the_relay() -> None:
+    """A daemon stamps its events on its own clock (ns since its loop began): the bench
+    times them on its own, when the frame crossed the radio relay, once per event."""
+    from hil.programs import RadioTap
+    from onboard.failsafe import Action, Trigger
+    from onboard.protocol import mavlink as mavproto
+
+    tap = RadioTap(2, t0_ns=20_000 * 10**9)  # the bench began 20,000 s after boot
+    mav = mavproto.new_link(2, 1)
+    d = mavproto.dialect()
+    frame = mavproto.pack(
+        mav, d.MAVLink_aerocarry_failsafe_message(3_000_000, 2, 2, Trigger.RADIO_LOST, Action.HOLD)
+    )
+    tap.upstream(1, frame, 17_250_000_000)
+    tap.upstream(1, frame, 17_750_000_000)  # resent at 2 Hz: the same event
+    assert tap.failsafe_events() == [
+        {"t_s": 17.25, "vehicle": 2, "subject": 2, "trigger": "radio-lost", "action": "hold"}
+    ]
