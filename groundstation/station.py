@@ -90,6 +90,7 @@ class VehicleLink:
     status: Any = None  # the newest AEROCARRY_VEHICLE_STATUS
     health: Any = None  # the newest AEROCARRY_LOOP_HEALTH
     acked: set[int] = field(default_factory=set)  # commands acknowledged as accepted
+    answered: set[int] = field(default_factory=set)  # commands acknowledged, any result
     last_rx_ns: int | None = None  # its newest frame of its own
     forwarded_ns: int | None = None  # when the pose it was last sent had arrived
     eta_rad: Array | None = None  # its arm joints, as its AEROCARRY_STATE reports them
@@ -249,14 +250,26 @@ class GroundStation:
     def resume(self) -> str:
         """The operator's resume from a hold (DO_PAUSE_CONTINUE 1 to every vehicle): the
         mission goes on from where it paused. "" when done, else why it was refused (not
-        holding, or a failsafe of hold or worse still active)."""
+        holding, or a failsafe of hold or worse still active). A vehicle reporting its own
+        hold does not refuse it: the resume is what releases that hold (the vehicle refuses
+        it while its cause is active, and the fleet holds again); one landing does."""
         st = self.state
         if st.stage != Stage.HOLD or st.held_from is None:
             return f"not holding (stage {st.stage})"
-        if not self.failsafe.resume():
-            return f"a failsafe is still active ({st.failsafe})"
+        holding = {
+            (Trigger.PEER_FAILSAFE, v.system_id)
+            for v in self.vehicles
+            if v.reported == Action.HOLD and self._reported_fresh(v)
+        }
+        if not self.failsafe.resume(release=holding):
+            active = sorted(k for k, a in self.failsafe.state.active.items() if a >= Action.HOLD)
+            names = ", ".join(f"{t.label}" + (f" (vehicle {s})" if s else "") for t, s in active)
+            return f"a failsafe is still active ({names or st.failsafe})"
         assert st.stage_ns is not None and st.mission_start_ns is not None
         st.mission_start_ns += self._t_ns - st.stage_ns  # the pause is not mission time
+        for v in self.vehicles:  # the holds this resume releases: each answers it
+            if (Trigger.PEER_FAILSAFE, v.system_id) in holding:
+                v.reported, v.reported_ns, v.failsafe = Action.NONE, None, ""
         st.abort_reason, back = "", st.held_from
         self._enter(back)
         self._resuming = True
@@ -293,8 +306,10 @@ class GroundStation:
             return True
         elif kind == "AEROCARRY_FAILSAFE" and msg.vehicle_id == v.system_id:
             self._vehicle_failsafe(v, msg)
-        elif kind == "COMMAND_ACK" and msg.result == self.dialect.MAV_RESULT_ACCEPTED:
-            v.acked.add(int(msg.command))
+        elif kind == "COMMAND_ACK":
+            v.answered.add(int(msg.command))
+            if msg.result == self.dialect.MAV_RESULT_ACCEPTED:
+                v.acked.add(int(msg.command))
         return False
 
     def _vehicle_failsafe(self, v: VehicleLink, msg: Any) -> None:
@@ -313,10 +328,16 @@ class GroundStation:
 
     # -- failsafes ----------------------------------------------------------------
 
+    def _reported_fresh(self, v: VehicleLink) -> bool:
+        """Whether the vehicle's reported failsafe is recent (it resends a latched one)."""
+        return v.reported_ns is not None and self._t_ns - v.reported_ns <= REPORT_MAX_AGE_NS
+
     def _peer(self, v: VehicleLink, plan: PlannerOutput | None, t_ns: int) -> PeerObservation:
         st = self.state
-        fresh = v.reported_ns is not None and t_ns - v.reported_ns <= REPORT_MAX_AGE_NS
-        reported = v.reported if fresh else Action.NONE  # a vehicle resends a latched one
+        reported = v.reported if self._reported_fresh(v) else Action.NONE
+        answered = self.dialect.MAV_CMD_DO_PAUSE_CONTINUE in v.answered
+        if self._resuming and not answered and reported == Action.HOLD:
+            reported = Action.NONE  # a resend of the hold the resume releases, sent before it
         flying = st.stage in (Stage.HOVER, Stage.TRANSPORT) and not self._resuming
         if flying and v.phase in (Phase.HOLD, Phase.LANDING):
             reported = max(reported, Action.HOLD)  # a hold or landing not asked for
@@ -375,6 +396,7 @@ class GroundStation:
         self._commands.restart(self._t_ns)
         for v in self.vehicles:
             v.acked.clear()
+            v.answered.clear()
         if stage == Stage.LANDING:
             land_z = self.rules.land_height_m
             if land_z is None:

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
+from types import MappingProxyType
 from typing import Annotated, Any, Literal, NamedTuple
 
 from onboard.config import TABLE, In
@@ -105,14 +106,13 @@ Key = tuple[Trigger, int]  # (trigger, subject)
 
 
 class FailsafeState(NamedTuple):
-    """The latch: the rows active at the last decision, the latched action, its cause
-    and since when it is latched."""
+    """The latch: the rows active at the last decision (key -> action), the latched
+    action, its cause and since when it is latched."""
 
-    active: frozenset[Key] = frozenset()
+    active: Mapping[Key, Action] = MappingProxyType({})
     action: Action = Action.NONE
     cause: Key | None = None
     since_ns: int | None = None
-    worst_active: Action = Action.NONE  # of the rows active now
 
 
 def decide(
@@ -126,7 +126,6 @@ def decide(
         if (trig, subject) not in state.active and act > Action.NONE
     ]
     action, cause, since = state.action, state.cause, state.since_ns
-    worst = Action.NONE
     if conditions:  # the most severe active row wins (the first of its rank)
         key, worst = min(conditions.items(), key=lambda kv: (-kv[1], kv[0]))
         if worst >= Action.HOLD and worst > action:
@@ -135,13 +134,15 @@ def decide(
         assert cause is not None
         action, since = Action.LAND, t_ns
         events.append(FailsafeEvent(t_ns, cause[0], Action.LAND, cause[1]))
-    return FailsafeState(frozenset(conditions), action, cause, since, worst), events
+    return FailsafeState(MappingProxyType(dict(conditions)), action, cause, since), events
 
 
-def resume(state: FailsafeState) -> FailsafeState | None:
-    """The operator's resume: a hold with no row of hold or worse active is cleared
-    (None: refused, a land is never resumed and an active cause stays)."""
-    if state.action > Action.HOLD or state.worst_active >= Action.HOLD:
+def resume(state: FailsafeState, release: Collection[Key] = ()) -> FailsafeState | None:
+    """The operator's resume: a hold with no row of hold or worse active, but those the
+    resume itself releases, is cleared (None: refused, a land is never resumed and an
+    active cause stays)."""
+    blocking = (a for key, a in state.active.items() if key not in release)
+    if state.action > Action.HOLD or max(blocking, default=Action.NONE) >= Action.HOLD:
         return None
     return state._replace(action=Action.NONE, cause=None, since_ns=None)
 
@@ -335,9 +336,9 @@ class Monitor:
         self.events += new
         return new
 
-    def resume(self) -> bool:
+    def resume(self, release: Collection[Key] = ()) -> bool:
         """The operator's resume (False: refused, see `resume`)."""
-        state = resume(self.state)
+        state = resume(self.state, release)
         if state is None:
             return False
         self.state = state

@@ -10,6 +10,7 @@ import pytest
 
 from groundstation.station import GroundStation, MocapBridge, MocapFrame
 from groundstation.trajectory import PaperTrajectory
+from onboard.failsafe import Action, Trigger
 from onboard.mode import Phase
 from onboard.model.params import Setup
 from onboard.protocol import mavlink as mavproto
@@ -298,3 +299,49 @@ def test_a_resume_is_refused_while_its_failsafe_is_active(station) -> None:
     assert "peer-lost (vehicle 2)" in gs.state.failsafe
     assert gs.resume().startswith("a failsafe is still active")
     assert gs.state.stage == "hold"
+
+
+def _fly_with_report(station, t_from: int, t_to: int, action: int) -> None:
+    """As _fly_until, vehicle 1 reporting its own failsafe (radio-lost -> action)."""
+    gs, radios, vehicles = station
+    d = mavproto.dialect()
+    t = t_from
+    while t <= t_to:
+        _ready(station, t, gs.state.phase)
+        radios[0].inbox += mavproto.pack(
+            vehicles[0],
+            d.MAVLink_aerocarry_failsafe_message(t // 1000, 1, 1, Trigger.RADIO_LOST, action),
+        )
+        gs.step(t)
+        t += 40 * MS
+
+
+@pytest.mark.parametrize(("reported", "resumed"), [(Action.HOLD, True), (Action.LAND, False)])
+def test_a_vehicle_reporting_its_own_hold_does_not_refuse_the_resume_that_releases_it(
+    station, reported: Action, resumed: bool
+) -> None:
+    """Vehicle 1 latched its own hold (its radio was lost, now back): the fleet holds on
+    peer-failsafe. The operator's resume is what releases vehicle 1's hold, so its report
+    does not refuse it; a vehicle reporting a landing does (nothing resumes a land)."""
+    gs, _, _ = station
+    t0 = _fly_to_hover(station)
+    _fly_until(station, t0 + 40 * MS, t0 + 2_500_000_000)
+    _fly_with_report(station, t0 + 2_540_000_000, t0 + 2_900_000_000, reported)
+    assert "peer-failsafe (vehicle 1)" in gs.state.failsafe
+    why = gs.resume()
+    if resumed:
+        assert why == "" and gs.state.stage == "transport"
+        t = t0 + 2_940_000_000  # a resend sent before vehicle 1 got the resume: not a new hold
+        _fly_with_report(station, t, t + 80 * MS, reported)
+        assert gs.state.stage == "transport"
+        _, radios, vehicles = station
+        d = mavproto.dialect()
+        radios[0].inbox += mavproto.pack(  # vehicle 1 refuses: its cause is still active
+            vehicles[0],
+            d.MAVLink_command_ack_message(d.MAV_CMD_DO_PAUSE_CONTINUE, d.MAV_RESULT_DENIED),
+        )
+        _fly_with_report(station, t + 120 * MS, t + 200 * MS, reported)
+        assert gs.state.stage == "hold"  # and it still reports its hold: the fleet holds again
+    else:
+        assert why.startswith("a failsafe is still active (peer-failsafe (vehicle 1))"), why
+        assert gs.state.stage in ("hold", "landing")

@@ -213,3 +213,12 @@ def test_the_readme_table_has_every_row_with_its_parameter() -> None:
         line = lines.get(trigger.label)
         assert line is not None, f"README: no row for {trigger.label}"
         assert f"`{param}`" in line, (trigger.label, line)
+
+
+def test_a_resume_releases_only_the_rows_it_is_told_it_releases() -> None:
+    peer, lost = (Trigger.PEER_FAILSAFE, 1), (Trigger.PEER_LOST, 2)
+    state, _ = decide(FailsafeState(), {peer: Action.HOLD}, 0, 10**10)
+    assert resume(state) is None  # the peer still reports its hold
+    assert resume(state, release={peer}) is not None  # the resume is what releases it
+    state, _ = decide(state, {peer: Action.HOLD, lost: Action.HOLD}, MS, 10**10)
+    assert resume(state, release={peer}) is None  # another row of hold is active
