@@ -17,6 +17,7 @@ from typing import Any
 
 from hil.errors import FmuInterfaceError
 from hil.faults import KINDS, check_faults, parse_fault
+from hil.operator import ACTIONS, parse_operator
 from hil.plants import PLANTS, PlantStopped
 from hil.plants.fmu_plant import FmuOptions
 from onboard.cli import run_command
@@ -245,6 +246,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         fmu=fmu_options(args, args.plant == "fmu"),
         faults=faults,
+        operator=tuple(parse_operator(text) for text in args.operator),
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
@@ -373,6 +375,14 @@ def parser() -> argparse.ArgumentParser:
         metavar="KIND[:K=V,...][@T[+D]]",
         help="inject a fault (repeatable), e.g. radio-cut@30, mocap-dropout:vehicle=1@20+3, "
         "radio-loss:p=0.5,burst=10@18; `hil faults` lists the kinds",
+    )
+    r.add_argument(
+        "--operator",
+        action="append",
+        default=[],
+        metavar="ACTION@T",
+        help="the operator's command at mission time T (repeatable): "
+        + "; ".join(f"{a}: {h}" for a, (_, _, h) in ACTIONS.items()),
     )
     r.add_argument("--no-log", action="store_true", help="skip the rosbag2 log (metrics only)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -191,6 +191,21 @@ class Lockstep:
         end_ns = start + round(self.scenario.duration_s * 1e9)
         return t_ns >= end_ns and (not view.failsafe or t_ns >= end_ns + FAILSAFE_GRACE_NS)
 
+    def _operator(self, t_ns: int) -> None:
+        """The operator's commands that are due, as `groundstation fly`'s signal handlers
+        give them to the groundstation before its step."""
+        start = self.programs.mission_start_ns
+        mission_s = None if start is None else (t_ns - start) * 1e-9
+        for cmd in self.side.operator.due(mission_s):
+            assert mission_s is not None
+            if cmd.action == "resume":
+                why = self.gs.resume()
+                answer = f"refused: {why}" if why else "sent"
+            else:
+                self.gs.abort(cmd.reason)
+                answer = f"stage {self.gs.state.stage}"
+            self.side.operator.record(cmd, t_ns * 1e-9, mission_s, answer)
+
     def run(self, progress: Callable[[float, float], None] | None = None) -> RunResult:
         """Run to the scenario's end, a loss of control, or the failsafe's landing;
         progress(mission_s, total_s) each simulated second."""
@@ -205,6 +220,7 @@ class Lockstep:
                 t = clock.t_ns = k * side.dt_ns
                 side.sense(t)
                 if gs_task.due(t):
+                    self._operator(t)
                     self.gs.step(t)
                 for i, node in enumerate(self.nodes):
                     if not side.skips_step(i, t):

@@ -33,6 +33,7 @@ from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.faults import Fault, Faults, MocapFaults, RadioFault
 from hil.hostile import RADIO_MESSAGES, Forger, Hostile
+from hil.operator import OperatorCommand, OperatorSchedule
 from hil.plants import Plant, PlantStopped, make_plant
 from hil.plants.base import VehicleTruth
 from hil.programs import ProgramsView, mission_over
@@ -69,6 +70,7 @@ class RunOptions:
     duration_s: float | None = None  # None: the scenario's
     fmu: FmuOptions | None = None  # the fmu plant's FMUs and parameters (None: ours)
     faults: tuple[Fault, ...] = ()  # injected (hil.faults)
+    operator: tuple[OperatorCommand, ...] = ()  # the operator's commands (hil.operator)
 
 
 @dataclass(frozen=True)
@@ -182,6 +184,7 @@ class PlantSide:
         self.t_ns = 0  # the plant step being taken
         self._truths: list[VehicleTruth] = []
         self.faults = Faults(options.faults, streams.faults)
+        self.operator = OperatorSchedule(options.operator)
         kinds = {f.kind for f in options.faults}
         if kinds & {"radio-cut", "radio-loss", "stream-stall"}:
             for i in range(n):

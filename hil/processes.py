@@ -63,15 +63,9 @@ class Supervisor:
             if p.running:
                 p.popen.send_signal(signal.SIGTERM)
 
-    def interrupt(self, name: str) -> None:
-        """SIGINT (an operator's Ctrl-C) to one process."""
-        p = self.get(name)
-        if p is not None and p.running:
-            p.popen.send_signal(signal.SIGINT)
-
     def signal(self, name: str, sig: int) -> bool:
-        """Send sig to one process (an injected fault: SIGKILL, SIGSTOP, SIGCONT);
-        whether it was running."""
+        """Send sig to one process (an injected fault: SIGKILL, SIGSTOP, SIGCONT; the
+        operator's SIGINT, SIGUSR1, SIGUSR2); whether it was running."""
         p = self.get(name)
         if p is None or not p.running:
             return False

@@ -207,8 +207,10 @@ class ProcessOptions:
     # the plant's, below the daemons' (they preempt it as a companion computer's loop is
     # never held up by the world) and above the groundstation's and the machine's others
     plant_fifo_priority: int = 5
+    # the groundstation's, below the plant's: in the field it has a laptop of its own; here
+    # it would otherwise wait behind the plant's catch-up bursts (its 25 Hz checks late)
+    gs_fifo_priority: int = 1
     spin_us: int = 0  # the daemons' spin before a deadline (SCHED_FIFO wakes on time)
-    abort_at_s: float | None = None  # Ctrl-C to the groundstation at this mission time
     mavsdk_port_base: int = MAVSDK_PORT_BASE  # flight controller i on UDP BASE + i
     python: str = sys.executable
 
@@ -273,10 +275,11 @@ class RealtimeBench:
         self.supervisor = Supervisor(work_dir, procs.python)
         self.fifo_priority = procs.fifo_priority
         self.spin_us = procs.spin_us
-        self.abort_at_s = procs.abort_at_s
         self.phases_seen: set[int] = set()
         self.plant_fifo_priority = procs.plant_fifo_priority
-        self.plant_warnings: list[str] = []
+        self.gs_fifo_priority = procs.gs_fifo_priority
+        self.plant_warnings: list[str] = []  # what the bench could not do (the priorities)
+        self.plant_fifo = False
         self._signalled: set[tuple[str, int]] = set()  # (fault, vehicle index) done
         self.link_ids = tuple(range(self.setup.n_vehicles + 1))  # 0: the groundstation
         self.process_faults: list[dict[str, Any]] = []  # what was signalled, when
@@ -351,9 +354,15 @@ class RealtimeBench:
             self.supervisor.spawn(
                 f"vehicle{i + 1}", ["-m", "onboard.cli", "run", "--config", str(path)]
             )
-        self.supervisor.spawn(
+        gs = self.supervisor.spawn(
             "groundstation", ["-m", "groundstation.cli", "fly", str(mission), "--quiet"]
         )
+        if self.gs_fifo_priority > 0:
+            try:
+                param = os.sched_param(self.gs_fifo_priority)
+                os.sched_setscheduler(gs.popen.pid, os.SCHED_FIFO, param)
+            except (PermissionError, OSError) as exc:
+                self.plant_warnings.append(f"groundstation SCHED_FIFO not set ({exc})")
 
     def _collect(self) -> tuple[list[dict[str, Any]], dict[str, Any]]:
         daemons = []
@@ -425,9 +434,9 @@ class RealtimeBench:
         sup, tap, now = self.supervisor, self.tap, loop.now_ns
         started = tap.mission_start_ns is not None
         self._process_faults(now)
-        if self.abort_at_s is not None and started and mission_time_s(tap, now) >= self.abort_at_s:
-            self.abort_at_s = None
-            sup.interrupt("groundstation")  # the operator's Ctrl-C
+        for cmd in self.side.operator.due(mission_time_s(tap, now) if started else None):
+            sup.signal("groundstation", cmd.signal)  # its answer is in its log
+            self.side.operator.record(cmd, now * 1e-9, mission_time_s(tap, now), None)
         gs = sup.get("groundstation")
         if gs is not None and not gs.running:
             self._shut_down(loop)
@@ -455,7 +464,8 @@ class RealtimeBench:
         gc.freeze()  # no full collections over MuJoCo's and numba's objects mid-run
         self.clock.t0_ns = self.tap.t0_ns = time.monotonic_ns()  # plant time 0: now
         policy = os.sched_getscheduler(0), os.sched_getparam(0)  # the caller's, restored
-        self.plant_warnings = request_realtime(self.plant_fifo_priority, None)
+        refused = request_realtime(self.plant_fifo_priority, None)
+        self.plant_fifo, self.plant_warnings = not refused, self.plant_warnings + refused
         try:
             while not self._iteration(loop, stop, startup_timeout_s):
                 if progress is not None and loop.now_ns >= loop.next_progress_ns:
@@ -510,7 +520,7 @@ class RealtimeBench:
                 "steps": k,
                 "catch_up_iterations_in_flight": lag.catch_up_iterations,
                 "max_lag_in_flight_ms": lag.max_lag_ns / 1e6,
-                "fifo_priority": 0 if self.plant_warnings else self.plant_fifo_priority,
+                "fifo_priority": self.plant_fifo_priority if self.plant_fifo else 0,
                 "warnings": self.plant_warnings,
             },
             release_s=None if release is None else release * 1e-9,

@@ -67,6 +67,7 @@ def run_fields(
     return {
         "failsafe_events": events,
         "faults": [f.as_dict() for f in options.faults],
+        **({"operator": side.operator.given} if options.operator else {}),
         **metrics.failsafe_figures(rec.series, events, release, fault_s, handed),
         "scenario": sc.name,
         "plant": options.plant,

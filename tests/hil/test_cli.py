@@ -59,6 +59,10 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         (["run", "--plant", "fmu", "--fault", "gust@3"], "gust needs the mujoco plant"),
         (["run", "--fault", "radio-cut:vehicle=3@3"], "vehicle = 3: the setup has 2"),
         (["run", "--realtime", "--plant-rt-priority", "100"], "--plant-rt-priority must be in"),
+        (["run", "--operator", "land@3"], "unknown action 'land'; one of ctrl-c, abort, resume"),
+        (["run", "--operator", "resume"], "write ACTION@T, T in mission seconds"),
+        (["run", "--operator", "resume@-1"], "T = -1: must be in [0, 3600] s"),
+        (["run", "--operator", "resume@soon"], "T: 'soon' is not a number"),
     ],
 )
 def test_run_refuses_bad_input(

@@ -229,3 +229,32 @@ def test_a_stalled_trajectory_stream_with_the_radio_alive_is_stale() -> None:
 
 def test_a_storm_of_loop_overruns_sets_off_its_row() -> None:
     _held_then_landed(_run(SHORT, f"loop-overrun:vehicle=2@{T_FAULT}"), "overrun-storm")
+
+
+def test_the_operator_resumes_a_hold_once_its_cause_is_gone_and_the_mission_completes() -> None:
+    """A 1 s radio cut on vehicle 1 in the transport: it holds (radio-lost), so does the
+    fleet (peer-lost). A resume during the cut is refused; one after it, within the hold
+    delay, takes the fleet back to the transport, and the mission completes: the pause is
+    not mission time, and nothing landed early."""
+    from hil.operator import parse_operator
+
+    cut = f"radio-cut:vehicle=1@{T_FAULT}+1"
+    early, late = T_FAULT + 0.8, T_FAULT + 1.6  # the hold began at T + 0.5, lands at T + 2.5
+    options = RunOptions(
+        faults=(parse_fault(cut),),
+        operator=(parse_operator(f"resume@{early}"), parse_operator(f"resume@{late}")),
+    )
+    m = run_scenario(get_scenario(SHORT), options, None).metrics
+    nominal = _run(SHORT)
+    answers = [c["answer"] for c in m["operator"]]
+    assert answers[0].startswith("refused: a failsafe is still active"), answers
+    assert answers[1] == "sent", answers
+    holds = {(e["vehicle"], e["trigger"]) for e in m["failsafe_events"] if e["action"] == "hold"}
+    assert {(1, "radio-lost"), (0, "peer-lost")} <= holds, m["failsafe_events"]
+    assert not [e for e in m["failsafe_events"] if e["action"] not in ("warn", "hold")]
+    assert m["outcome"] == "completed"
+    paused_s = m["sim_s"] - nominal["sim_s"]  # the run is longer by the pause
+    assert 1.0 <= paused_s <= late - T_FAULT + 0.1
+    assert m["mission_s"] == pytest.approx(nominal["mission_s"], abs=0.1)
+    assert m["payload_tilt_max_deg"] <= 20.0 and "lost control" not in m["outcome"]
+    assert m["track_rms_pos_m"] <= 2.0 * nominal["track_rms_pos_m"]

@@ -13,7 +13,7 @@ import pytest
 from groundstation.fc_status import first, read_fc_status
 from hil.cli import TARGETS, main
 from hil.plant_side import RunOptions
-from hil.realtime import MAVSDK_PORT_BASE, ProcessOptions, RealtimeBench
+from hil.realtime import MAVSDK_PORT_BASE, RealtimeBench
 from hil.scenarios import get_scenario
 
 # the lockstep thresholds, every one (TARGETS less the realtime factor, which is 1 here)
@@ -139,6 +139,7 @@ def test_each_flight_controller_is_on_14540_plus_its_index(tmp_path: Path, index
 
 
 def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Path) -> None:
+    from hil.operator import parse_operator
     from hil.run import run_realtime
     from onboard.mode import Phase
 
@@ -146,10 +147,9 @@ def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Pa
     for attempt in range(ATTEMPTS):
         out = run_realtime(
             get_scenario("paper-i-rod-short"),
-            RunOptions(),
+            RunOptions(operator=(parse_operator("ctrl-c@6"),)),  # in the hover
             tmp_path / f"rt{attempt}",
             write_log=False,
-            processes=ProcessOptions(abort_at_s=6.0),  # in the hover
         ).metrics
         if out["bench_valid"]:
             break
@@ -159,6 +159,7 @@ def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Pa
     assert gs["abort_reason"] == "SIGINT" and gs["stage"] == "landed" and gs["exit_code"] == 1
     assert Phase.HOLD in out["phases_seen"] and Phase.TRANSPORT not in out["phases_seen"]
     assert out["outcome"].startswith("groundstation: landed")  # not a loss of control
+    assert [(c["action"], round(c["mission_s"])) for c in out["operator"]] == [("ctrl-c", 6)]
     assert all(d["fc_mode"] == "LAND" and d["exit_code"] == 0 for d in out["daemons"])
 
 
