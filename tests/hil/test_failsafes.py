@@ -231,6 +231,34 @@ def test_a_storm_of_loop_overruns_sets_off_its_row() -> None:
     _held_then_landed(_run(SHORT, f"loop-overrun:vehicle=2@{T_FAULT}"), "overrun-storm")
 
 
+def test_an_upward_force_the_model_does_not_know_diverges_every_estimate() -> None:
+    """6 N up on each vehicle for 4 s (as if something took some of the payload's weight):
+    each m-hat falls below 0 - 0.2 kg; each vehicle and the groundstation declare it."""
+    m = _run(SHORT, f"gust:force=6,up=90@{T_FAULT}+4")
+    _held_then_landed(m, "estimate-diverged")
+    diverged = {e["vehicle"] for e in _events(m, trigger="estimate-diverged", action="hold")}
+    assert diverged == {0, 1, 2}, m["failsafe_events"]  # 0: the groundstation's row
+
+
+def test_a_force_on_one_vehicle_sets_the_estimates_apart() -> None:
+    """4 N up on vehicle 1 only: its estimate falls, vehicle 2's does not, consensus
+    notwithstanding; the groundstation's estimates-disagree row holds the fleet."""
+    m = _run(SHORT, f"gust:vehicle=1,force=4,up=90@{T_FAULT}+4")
+    _held_then_landed(m, "estimates-disagree")
+    first = m["failsafe_events"][0]
+    assert (first["vehicle"], first["trigger"]) == (0, "estimates-disagree"), first
+
+
+def test_a_heavier_load_shrinks_the_envelope_past_the_arms() -> None:
+    """3 N down on each vehicle: the estimated payload grows by about 0.6 kg, the
+    envelope of eq. (43) shrinks, and the end effectors measured from the reported
+    joints are outside it: envelope-breach on both, the fleet holds, then lands."""
+    m = _run(SHORT, f"gust:force=3,up=-90@{T_FAULT}+4")
+    _held_then_landed(m, "envelope-breach")
+    breached = {e["subject"] for e in _events(m, trigger="envelope-breach", action="hold")}
+    assert breached == {1, 2}, m["failsafe_events"]
+
+
 def test_the_operator_resumes_a_hold_once_its_cause_is_gone_and_the_mission_completes() -> None:
     """A 1 s radio cut on vehicle 1 in the transport: it holds (radio-lost), so does the
     fleet (peer-lost). A resume during the cut is refused; one after it, within the hold
