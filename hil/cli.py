@@ -94,6 +94,15 @@ def cmd_faults(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse hand
     return 0
 
 
+def cmd_recover_log(args: argparse.Namespace) -> int:
+    from hil.series_log import SERIES_FILE, recover_log
+
+    run_dir = Path(args.dir)
+    bag = recover_log(run_dir)
+    print(f"recovered {run_dir / SERIES_FILE} into {bag}: `groundstation plot {run_dir}` opens it")
+    return 0
+
+
 def cmd_crosscheck(args: argparse.Namespace) -> int:
     import json
 
@@ -331,6 +340,17 @@ def parser() -> argparse.ArgumentParser:
         description="Every fault kind with its parameters, defaults and ranges.",
     )
     f.set_defaults(func=cmd_faults)
+    g = sub.add_parser(
+        "recover-log",
+        help="a killed run's rosbag2 log, from its series file",
+        description="`hil run` writes its rosbag2 log (DIR/log) at the end; killed (SIGKILL, "
+        "a crash) it leaves DIR/series.f64, every 100 Hz row flushed once a simulated second. "
+        "This writes DIR/log from it, up to its last whole row (without the links' counters): "
+        "`groundstation plot DIR` then opens it. The daemons of a real-time run have their own: "
+        "`onboard recover-log DIR/realtime/vehicleN`.",
+    )
+    g.add_argument("dir", metavar="DIR", help="the run's --out directory")
+    g.set_defaults(func=cmd_recover_log)
     r = sub.add_parser(
         "run",
         help="run a scenario in lockstep",

@@ -4,6 +4,7 @@ nothing back."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +68,7 @@ class Recorder:
         self.rotor_rpm_min = np.inf
         self.rotor_rpm_max = -np.inf
         self._task = Periodic(RECORD_PERIOD_NS, grid=True)
+        self.on_row: Callable[[Series], None] | None = None  # each row, once recorded
 
     def tick(
         self, t_ns: int, truths: list[VehicleTruth], plant: Plant, release_ns: int | None
@@ -115,3 +117,5 @@ class Recorder:
             vs.h_z.append(plan.h_z if plan else 0.0)
             vs.eta_goal_rad.append(plan.eta_goal_rad if plan else np.full(2, nan))
             vs.rotor_rpm.append(tr.rotor_speed_rpm)
+        if self.on_row is not None:
+            self.on_row(s)

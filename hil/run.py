@@ -16,6 +16,8 @@ from hil.plant_side import PlantSide, RunOptions
 from hil.recorder import RECORD_PERIOD_NS, Recorder
 from hil.rosbag_log import write_bag
 from hil.scenarios import Scenario
+from hil.series_log import SERIES_FILE, SeriesLog
+from onboard.model.params import Setup
 
 if TYPE_CHECKING:
     from hil.realtime import ProcessOptions
@@ -85,6 +87,18 @@ def run_fields(
     }
 
 
+def _series_log(
+    recorder: Recorder, out_dir: Path | None, setup: Setup, options: RunOptions
+) -> SeriesLog | None:
+    """The crash-safe rows of a run that writes a log (hil.series_log)."""
+    if out_dir is None:
+        return None
+    meta = {"consensus": options.consensus, "payload_mass_kg": setup.payload.mass_kg}
+    rows = SeriesLog(out_dir / SERIES_FILE, meta)
+    recorder.on_row = rows.append
+    return rows
+
+
 def run_scenario(
     scenario: Scenario,
     options: RunOptions,
@@ -94,6 +108,7 @@ def run_scenario(
 ) -> RunOutput:
     """Run, then write metrics.json (and the log) into out_dir when given."""
     bench = Lockstep(scenario, options)
+    rows = _series_log(bench.recorder, out_dir if write_log else None, bench.setup, options)
     t0 = time.perf_counter()  # the bench's own wall time, for the realtime factor only
     result = bench.run(progress)
     wall_s = time.perf_counter() - t0
@@ -144,6 +159,8 @@ def run_scenario(
             t1 = time.perf_counter()
             write_bag(bag_path, rec.series, options.consensus, links, bench.setup.payload.mass_kg)
             m["log_write_s"] = time.perf_counter() - t1
+            if rows is not None:
+                rows.close(remove=True)  # the whole log is written: the rows are redundant
         metrics_path = out_dir / "metrics.json"
         m = metrics.rounded(m)
         metrics_path.write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")
@@ -170,6 +187,7 @@ def run_realtime(
     from hil.realtime import RealtimeBench
 
     bench = RealtimeBench(scenario, options, out_dir / REALTIME_WORK_DIR, processes=processes)
+    rows = _series_log(bench.recorder, out_dir if write_log else None, bench.setup, options)
     t0, cpu0 = time.perf_counter(), time.process_time()
     result = bench.run(progress)
     wall_s = time.perf_counter() - t0
@@ -211,6 +229,8 @@ def run_realtime(
     if write_log:
         bag_path = out_dir / "log"
         write_bag(bag_path, series, options.consensus, links, bench.setup.payload.mass_kg)
+        if rows is not None:
+            rows.close(remove=True)
     from hil.loop_plot import plot_loops
 
     work = out_dir / REALTIME_WORK_DIR

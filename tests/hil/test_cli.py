@@ -102,6 +102,7 @@ def test_run_then_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert all(n > 100 for n in frames["groundstation"] + frames["arm_bridge"])
     assert (out / "log" / "metadata.yaml").exists()
     assert list((out / "log").glob("*.mcap"))
+    assert not (out / "series.f64").exists()  # the crash-safe rows, redundant once logged
     assert gs_main(["plot", str(out), "--out", str(tmp_path / "plots")]) == 0
     for name in ("fig8_object.png", "fig8_mass.png", "fig9_joints.png"):
         png = tmp_path / "plots" / name
