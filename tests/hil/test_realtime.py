@@ -242,3 +242,40 @@ def test_a_vehicles_failsafe_is_timed_when_it_crossed_the_relay() -> None:
     assert tap.failsafe_events() == [
         {"t_s": 17.25, "vehicle": 2, "subject": 2, "trigger": "radio-lost", "action": "hold"}
     ]
+
+
+def test_stall_onboard_the_fleet_holds_and_the_stalled_vehicle_knows_it_stalled(
+    tmp_path: Path,
+) -> None:
+    """SIGSTOP of vehicle 1's daemon for 2 s in the transport: its flight controller lands
+    on its own (COM_OF_LOSS_T), the groundstation declares it lost and lands the fleet;
+    after SIGCONT the daemon's first steps see the 2,000 periods it lost (overrun-storm)
+    and it shuts down cleanly."""
+    from hil.faults import parse_fault
+    from hil.run import run_realtime
+
+    faults = []
+    for attempt in range(ATTEMPTS):
+        m = run_realtime(
+            get_scenario("paper-i-rod-short"),
+            RunOptions(faults=(parse_fault("stall-onboard:vehicle=1@17+2"),)),
+            tmp_path / f"rt{attempt}",
+            write_log=False,
+        ).metrics
+        if m["bench_valid"]:
+            break
+        faults.append(m["bench_fault"])
+    assert m["bench_valid"], f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
+    stop, cont = (f["t_s"] for f in m["process_faults"])
+    assert [f["signal"] for f in m["process_faults"]] == ["SIGSTOP", "SIGCONT"]
+    assert cont - stop == pytest.approx(2.0, abs=0.01)
+    events = m["failsafe_events"]
+    fc = [e for e in events if e.get("by") == "flight controller"]
+    assert [(e["vehicle"], e["action"]) for e in fc] == [(1, "fc-land")]
+    assert fc[0]["t_s"] - stop <= 1.0 + 0.1  # COM_OF_LOSS_T + 0.1 s
+    lost = [e for e in events if e["vehicle"] == 0 and e["trigger"] == "peer-lost"]
+    assert lost and lost[0]["subject"] == 1 and lost[0]["t_s"] - stop <= 0.5 + 0.1
+    storm = [e for e in events if e["vehicle"] == 1 and e["trigger"] == "overrun-storm"]
+    assert storm and storm[0]["t_s"] - cont <= 0.2, events
+    assert "lost control" not in m["outcome"] and m["outcome"].startswith("failsafe: ")
+    assert [d["exit_code"] for d in m["daemons"]] == [0, 0]
