@@ -45,8 +45,10 @@ TARGETS: tuple[tuple[str, str, str, Any], ...] = (
     ("track_rms_att_deg", "deg", "<= 3", lambda v: v <= 3.0),
     ("envelope_violation_m", "m", "<= 0.005", lambda v: v <= 0.005),
     ("envelope_active_s", "s", "> 0", lambda v: v > 0.0),
-    ("rotor_rpm_min", "rpm", ">= 1200", lambda v: v >= 1200.0 - 1e-6),
-    ("rotor_rpm_max", "rpm", "<= 9200", lambda v: v <= 9200.0 + 1e-6),
+    # the RPM range cannot be left (the mixer and the plant clamp): the mixer's clipping can
+    ("rotor_saturated_s", "s", "<= 0.1", lambda v: v <= 0.1),
+    ("rotor_rpm_min", "rpm", "", None),
+    ("rotor_rpm_max", "rpm", "", None),
     ("radio_loss_pct", "%", "", None),
     ("sim_s", "s", "", None),
     ("wall_s", "s", "", None),

@@ -28,6 +28,7 @@ from hil.recorder import Recorder
 from hil.scenarios import Scenario
 from onboard.links.transport import Link
 from onboard.links.uri import open_link
+from onboard.model.params import Setup
 from onboard.node import NodeConfig, VehicleNode
 from onboard.periodic import Periodic
 from onboard.protocol.signing import Signing
@@ -127,7 +128,11 @@ class InProcessWiring:
 class Lockstep:
     """Builds every part of a scenario and runs it."""
 
-    def __init__(self, scenario: Scenario, options: RunOptions) -> None:
+    def __init__(
+        self, scenario: Scenario, options: RunOptions, programs_setup: Setup | None = None
+    ) -> None:
+        """programs_setup: the setup the vehicles and the groundstation are given (default:
+        the plant's; the truth, such as the payload's mass, is only the plant's)."""
         if options.duration_s is not None:
             scenario = scenario.with_duration(options.duration_s)
         self.scenario = scenario
@@ -139,6 +144,11 @@ class Lockstep:
         self.side = side = PlantSide(scenario, options, clock.now_ns, streams)
         self.setup, self.trajectory = side.setup, side.trajectory
         self.wiring = wiring = InProcessWiring(side, clock.now_ns)
+        given = programs_setup or setup
+        if given.n_vehicles != setup.n_vehicles:
+            raise ValueError(
+                f"programs_setup has {given.n_vehicles} vehicles, the plant {setup.n_vehicles}"
+            )
 
         links = frozenset(range(setup.n_vehicles + 1))  # 0: the groundstation
 
@@ -147,7 +157,7 @@ class Lockstep:
 
         self.nodes = [
             VehicleNode(
-                setup,
+                given,
                 NodeConfig(i + 1, i, consensus=options.consensus),
                 sim(f"fc{i}"),
                 sim(f"radio{i}"),
@@ -159,7 +169,7 @@ class Lockstep:
             for i in range(setup.n_vehicles)
         ]
         self.gs = wiring.gs = GroundStation(
-            setup,
+            given,
             [sim(f"gs.radio{i}") for i in range(setup.n_vehicles)],
             [i + 1 for i in range(setup.n_vehicles)],
             self.trajectory,

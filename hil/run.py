@@ -105,9 +105,11 @@ def run_scenario(
     out_dir: Path | None,
     progress: Callable[[float, float], None] | None = None,
     write_log: bool = True,
+    programs_setup: Setup | None = None,
 ) -> RunOutput:
-    """Run, then write metrics.json (and the log) into out_dir when given."""
-    bench = Lockstep(scenario, options)
+    """Run, then write metrics.json (and the log) into out_dir when given; programs_setup:
+    what the programs are given, if not the plant's setup (see Lockstep)."""
+    bench = Lockstep(scenario, options, programs_setup)
     rows = _series_log(bench.recorder, out_dir if write_log else None, bench.setup, options)
     t0 = time.perf_counter()  # the bench's own wall time, for the realtime factor only
     result = bench.run(progress)

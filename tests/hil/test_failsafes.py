@@ -286,3 +286,12 @@ def test_the_operator_resumes_a_hold_once_its_cause_is_gone_and_the_mission_comp
     assert m["mission_s"] == pytest.approx(nominal["mission_s"], abs=0.1)
     assert m["payload_tilt_max_deg"] <= 20.0 and "lost control" not in m["outcome"]
     assert m["track_rms_pos_m"] <= 2.0 * nominal["track_rms_pos_m"]
+
+
+def test_a_rotor_at_30_percent_shows_in_rotor_saturated_s_and_not_in_the_rpm_range() -> None:
+    """The threshold that can fail: a rotor at 30 % makes the mixer clip the others
+    (rotor_saturated_s beyond 0.1 s) while every speed stays inside 1,200 to 9,200 RPM,
+    the range the mixer and the plant clamp to (the threshold it replaced)."""
+    m = _run(SHORT, f"rotor-degrade:rotor=1,k=0.3@{T_FAULT}")
+    assert m["rotor_saturated_s"] > 0.1
+    assert _run(SHORT)["rotor_saturated_s"] <= 0.1  # and the nominal flight passes it

@@ -3,8 +3,8 @@ shortened scenarios by default (CI) and on the full ones with -m slow."""
 
 from __future__ import annotations
 
-import ast
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -17,8 +17,6 @@ from hil.run import run_scenario, without_wall_clock
 from hil.scenarios import SCENARIOS, get_scenario
 from tests.hil.conftest import PaperRuns
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def check_thresholds(m: dict[str, Any]) -> None:
     """The paper scenarios' thresholds (the radio's loss is the run's own)."""
@@ -29,7 +27,7 @@ def check_thresholds(m: dict[str, Any]) -> None:
     assert m["track_rms_att_deg"] <= 3.0
     assert m["envelope_violation_m"] <= 0.005
     assert m["envelope_active_s"] > 0.0
-    assert 1200.0 - 1e-6 <= m["rotor_rpm_min"] <= m["rotor_rpm_max"] <= 9200.0 + 1e-6
+    assert m["rotor_saturated_s"] <= 0.1  # a mixer clipped a rotor (the RPM range clamps)
 
 
 def _check_must_show(m: dict[str, Any]) -> None:
@@ -115,24 +113,16 @@ def test_links_carry_real_frames() -> None:
     assert can_ids == {arm_can.frame_id(arm_can.GOAL)}
 
 
-def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module.split(".")[0])
-    return names
-
-
-@pytest.mark.parametrize("package", ["onboard", "groundstation"])
-def test_no_ground_truth_reaches_the_controllers(package: str) -> None:
-    """onboard and groundstation never import the bench (where the truth lives)."""
-    for path in (ROOT / package).rglob("*.py"):
-        assert "hil" not in _imports(path), path
-    for path in (ROOT / "onboard").rglob("*.py"):
-        assert "groundstation" not in _imports(path), path
+def test_the_programs_never_see_the_payloads_mass(paper_runs: PaperRuns) -> None:
+    """Truth isolation, as behaviour: vehicles and groundstation given a payload 50 %
+    heavier than the plant's fly the same flight, figure for figure (the mass they
+    fly with is the one they estimate)."""
+    sc = get_scenario("paper-i-rod-short")
+    setup = sc.setup()
+    heavy = replace(setup.payload, mass_kg=1.5 * setup.payload.mass_kg)
+    wrong = run_scenario(sc, RunOptions(), None, programs_setup=replace(setup, payload=heavy))
+    nominal = paper_runs.get("paper-i-rod-short", "mujoco")
+    assert without_wall_clock(wrong.metrics) == without_wall_clock(nominal)
 
 
 def test_scenario_registry_is_complete() -> None:
