@@ -16,6 +16,7 @@ from hil.faults import parse_fault
 from hil.plant_side import RunOptions
 from hil.run import run_scenario
 from hil.scenarios import get_scenario
+from tests.hil.conftest import PaperRuns
 
 SHORT = "paper-i-rod-short"
 T_FAULT = 17.0  # mission s: in the short scenario's transport
@@ -259,7 +260,9 @@ def test_a_heavier_load_shrinks_the_envelope_past_the_arms() -> None:
     assert breached == {1, 2}, m["failsafe_events"]
 
 
-def test_the_operator_resumes_a_hold_once_its_cause_is_gone_and_the_mission_completes() -> None:
+def test_the_operator_resumes_a_hold_once_its_cause_is_gone_and_the_mission_completes(
+    paper_runs: PaperRuns,
+) -> None:
     """A 1 s radio cut on vehicle 1 in the transport: it holds (radio-lost), so does the
     fleet (peer-lost). A resume during the cut is refused; one after it, within the hold
     delay, takes the fleet back to the transport, and the mission completes: the pause is
@@ -273,7 +276,7 @@ def test_the_operator_resumes_a_hold_once_its_cause_is_gone_and_the_mission_comp
         operator=(parse_operator(f"resume@{early}"), parse_operator(f"resume@{late}")),
     )
     m = run_scenario(get_scenario(SHORT), options, None).metrics
-    nominal = _run(SHORT)
+    nominal = paper_runs.get(SHORT)  # the same run as _run(SHORT), shared across files
     answers = [c["answer"] for c in m["operator"]]
     assert answers[0].startswith("refused: a failsafe is still active"), answers
     assert answers[1] == "sent", answers
@@ -288,10 +291,12 @@ def test_the_operator_resumes_a_hold_once_its_cause_is_gone_and_the_mission_comp
     assert m["track_rms_pos_m"] <= 2.0 * nominal["track_rms_pos_m"]
 
 
-def test_a_rotor_at_30_percent_shows_in_rotor_saturated_s_and_not_in_the_rpm_range() -> None:
+def test_a_rotor_at_30_percent_shows_in_rotor_saturated_s_and_not_in_the_rpm_range(
+    paper_runs: PaperRuns,
+) -> None:
     """The threshold that can fail: a rotor at 30 % makes the mixer clip the others
     (rotor_saturated_s beyond 0.1 s) while every speed stays inside 1,200 to 9,200 RPM,
     the range the mixer and the plant clamp to (the threshold it replaced)."""
     m = _run(SHORT, f"rotor-degrade:rotor=1,k=0.3@{T_FAULT}")
     assert m["rotor_saturated_s"] > 0.1
-    assert _run(SHORT)["rotor_saturated_s"] <= 0.1  # and the nominal flight passes it
+    assert paper_runs.get(SHORT)["rotor_saturated_s"] <= 0.1  # the nominal flight passes it
