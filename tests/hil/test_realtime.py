@@ -7,6 +7,7 @@ import asyncio
 import json
 import threading
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -14,6 +15,7 @@ from groundstation.fc_status import first, read_fc_status
 from hil.cli import TARGETS, main
 from hil.plant_side import RunOptions
 from hil.realtime import MAVSDK_PORT_BASE, RealtimeBench
+from hil.run import run_realtime
 from hil.scenarios import get_scenario
 
 # the lockstep thresholds, every one (TARGETS less the realtime factor, which is 1 here)
@@ -21,6 +23,19 @@ THRESHOLDS = {name: check for name, _, _, check in TARGETS if check and name != 
 
 
 ATTEMPTS = 3  # a run the machine stalled (bench_fault) is not a real-time run: run again
+
+
+def _valid_run(tmp_path: Path, options: RunOptions) -> tuple[dict[str, Any], Path]:
+    """The short scenario in real time until a run is valid (ATTEMPTS at most): its
+    metrics and its output directory."""
+    faults = []
+    for attempt in range(ATTEMPTS):
+        out = tmp_path / f"rt{attempt}"
+        m = run_realtime(get_scenario("paper-i-rod-short"), options, out, write_log=False).metrics
+        if m["bench_valid"]:
+            return m, out
+        faults.append(m["bench_fault"])
+    raise AssertionError(f"{ATTEMPTS} runs, each stalled by the machine: {faults}")
 
 
 def test_realtime_short_scenario_meets_the_lockstep_thresholds(tmp_path: Path) -> None:
@@ -140,21 +155,9 @@ def test_each_flight_controller_is_on_14540_plus_its_index(tmp_path: Path, index
 
 def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Path) -> None:
     from hil.operator import parse_operator
-    from hil.run import run_realtime
     from onboard.mode import Phase
 
-    faults = []
-    for attempt in range(ATTEMPTS):
-        out = run_realtime(
-            get_scenario("paper-i-rod-short"),
-            RunOptions(operator=(parse_operator("ctrl-c@6"),)),  # in the hover
-            tmp_path / f"rt{attempt}",
-            write_log=False,
-        ).metrics
-        if out["bench_valid"]:
-            break
-        faults.append(out["bench_fault"])
-    assert out["bench_valid"], f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
+    out, _ = _valid_run(tmp_path, RunOptions(operator=(parse_operator("ctrl-c@6"),)))  # hover
     gs = out["groundstation"]
     assert gs["abort_reason"] == "SIGINT" and gs["stage"] == "landed" and gs["exit_code"] == 1
     assert Phase.HOLD in out["phases_seen"] and Phase.TRANSPORT not in out["phases_seen"]
@@ -183,21 +186,11 @@ def test_kill_onboard_mid_transport_the_fleet_holds_and_lands(tmp_path: Path) ->
     offboard on its own (COM_OF_LOSS_T), the groundstation declares it lost, and the
     other vehicle holds, then lands."""
     from hil.faults import parse_fault
-    from hil.run import run_realtime
 
     kill_at = 17.0
-    faults = []
-    for attempt in range(ATTEMPTS):
-        m = run_realtime(
-            get_scenario("paper-i-rod-short"),
-            RunOptions(faults=(parse_fault(f"kill-onboard:vehicle=1@{kill_at}"),)),
-            tmp_path / f"rt{attempt}",
-            write_log=False,
-        ).metrics
-        if m["bench_valid"]:
-            break
-        faults.append(m["bench_fault"])
-    assert m["bench_valid"], f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
+    m, run_dir = _valid_run(
+        tmp_path, RunOptions(faults=(parse_fault(f"kill-onboard:vehicle=1@{kill_at}"),))
+    )
     killed = [f for f in m["process_faults"] if f["signal"] == "SIGKILL"]
     assert [f["vehicle"] for f in killed] == [1]
     t_kill = killed[0]["t_s"]
@@ -215,7 +208,7 @@ def test_kill_onboard_mid_transport_the_fleet_holds_and_lands(tmp_path: Path) ->
     from onboard.cli import main as onboard_main
     from onboard.log import ROWS_FILE, read_rows
 
-    v1 = tmp_path / f"rt{attempt}" / "realtime" / "vehicle1"
+    v1 = run_dir / "realtime" / "vehicle1"
     assert not (v1 / "bag").exists()
     _, rows = read_rows(v1 / ROWS_FILE)
     assert len(rows) >= 25 * (t_kill - 6.0)  # 25 Hz since its loop began, less a second
@@ -252,20 +245,8 @@ def test_stall_onboard_the_fleet_holds_and_the_stalled_vehicle_knows_it_stalled(
     after SIGCONT the daemon's first steps see the 2,000 periods it lost (overrun-storm)
     and it shuts down cleanly."""
     from hil.faults import parse_fault
-    from hil.run import run_realtime
 
-    faults = []
-    for attempt in range(ATTEMPTS):
-        m = run_realtime(
-            get_scenario("paper-i-rod-short"),
-            RunOptions(faults=(parse_fault("stall-onboard:vehicle=1@17+2"),)),
-            tmp_path / f"rt{attempt}",
-            write_log=False,
-        ).metrics
-        if m["bench_valid"]:
-            break
-        faults.append(m["bench_fault"])
-    assert m["bench_valid"], f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
+    m, _ = _valid_run(tmp_path, RunOptions(faults=(parse_fault("stall-onboard:vehicle=1@17+2"),)))
     stop, cont = (f["t_s"] for f in m["process_faults"])
     assert [f["signal"] for f in m["process_faults"]] == ["SIGSTOP", "SIGCONT"]
     assert cont - stop == pytest.approx(2.0, abs=0.01)
