@@ -38,6 +38,22 @@ def _valid_run(tmp_path: Path, options: RunOptions) -> tuple[dict[str, Any], Pat
     raise AssertionError(f"{ATTEMPTS} runs, each stalled by the machine: {faults}")
 
 
+def _peer_lost_delay_bounds_s(m: dict[str, Any]) -> tuple[float, float]:
+    """When the groundstation may declare a silenced vehicle lost, in seconds after its
+    daemon went silent: peer_timeout_s after the last frame it read, plus two 25 Hz steps
+    (the step that reads the last frame, the step whose age first exceeds the timeout),
+    the radio's latency and jitter, and the plant's lag behind the wall clock in this run
+    (the radio relay runs on the plant's clock). At the earliest, three frames were lost
+    in a row before the silence (5 % loss: 1 in 8,000)."""
+    from groundstation.failsafe import FleetFailsafeParams
+
+    timeout_s, step_s = FleetFailsafeParams().peer_timeout_s, 1 / 25
+    radio = get_scenario("paper-i-rod-short").impairments.radio
+    lag_s = m["plant_loop"]["max_lag_in_flight_ms"] * 1e-3
+    late = timeout_s + 2 * step_s + radio.latency_s + radio.jitter_s + lag_s
+    return timeout_s - 3 * step_s, late
+
+
 def test_realtime_short_scenario_meets_the_lockstep_thresholds(tmp_path: Path) -> None:
     faults = []
     for attempt in range(ATTEMPTS):
@@ -199,7 +215,8 @@ def test_kill_onboard_mid_transport_the_fleet_holds_and_lands(tmp_path: Path) ->
     assert fc[0]["t_s"] - t_kill <= 1.0 + 0.1  # COM_OF_LOSS_T + 0.1 s
     lost = [e for e in m["failsafe_events"] if e["vehicle"] == 0 and e["trigger"] == "peer-lost"]
     assert lost and lost[0]["subject"] == 1 and lost[0]["action"] == "hold"
-    assert lost[0]["t_s"] - t_kill <= 0.5 + 0.1  # peer_timeout_s, a 25 Hz step and latency
+    early, late = _peer_lost_delay_bounds_s(m)
+    assert early <= lost[0]["t_s"] - t_kill <= late, (lost[0]["t_s"] - t_kill, late)
     assert [e["action"] for e in lost] == ["hold", "land"]
     assert "lost control" not in m["outcome"] and m["outcome"].startswith("failsafe: ")
     assert m["daemons"][1]["exit_code"] == 0  # the other one landed and shut down
@@ -255,7 +272,9 @@ def test_stall_onboard_the_fleet_holds_and_the_stalled_vehicle_knows_it_stalled(
     assert [(e["vehicle"], e["action"]) for e in fc] == [(1, "fc-land")]
     assert fc[0]["t_s"] - stop <= 1.0 + 0.1  # COM_OF_LOSS_T + 0.1 s
     lost = [e for e in events if e["vehicle"] == 0 and e["trigger"] == "peer-lost"]
-    assert lost and lost[0]["subject"] == 1 and lost[0]["t_s"] - stop <= 0.5 + 0.1
+    assert lost and lost[0]["subject"] == 1
+    early, late = _peer_lost_delay_bounds_s(m)
+    assert early <= lost[0]["t_s"] - stop <= late, (lost[0]["t_s"] - stop, late)
     storm = [e for e in events if e["vehicle"] == 1 and e["trigger"] == "overrun-storm"]
     assert storm and storm[0]["t_s"] - cont <= 0.2, events
     assert "lost control" not in m["outcome"] and m["outcome"].startswith("failsafe: ")
