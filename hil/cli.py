@@ -13,7 +13,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hil.errors import FmuInterfaceError
 from hil.faults import KINDS, check_faults, parse_fault
@@ -23,6 +23,9 @@ from hil.plants.fmu_plant import FmuOptions
 from onboard.cli import run_command
 from onboard.config import finite_number
 from onboard.errors import ConfigError
+
+if TYPE_CHECKING:
+    from hil.mismatch import Tolerances
 
 PLANT_MODULES = (
     "mujoco",
@@ -230,6 +233,17 @@ def fmu_options(args: argparse.Namespace, uses_fmu: bool) -> FmuOptions | None:
     )
 
 
+def mismatch_option(text: str | None) -> Tolerances | None:
+    """--mismatch: none, lab, or a TOML file's [mismatch] table (None: the scenario's)."""
+    from hil.mismatch import LAB, NOMINAL, load_tolerances
+
+    if text is None:
+        return None
+    if text in ("none", "lab"):
+        return NOMINAL if text == "none" else LAB
+    return load_tolerances(Path(text))
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from hil.plant_side import RunOptions
     from hil.run import run_scenario
@@ -258,6 +272,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         fmu=fmu_options(args, args.plant == "fmu"),
         faults=faults,
         operator=tuple(parse_operator(text) for text in args.operator),
+        mismatch=mismatch_option(args.mismatch),
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
@@ -405,6 +420,15 @@ def parser() -> argparse.ArgumentParser:
         metavar="ACTION@T",
         help="the operator's command at mission time T (repeatable): "
         + "; ".join(f"{a}: {h}" for a, (_, _, h) in ACTIONS.items()),
+    )
+    r.add_argument(
+        "--mismatch",
+        default=None,
+        metavar="none|lab|FILE",
+        help="draw each vehicle's plant within tolerances of its vehicle file (the programs "
+        "keep the file): none, lab (a careful lab's: k_f 5 %%, mass 3 %%, CoM 5 mm, inertia "
+        "10 %%, motor time constant 20 %%, ...), or FILE's [mismatch] table (a field not given "
+        "takes its lab value); default: the scenario's. metrics.json records the draws",
     )
     r.add_argument("--no-log", action="store_true", help="skip the rosbag2 log (metrics only)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")

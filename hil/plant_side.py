@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Protocol
 
 import can
@@ -33,6 +33,7 @@ from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.faults import Fault, Faults, MocapFaults, RadioFault
 from hil.hostile import RADIO_MESSAGES, Forger, Hostile
+from hil.mismatch import NOMINAL, Tolerances, draw
 from hil.operator import OperatorCommand, OperatorSchedule
 from hil.plants import Plant, PlantStopped, make_plant
 from hil.plants.base import VehicleTruth
@@ -71,6 +72,7 @@ class RunOptions:
     fmu: FmuOptions | None = None  # the fmu plant's FMUs and parameters (None: ours)
     faults: tuple[Fault, ...] = ()  # injected (hil.faults)
     operator: tuple[OperatorCommand, ...] = ()  # the operator's commands (hil.operator)
+    mismatch: Tolerances | None = None  # the plants' tolerances (None: the scenario's)
 
 
 @dataclass(frozen=True)
@@ -89,12 +91,13 @@ class SeedStreams:
 
     mocap: np.random.Generator
     key: np.random.Generator  # the run's radio signing key
-    faults: np.random.Generator  # injected faults' randomness (a spare run stream)
+    faults: np.random.Generator  # injected faults' randomness
+    mismatch: np.random.Generator  # the plants' draws (hil.mismatch)
     vehicles: tuple[VehicleStreams, ...]
 
     @classmethod
     def from_seed(cls, seed: int, n_vehicles: int) -> SeedStreams:
-        # the layout is fixed: 4 run streams (1 spare), then 4 per vehicle
+        # the layout is fixed: 4 run streams, then 4 per vehicle
         g = [
             np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4 + 4 * n_vehicles)
         ]
@@ -102,6 +105,7 @@ class SeedStreams:
             mocap=g[0],
             key=g[1],
             faults=g[2],
+            mismatch=g[3],
             vehicles=tuple(VehicleStreams(*g[4 + 4 * i : 8 + 4 * i]) for i in range(n_vehicles)),
         )
 
@@ -150,9 +154,9 @@ class PlantSide:
         self.setup = setup = scenario.setup()
         self.trajectory = scenario.trajectory()
         self.streams = streams
-        self.plant: Plant = make_plant(
-            options.plant, setup, initial_state(setup, self.trajectory), options.fmu
-        )
+        self.tolerances = tol = options.mismatch or scenario.mismatch
+        self.draws = None if tol == NOMINAL else draw(tol, setup, streams.mismatch)
+        self.plant = self._make_plant()
         self.dt_ns = self.plant.timestep_ns
         n = setup.n_vehicles
         imp = scenario.impairments
@@ -204,6 +208,18 @@ class PlantSide:
         self._fc_failsafe_done: set[int] = set()
         self.handed_over_ns: int | None = None  # every flight controller lands on its own
 
+    def _make_plant(self) -> Plant:
+        """The plant, as the vehicle file says or drawn (each vehicle's build, and the
+        payload's CoM off its grasp frame: placed so at the start)."""
+        initial = initial_state(self.setup, self.trajectory)
+        if self.draws is None:
+            return make_plant(self.options.plant, self.setup, initial, self.options.fmu)
+        offset_W = initial.R_WO @ np.array(self.draws.payload_com_O_m)
+        initial = replace(initial, p_WO_m=initial.p_WO_m + offset_W)
+        return make_plant(
+            self.options.plant, self.setup, initial, self.options.fmu, builds=self.draws.vehicles
+        )
+
     def connect(self, wiring: Wiring, view: ProgramsView) -> None:
         """Attach the links' far ends and what the programs say (before the first step)."""
         self.wiring = wiring
@@ -214,7 +230,8 @@ class PlantSide:
             )
             for i in range(self.setup.n_vehicles)
         ]
-        self.recorder = Recorder(self.setup.n_vehicles, self.trajectory, view)
+        com = None if self.draws is None else np.array(self.draws.payload_com_O_m)
+        self.recorder = Recorder(self.setup.n_vehicles, self.trajectory, view, com)
 
     # -- one plant step ---------------------------------------------------------------
 

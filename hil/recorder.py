@@ -61,8 +61,17 @@ class Series:
 class Recorder:
     """Samples the run every RECORD_PERIOD_NS; tracks rotor extremes every step in flight."""
 
-    def __init__(self, n_vehicles: int, trajectory: PaperTrajectory, view: ProgramsView) -> None:
+    def __init__(
+        self,
+        n_vehicles: int,
+        trajectory: PaperTrajectory,
+        view: ProgramsView,
+        payload_com_O_m: Array | None = None,
+    ) -> None:
+        """payload_com_O_m: the plant payload's CoM off its grasp frame O (a mismatch
+        draw); the payload is recorded at O, where the trajectory is."""
         self.trajectory = trajectory
+        self._com_O_m = payload_com_O_m
         self.view = view
         self.series = Series(vehicles=[VehicleSeries() for _ in range(n_vehicles)])
         self.rotor_rpm_min = np.inf
@@ -85,7 +94,8 @@ class Recorder:
         s.mission_t_s.append(t_m if view.mission_start_ns is not None else float("nan"))
         s.phase.append(int(view.phase))
         pay = plant.payload()
-        s.p_WO_m.append(pay.p_WO_m)
+        com = self._com_O_m
+        s.p_WO_m.append(pay.p_WO_m if com is None else pay.p_WO_m - pay.R_WO @ com)
         s.R_WO.append(pay.R_WO)
         s.Phi_O_rad.append(euler_zyx(pay.R_WO))
         s.v_WO_m_s.append(pay.v_WO_m_s)

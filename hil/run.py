@@ -17,6 +17,7 @@ from hil.recorder import RECORD_PERIOD_NS, Recorder
 from hil.rosbag_log import write_bag
 from hil.scenarios import Scenario
 from hil.series_log import SERIES_FILE, SeriesLog
+from onboard.config import as_table
 from onboard.model.params import Setup
 
 if TYPE_CHECKING:
@@ -52,6 +53,12 @@ def _lost(stats: dict[str, float]) -> float:
     return stats["lost"] + stats["overflow"] + stats["fault_lost"]
 
 
+def mismatch_fields(side: PlantSide) -> dict[str, Any]:
+    """The plants' tolerances and what was drawn within them (metrics.json `mismatch`)."""
+    assert side.draws is not None
+    return {"tolerances": as_table(side.tolerances), **side.draws.report(side.setup)}
+
+
 def run_fields(
     sc: Scenario, options: RunOptions, rec: Recorder, side: PlantSide, sim_s: float, outcome: str
 ) -> dict[str, Any]:
@@ -70,6 +77,7 @@ def run_fields(
         "failsafe_events": events,
         "faults": [f.as_dict() for f in options.faults],
         **({"operator": side.operator.given} if options.operator else {}),
+        **({"mismatch": mismatch_fields(side)} if side.draws is not None else {}),
         **metrics.failsafe_figures(rec.series, events, release, fault_s, handed),
         "scenario": sc.name,
         "plant": options.plant,

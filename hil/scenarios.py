@@ -11,6 +11,7 @@ from groundstation.coordination import end_effector_target
 from groundstation.planner import nu_from_target
 from groundstation.trajectory import PaperTrajectory
 from hil.channels import Impairment
+from hil.mismatch import NOMINAL, Tolerances
 from hil.plants.base import InitialState
 from hil.sensors import MocapModel
 from onboard.model.dynamics import VehicleDynamics
@@ -48,6 +49,7 @@ class Scenario:
     impairments: Impairments = field(default_factory=Impairments)
     mocap_path: str = "radio"  # "radio": 25 Hz through the groundstation; "direct": 100 Hz
     jig_release_s: float = 0.3  # after every flight controller is in offboard
+    mismatch: Tolerances = NOMINAL  # the plants drawn within these of the vehicle file
 
     @property
     def duration_s(self) -> float:

@@ -86,7 +86,21 @@ def _vehicle(i: int) -> list[Var]:
         (1.0, 0.0, 0.0, 0.0),
     )
     out += _vector(f"{v}.eta0", 2, "parameter", "rad", "start arm joint angles")
-    out += _vector(f"{v}.p_WB", 3, "output", "m", "position of the body's CoM in W")
+    # its own build (a plant drawn from tolerances differs vehicle by vehicle)
+    out.append(Var(f"{v}.mass", "parameter", "kg", 1.5, "hexacopter body mass"))
+    out += _vector(
+        f"{v}.inertia",
+        3,
+        "parameter",
+        "kg.m2",
+        "body inertia about its CoM, diagonal in B",
+        (0.0347563, 0.0458929, 0.0806492),
+    )
+    out += _vector(f"{v}.com", 3, "parameter", "m", "the body's CoM in B, from the body frame")
+    out += _vector(f"{v}.link_mass", 2, "parameter", "kg", "arm link masses", (0.12, 0.05))
+    out.append(Var(f"{v}.servo_kp", "parameter", "N.m/rad", 40.0, "servo position gain"))
+    out.append(Var(f"{v}.servo_kd", "parameter", "N.m.s/rad", 0.8, "servo velocity gain"))
+    out += _vector(f"{v}.p_WB", 3, "output", "m", "position of the body frame in W")
     out += _vector(
         f"{v}.R_WB",
         9,
@@ -128,26 +142,14 @@ def _plant_parameters() -> list[Var]:
             "payload inertia about its CoM in O: xx yy zz xy xz yz",
             (0.0756, 3.15e-5, 0.0756, 0.0, 0.0, 0.0),
         ),
-        Var("hexa.mass", "parameter", "kg", 1.5, "hexacopter body mass"),
-        *_vector(
-            "hexa.inertia",
-            3,
-            "parameter",
-            "kg.m2",
-            "body inertia, diagonal in B",
-            (0.0347563, 0.0458929, 0.0806492),
-        ),
-        Var("hexa.arm_length", "parameter", "m", 0.2, "rotor distance from the CoM"),
+        Var("hexa.arm_length", "parameter", "m", 0.2, "rotor distance from the body frame"),
         *_vector("arm.mount", 3, "parameter", "m", "first joint in B", (0.0, 0.0, -0.05)),
         Var("arm.base_mass", "parameter", "kg", 0.13, "first servo and bracket at the mount"),
         *_vector("arm.link_length", 2, "parameter", "m", "link lengths", (0.135, 0.135)),
-        *_vector("arm.link_mass", 2, "parameter", "kg", "link masses", (0.12, 0.05)),
         *_vector("arm.link_com", 2, "parameter", "m", "link CoM along the link", (0.107, 0.05)),
         *_vector("arm.joint_min", 2, "parameter", "rad", "joint lower limits", (-3.0, -3.0)),
         *_vector("arm.joint_max", 2, "parameter", "rad", "joint upper limits", (3.0, 3.0)),
         Var("arm.joint_damping", "parameter", "N.m.s/rad", 0.01, "viscous joint friction"),
-        Var("servo.kp", "parameter", "N.m/rad", 40.0, "servo position gain"),
-        Var("servo.kd", "parameter", "N.m.s/rad", 0.8, "servo velocity gain"),
         Var("servo.torque_max", "parameter", "N.m", 6.0, "servo torque limit"),
         Var("servo.rate_max", "parameter", "rad/s", 6.0, "servo top speed (profile limit)"),
         Var(

@@ -3,7 +3,12 @@
  * payload at two points per gripper (the end effector and grasp.finger beyond it along
  * the last link: the object may roll about the link's axis, as in a two-finger grip).
  *
- * Coordinates: per vehicle u = (v_WB in W, omega_B in B, eta_dot 1, 2); the payload
+ * Each vehicle has its own mass, inertia, CoM offset, link masses and servo gains (a
+ * plant drawn from tolerances differs vehicle by vehicle). Its state is at its CoM; the
+ * rotors and the arm's mount are placed from the body frame (B's origin), and the
+ * outputs p_WB, v_WB are the body frame's.
+ *
+ * Coordinates: per vehicle u = (v_CoM in W, omega_B in B, eta_dot 1, 2); the payload
  * u = (v_WO in W, omega_O in O). Frames: W x forward, y left, z up; B body FLU; links
  * x along the link. The equations of motion of each vehicle's tree are assembled from
  * body Jacobians (M = sum J^T M_b J; velocity-product terms by a forward pass), the
@@ -115,8 +120,9 @@ static void kinematics(const double *r, const ModelState *x, int i, Kin *k) {
     quat_to_mat(b->q, k->R);
     mat_vec(k->R, b->w, k->wW);
     for (int j = 0; j < 3; j++) k->axis[j] = k->R[3 * j + 1];
-    double m_W[3], tmp[3], tmp2[3];
-    mat_vec(k->R, &r[VR_ARM_MOUNT_1], m_W);
+    double m_W[3], tmp[3], tmp2[3], m_B[3];
+    for (int j = 0; j < 3; j++) m_B[j] = r[VR_ARM_MOUNT_1 + j] - VP(i, COM_1)[j];
+    mat_vec(k->R, m_B, m_W);
     rot_y_in(k->R, x->eta[i][0], k->R1);
     rot_y_in(k->R, x->eta[i][0] + x->eta[i][1], k->R2);
     for (int j = 0; j < 3; j++) {
@@ -287,11 +293,12 @@ static void link_points(const double *r, const Kin *k, double pts[2][3]) {
     }
 }
 
-static void rotor_position(const double *r, int rotor, double rho[3]) {
+/* a rotor's position from vehicle i's CoM, in B */
+static void rotor_position(const double *r, int i, int rotor, double rho[3]) {
     double a = (30.0 + 60.0 * rotor) * 3.14159265358979323846 / 180.0;
-    rho[0] = r[VR_HEXA_ARM_LENGTH] * cos(a);
-    rho[1] = r[VR_HEXA_ARM_LENGTH] * sin(a);
-    rho[2] = 0.0;
+    rho[0] = r[VR_HEXA_ARM_LENGTH] * cos(a) - VP(i, COM_1)[0];
+    rho[1] = r[VR_HEXA_ARM_LENGTH] * sin(a) - VP(i, COM_1)[1];
+    rho[2] = -VP(i, COM_1)[2];
 }
 
 static int substep(double *r, ModelState *x, double h, int held) {
@@ -312,11 +319,11 @@ static int substep(double *r, ModelState *x, double h, int held) {
         kinematics(r, x, i, k);
         double J[3][NV], a_vp[3], f[3] = {0.0, 0.0, 0.0};
         /* the body: mass at the CoM, inertia diagonal in B */
-        double m0 = r[VR_HEXA_MASS];
+        double m0 = V(i, MASS);
         f[2] = -m0 * g;
         for (int a = 0; a < 3; a++) s.b[o + a] += f[a];
         for (int a = 0; a < 3; a++) s.A[o + a][o + a] += m0;
-        const double *I0 = &r[VR_HEXA_INERTIA_1];
+        const double *I0 = VP(i, INERTIA_1);
         double Iw[3] = {I0[0] * b->w[0], I0[1] * b->w[1], I0[2] * b->w[2]}, gyro[3];
         cross(b->w, Iw, gyro);
         for (int a = 0; a < 3; a++) {
@@ -329,7 +336,7 @@ static int substep(double *r, ModelState *x, double h, int held) {
         point_bias(k, b->p, 0, k->o1, a_vp);
         add_point_mass(&s, o, r[VR_ARM_BASE_MASS], J, a_vp, f);
         for (int l = 1; l <= 2; l++) {
-            double m = r[VR_ARM_LINK_MASS_1 + l - 1], len = r[VR_ARM_LINK_LENGTH_1 + l - 1];
+            double m = VP(i, LINK_MASS_1)[l - 1], len = r[VR_ARM_LINK_LENGTH_1 + l - 1];
             double lc = r[VR_ARM_LINK_COM_1 + l - 1];
             const double *e = l == 1 ? k->e1 : k->e2, *oj = l == 1 ? k->o1 : k->o2;
             double c[3] = {oj[0] + lc * e[0], oj[1] + lc * e[1], oj[2] + lc * e[2]};
@@ -344,7 +351,7 @@ static int substep(double *r, ModelState *x, double h, int held) {
         double F = 0.0, T[3] = {0.0, 0.0, 0.0};
         for (int rot = 0; rot < N_ROTORS; rot++) {
             double fk = VP(i, THRUST_1)[rot], rho[3], t[3], fz[3] = {0.0, 0.0, fk};
-            rotor_position(r, rot, rho);
+            rotor_position(r, i, rot, rho);
             cross(rho, fz, t);
             F += fk;
             T[0] += t[0];
@@ -361,7 +368,7 @@ static int substep(double *r, ModelState *x, double h, int held) {
         for (int j = 0; j < 2; j++) {
             int d = o + 6 + j;
             double q = x->eta[i][j], qd = x->eta_dot[i][j];
-            double kp = r[VR_SERVO_KP], kd = r[VR_SERVO_KD], tmax = r[VR_SERVO_TORQUE_MAX];
+            double kp = V(i, SERVO_KP), kd = V(i, SERVO_KD), tmax = r[VR_SERVO_TORQUE_MAX];
             double tau = kp * (x->goal[i][j] - q) - kd * qd;
             if (fabs(tau) <= tmax) {
                 add_joint_spring(&s, d, tau, kp, kd, qd, h);
@@ -480,9 +487,12 @@ static void outputs(double *r, const ModelState *x) {
         const Body *b = &x->base[i];
         double sf_W[3] = {x->acc_W[i][0], x->acc_W[i][1], x->acc_W[i][2] + r[VR_GRAVITY]};
         mat_t_vec(k.R, sf_W, VP(i, SPECIFIC_FORCE_B_1));
+        double c_W[3], wxc[3]; /* the CoM from the body frame, in W */
+        mat_vec(k.R, VP(i, COM_1), c_W);
+        cross(k.wW, c_W, wxc);
         for (int j = 0; j < 3; j++) {
-            VP(i, P_WB_1)[j] = b->p[j];
-            VP(i, V_WB_1)[j] = b->v[j];
+            VP(i, P_WB_1)[j] = b->p[j] - c_W[j];
+            VP(i, V_WB_1)[j] = b->v[j] - wxc[j];
             VP(i, OMEGA_B_1)[j] = b->w[j];
             VP(i, P_WE_1)[j] = k.o2[j] + r[VR_ARM_LINK_LENGTH_2] * k.e2[j];
         }
@@ -505,10 +515,7 @@ static void outputs(double *r, const ModelState *x) {
 int model_init(double *r, ModelState *x, char *msg, size_t n) {
     memset(x, 0, sizeof *x);
     static const struct { int vr; const char *name; } positive[] = {
-        {VR_HEXA_MASS, "hexa.mass"}, {VR_PAYLOAD_MASS, "payload.mass"},
-        {VR_ARM_LINK_MASS_1, "arm.link_mass[1]"}, {VR_ARM_LINK_MASS_2, "arm.link_mass[2]"},
-        {VR_HEXA_INERTIA_1, "hexa.inertia[1]"}, {VR_HEXA_INERTIA_2, "hexa.inertia[2]"},
-        {VR_HEXA_INERTIA_3, "hexa.inertia[3]"}, {VR_SUBSTEP, "substep"},
+        {VR_PAYLOAD_MASS, "payload.mass"}, {VR_SUBSTEP, "substep"},
         {VR_SERVO_RATE_MAX, "servo.rate_max"}, {VR_ARM_LINK_LENGTH_1, "arm.link_length[1]"},
         {VR_ARM_LINK_LENGTH_2, "arm.link_length[2]"},
     };
@@ -519,14 +526,33 @@ int model_init(double *r, ModelState *x, char *msg, size_t n) {
             return 2;
         }
     }
+    static const struct { int vr; const char *name; } per_vehicle[] = { /* vehicle 1's */
+        {VR_VEHICLE_1_MASS, "mass"},
+        {VR_VEHICLE_1_INERTIA_1, "inertia[1]"},
+        {VR_VEHICLE_1_INERTIA_2, "inertia[2]"},
+        {VR_VEHICLE_1_INERTIA_3, "inertia[3]"},
+        {VR_VEHICLE_1_LINK_MASS_1, "link_mass[1]"},
+        {VR_VEHICLE_1_LINK_MASS_2, "link_mass[2]"},
+    };
     for (int i = 0; i < N_VEHICLES; i++) {
+        for (size_t k = 0; k < sizeof per_vehicle / sizeof per_vehicle[0]; k++) {
+            double value = r[per_vehicle[k].vr + i * VEHICLE_STRIDE];
+            if (!(value > 0.0)) {
+                snprintf(msg, n, "plant: parameter vehicle[%d].%s = %g must be > 0", i + 1,
+                         per_vehicle[k].name, value);
+                return 2;
+            }
+        }
         Body *b = &x->base[i];
-        memcpy(b->p, VP(i, P0_WB_1), sizeof b->p);
         memcpy(b->q, VP(i, QUAT0_WB_1), sizeof b->q);
         if (normalise(b->q)) {
             snprintf(msg, n, "plant: vehicle[%d].quat0_WB is not a rotation", i + 1);
             return 2;
         }
+        double R[9], c_W[3]; /* the state is at the CoM, the start is the body frame's */
+        quat_to_mat(b->q, R);
+        mat_vec(R, VP(i, COM_1), c_W);
+        for (int j = 0; j < 3; j++) b->p[j] = VP(i, P0_WB_1)[j] + c_W[j];
         for (int j = 0; j < 2; j++) x->eta[i][j] = x->goal[i][j] = VP(i, ETA0_1)[j];
     }
     memcpy(x->payload.p, &r[VR_PAYLOAD_P0_WO_1], sizeof x->payload.p);

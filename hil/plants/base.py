@@ -4,10 +4,12 @@ start state and the servo and grasp models every plant shares."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
 from onboard.model.frames import Array
+from onboard.model.params import Setup, VehicleParams
 
 
 @dataclass(frozen=True)
@@ -17,6 +19,27 @@ class ServoModel:
     kp_nm_per_rad: float = 40.0
     kd_nm_s_per_rad: float = 0.8
     max_rate_rad_s: float = 6.0  # no-load speed of an MX-64 class servo
+
+
+@dataclass(frozen=True)
+class VehicleBuild:
+    """One vehicle as a plant builds it: its parameters (the file's, or drawn from
+    tolerances by `hil.mismatch`), its body's CoM from the body frame (m, in B) and its
+    servos' position loop."""
+
+    vehicle: VehicleParams
+    com_B_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    servo: ServoModel = field(default_factory=ServoModel)
+
+
+def vehicle_builds(setup: Setup, builds: Sequence[VehicleBuild] | None) -> tuple[VehicleBuild, ...]:
+    """builds, one a vehicle (ValueError: not as many as the setup's), or every vehicle
+    as its file says."""
+    if builds is None:
+        return tuple(VehicleBuild(setup.vehicle) for _ in range(setup.n_vehicles))
+    if len(builds) != setup.n_vehicles:
+        raise ValueError(f"{len(builds)} vehicle builds for {setup.n_vehicles} vehicles")
+    return tuple(builds)
 
 
 @dataclass(frozen=True)

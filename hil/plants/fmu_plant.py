@@ -18,6 +18,7 @@ causality, units): `FmuOptions`; one that lacks some is refused, naming them.
 from __future__ import annotations
 
 import difflib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,8 +34,9 @@ from hil.plants.base import (
     GraspModel,
     InitialState,
     PayloadTruth,
-    ServoModel,
+    VehicleBuild,
     VehicleTruth,
+    vehicle_builds,
 )
 from onboard.core.allocation import RPM_PER_RAD_S
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
@@ -76,21 +78,22 @@ def _offsets(fields: tuple[tuple[str, int], ...]) -> dict[str, slice]:
 
 
 def plant_parameters(
-    setup: Setup, initial: InitialState, servo: ServoModel, grasp: GraspModel
+    setup: Setup,
+    initial: InitialState,
+    builds: Sequence[VehicleBuild],
+    grasp: GraspModel,
 ) -> dict[str, float]:
-    """The plant FMU's parameters for a setup and its start (names of our interface)."""
+    """The plant FMU's parameters for a setup, each vehicle's build and the start (names
+    of our interface)."""
     v = setup.vehicle
     hexa, arm, pay = v.hexacopter, v.arm, setup.payload
     inertia = pay.unit_inertia_O() * pay.mass_kg
     p: dict[str, float] = {
         "payload.mass": pay.mass_kg,
-        "hexa.mass": hexa.mass_kg,
         "hexa.arm_length": hexa.arm_length_m,
         "arm.base_mass": max(arm.base_mass_kg, 1e-6),
-        "servo.kp": servo.kp_nm_per_rad,
-        "servo.kd": servo.kd_nm_s_per_rad,
         "servo.torque_max": arm.servo_torque_max_nm,
-        "servo.rate_max": servo.max_rate_rad_s,
+        "servo.rate_max": builds[0].servo.max_rate_rad_s,
         "grasp.finger": grasp.finger_m,
         "gravity": GRAVITY_M_S2,
     }
@@ -103,10 +106,8 @@ def plant_parameters(
     vec("payload.quat0_WO", quat_wxyz_from_rotation(initial.R_WO))
     vec("payload.inertia", (inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1],
                             inertia[0, 2], inertia[1, 2]))  # fmt: skip
-    vec("hexa.inertia", hexa.inertia_kgm2)
     vec("arm.mount", arm.mount_offset_m)
     vec("arm.link_length", arm.link_length_m)
-    vec("arm.link_mass", arm.link_mass_kg)
     vec("arm.link_com", arm.link_com_m)
     vec("arm.joint_min", np.radians(arm.joint_min_deg))
     vec("arm.joint_max", np.radians(arm.joint_max_deg))
@@ -115,6 +116,14 @@ def plant_parameters(
         R = rotation_zyx(float(q[3]), float(q[4]), float(q[5]))
         vec(f"vehicle[{i + 1}].quat0_WB", quat_wxyz_from_rotation(R))
         vec(f"vehicle[{i + 1}].eta0", q[6:8])
+    for i, b in enumerate(builds):
+        at = f"vehicle[{i + 1}]"
+        p[f"{at}.mass"] = b.vehicle.hexacopter.mass_kg
+        vec(f"{at}.inertia", b.vehicle.hexacopter.inertia_kgm2)
+        vec(f"{at}.com", b.com_B_m)
+        vec(f"{at}.link_mass", b.vehicle.arm.link_mass_kg)
+        p[f"{at}.servo_kp"] = b.servo.kp_nm_per_rad
+        p[f"{at}.servo_kd"] = b.servo.kd_nm_s_per_rad
     return p
 
 
@@ -139,8 +148,8 @@ class FmuPlant:
         initial: InitialState,
         timestep_ns: int = 1_000_000,
         options: FmuOptions | None = None,
-        servo: ServoModel | None = None,
         grasp: GraspModel | None = None,
+        builds: Sequence[VehicleBuild] | None = None,
     ) -> None:
         opts = options or FmuOptions()
         n = self.n_vehicles = setup.n_vehicles
@@ -151,25 +160,29 @@ class FmuPlant:
         self.stopped: str | None = None
         plant_file = _load(opts.plant, PLANT, n, "plant")
         rotors_file = _load(opts.rotors, ROTORS, n, "rotors")
+        self.builds = builds = vehicle_builds(setup, builds)
         hexa = setup.vehicle.hexacopter
         hover_rpm = hexa.hover_speed_rad_s(setup.vehicle.total_mass_kg) * RPM_PER_RAD_S
-        rotor_params = {
-            "k_f": hexa.thrust_coefficient_n_s2,
-            "c_m": hexa.drag_ratio_m,
-            "tau": hexa.motor_time_constant_s,
-            "rpm_min": hexa.rotor_speed_min_rpm,
-            "rpm_max": hexa.rotor_speed_max_rpm,
-            "rpm0": hover_rpm,
-        }
-        params = plant_parameters(setup, initial, servo or ServoModel(), grasp or GraspModel())
+        rotor_params = [
+            {
+                "k_f": h.thrust_coefficient_n_s2,
+                "c_m": h.drag_ratio_m,
+                "tau": h.motor_time_constant_s,
+                "rpm_min": h.rotor_speed_min_rpm,
+                "rpm_max": h.rotor_speed_max_rpm,
+                "rpm0": hover_rpm,  # the start: the file's
+            }
+            for h in (b.vehicle.hexacopter for b in builds)
+        ]
+        params = plant_parameters(setup, initial, builds, grasp or GraspModel())
         self._slaves: list[Slave] = []
         try:
             self.rotors = [self._slave(rotors_file, f"rotors{i + 1}") for i in range(n)]
             self.plant = self._slave(plant_file, "plant")
             params.update(_given(self.plant, "plant", opts.plant_parameters))
-            rotor_params.update(_given(self.rotors[0], "rotors", opts.rotor_parameters))
-            for s in self.rotors:
-                s.initialize(_known(s, rotor_params))
+            given = _given(self.rotors[0], "rotors", opts.rotor_parameters)
+            for s, own in zip(self.rotors, rotor_params, strict=True):
+                s.initialize(_known(s, own | given))
             self.plant.initialize(_known(self.plant, params))
         except FmuStopped as exc:
             self.close()

@@ -1,4 +1,5 @@
-"""MuJoCo plant generated from the same model parameters as the onboard core.
+"""MuJoCo plant generated from each vehicle's build: the parameters of the onboard
+core's vehicle file, or drawn within tolerances of them (`hil.mismatch`).
 
 Each vehicle: a free body (hexacopter plus the arm's base servo), six rotor
 sites with thrust k_f Omega^2 along body z and drag torque -/+ c_m k_f Omega^2
@@ -13,11 +14,19 @@ their relative poses from it. Contacts are off: nothing touches in flight.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
 
-from hil.plants.base import GraspModel, InitialState, PayloadTruth, ServoModel, VehicleTruth
+from hil.plants.base import (
+    GraspModel,
+    InitialState,
+    PayloadTruth,
+    VehicleBuild,
+    VehicleTruth,
+    vehicle_builds,
+)
 from onboard.core.allocation import RPM_PER_RAD_S
 from onboard.jit import jit
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
@@ -54,9 +63,8 @@ def _payload_xml(payload: Payload, state: InitialState) -> str:
     </body>"""
 
 
-def _vehicle_xml(setup: Setup, i: int, q: Array) -> str:
-    v = setup.vehicle
-    hexa, arm = v.hexacopter, v.arm
+def _vehicle_xml(build: VehicleBuild, i: int, q: Array) -> str:
+    hexa, arm = build.vehicle.hexacopter, build.vehicle.arm
     quat = quat_wxyz_from_rotation(rotation_zyx(float(q[3]), float(q[4]), float(q[5])))
     rotors = []
     for k in range(N_ROTORS):
@@ -72,9 +80,10 @@ def _vehicle_xml(setup: Setup, i: int, q: Array) -> str:
     return f"""
     <body name="v{i}" pos="{_vec(q[:3])}" quat="{_vec(quat)}">
       <freejoint name="v{i}"/>
-      <inertial pos="0 0 0" mass="{hexa.mass_kg}" diaginertia="{_vec(hexa.inertia_kgm2)}"/>
+      <inertial pos="{_vec(build.com_B_m)}" mass="{hexa.mass_kg}"
+        diaginertia="{_vec(hexa.inertia_kgm2)}"/>
       <geom type="cylinder" size="{hexa.arm_length_m} 0.02"/>
-      <site name="v{i}_imu" pos="0 0 0"/>
+      <site name="v{i}_imu" pos="{_vec(build.com_B_m)}"/>
       {"".join(rotors)}
       <body name="v{i}_mount" pos="{_vec(arm.mount_offset_m)}">
         <inertial pos="0 0 0" mass="{max(arm.base_mass_kg, 1e-6)}" diaginertia="1e-7 1e-7 1e-7"/>
@@ -98,15 +107,20 @@ def _vehicle_xml(setup: Setup, i: int, q: Array) -> str:
 
 
 def plant_xml(
-    setup: Setup, state: InitialState, servo: ServoModel, grasp: GraspModel, timestep_s: float
+    setup: Setup,
+    state: InitialState,
+    builds: Sequence[VehicleBuild],
+    grasp: GraspModel,
+    timestep_s: float,
 ) -> str:
-    """The MJCF of the whole closed chain at its initial configuration."""
-    v = setup.vehicle
-    cm = v.hexacopter.drag_ratio_m
-    bodies = [_vehicle_xml(setup, i, q) for i, q in enumerate(state.q_vehicles)]
+    """The MJCF of the whole closed chain at its initial configuration, each vehicle as
+    its build says (the IMU at its CoM)."""
+    starts = zip(builds, state.q_vehicles, strict=True)
+    bodies = [_vehicle_xml(b, i, q) for i, (b, q) in enumerate(starts)]
     actuators, welds, sensors = [], [], []
-    tmax = v.arm.servo_torque_max_nm
-    for i in range(setup.n_vehicles):
+    for i, build in enumerate(builds):
+        v, servo = build.vehicle, build.servo
+        cm, tmax = v.hexacopter.drag_ratio_m, v.arm.servo_torque_max_nm
         for k in range(N_ROTORS):
             yaw = -cm if k % 2 == 0 else cm  # rotor 1 ccw: reaction torque clockwise
             actuators.append(
@@ -148,8 +162,8 @@ def plant_xml(
 def actuator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     omega: Array,
     rpm_cmd: Array,
-    blend: float,
-    k_f: float,
+    blend: Array,
+    k_f: Array,
     omega_min: float,
     omega_max: float,
     goal: Array,
@@ -159,7 +173,8 @@ def actuator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
 ) -> Array:
     """One step of the motors and the servos' goal profiles, in place; rotor thrusts (N).
 
-    Each motor's speed (rad/s) lags its command (first order): a command of 0 stops it,
+    Vehicle i's motors (blend[i] = 1 - exp(-dt / tau_i), thrust coefficient k_f[i]):
+    each motor's speed (rad/s) lags its command (first order): a command of 0 stops it,
     any other is held to [omega_min, omega_max]. Each servo's internal goal moves toward
     the commanded one at no more than its profile velocity (rad/s).
     """
@@ -169,9 +184,9 @@ def actuator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
         for k in range(m):
             c = rpm_cmd[i, k] / RPM_PER_RAD_S
             c = min(max(c, omega_min), omega_max) if c > 0.0 else 0.0
-            w = omega[i, k] + blend * (c - omega[i, k])
+            w = omega[i, k] + blend[i] * (c - omega[i, k])
             omega[i, k] = w
-            thrust[i, k] = k_f * w * w
+            thrust[i, k] = k_f[i] * w * w
         for j in range(goal.shape[1]):
             lim = goal_rate[i, j] * dt
             goal[i, j] += min(max(goal_target[i, j] - goal[i, j], -lim), lim)
@@ -194,16 +209,16 @@ class MujocoPlant:
         setup: Setup,
         initial: InitialState,
         timestep_ns: int = 1_000_000,
-        servo: ServoModel | None = None,
         grasp: GraspModel | None = None,
+        builds: Sequence[VehicleBuild] | None = None,
     ) -> None:
         self.setup = setup
         self.n_vehicles = setup.n_vehicles
         self.timestep_ns = timestep_ns
-        self.servo = servo or ServoModel()
+        self.builds = builds = vehicle_builds(setup, builds)
         dt = timestep_ns * 1e-9
         self.grasp = grasp or GraspModel()
-        self.xml = plant_xml(setup, initial, self.servo, self.grasp, dt)
+        self.xml = plant_xml(setup, initial, builds, self.grasp, dt)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         m, n = self.model, self.n_vehicles
@@ -247,16 +262,18 @@ class MujocoPlant:
         eq = mujoco.mjtObj.mjOBJ_EQUALITY
         self._jig = [mujoco.mj_name2id(m, eq, "jig"), *ids(eq, "jig{}", n)]
 
-        self._kf = hexa.thrust_coefficient_n_s2
+        hexas = [b.vehicle.hexacopter for b in builds]
+        self._kf = np.array([h.thrust_coefficient_n_s2 for h in hexas])
         self._omega_min = hexa.rotor_speed_min_rpm / RPM_PER_RAD_S
         self._omega_max = hexa.rotor_speed_max_rpm / RPM_PER_RAD_S
-        self._motor_blend = 1.0 - math.exp(-dt / hexa.motor_time_constant_s)
-        hover = hexa.hover_speed_rad_s(setup.vehicle.total_mass_kg)
+        self._motor_blend = np.array([1.0 - math.exp(-dt / h.motor_time_constant_s) for h in hexas])
+        hover = hexa.hover_speed_rad_s(setup.vehicle.total_mass_kg)  # the start: the file's
         self.omega_rad_s = np.full((n, N_ROTORS), hover)
         self._rpm_cmd = self.omega_rad_s * RPM_PER_RAD_S  # the last commands, RPM
         self._goal = np.array([q[6:8] for q in initial.q_vehicles], dtype=np.float64)
         self._goal_target = self._goal.copy()
-        self._goal_rate = np.full((n, 2), self.servo.max_rate_rad_s)
+        self._top_rate = [b.servo.max_rate_rad_s for b in builds]
+        self._goal_rate = np.array([[r, r] for r in self._top_rate])
         self._dt = dt
         self.data.ctrl[self._servo_act.ravel()] = self._goal.ravel()
         mujoco.mj_forward(self.model, self.data)
@@ -268,7 +285,7 @@ class MujocoPlant:
     def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
         """Goal position; the profile velocity is |goal rate| (0: the servo's top speed)."""
         self._goal_target[vehicle] = goal_rad
-        top = self.servo.max_rate_rad_s
+        top = self._top_rate[vehicle]
         for j in range(2):
             r = abs(float(goal_rate_rad_s[j]))
             self._goal_rate[vehicle, j] = top if r == 0.0 else min(r, top)
