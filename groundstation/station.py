@@ -10,7 +10,8 @@ the trajectory's hover time estimating the payload, check the consensus mass
 against what the fleet can carry, fly the object trajectory, descend and land.
 A failure before arming refuses with its reasons, nothing armed; abort() holds
 every vehicle where it is, then lands. Each vehicle's mass estimate is relayed
-to the others (consensus, eq. 18); the envelope uses the fleet's mean estimate.
+to the others (consensus, eq. 18); each vehicle's envelope comes from its own estimate
+(eq. 43); the fleet's mean is the transport's pre-flight check and the status's.
 """
 
 from __future__ import annotations
@@ -572,6 +573,14 @@ class GroundStation:
             return self._last_object
         return self.trajectory.sample(min(self.mission_time_s(t_ns), self.trajectory.duration_s))
 
+    def _sane_estimate_kg(self, v: VehicleLink) -> float | None:
+        """v's mass estimate (kg), or None: none yet, not finite, or outside [-margin,
+        capacity + margin] (the estimate-diverged failsafe's)."""
+        m, margin = v.mass_estimate_kg, self.failsafe_params.mass_margin_kg
+        if m is None or not math.isfinite(m) or not -margin <= m <= self.state.capacity_kg + margin:
+            return None
+        return m
+
     def step(self, t_ns: int) -> None:
         """One planning period at t_ns."""
         d, st = self.dialect, self.state
@@ -580,14 +589,9 @@ class GroundStation:
             self.signing.tick(t_ns)
         relays = self._read_radio()
         self._check_failsafes(t_ns)
-        margin = self.failsafe_params.mass_margin_kg
-        estimates = [  # an insane estimate sets off its failsafe, never reaches the planner
-            m
-            for v in self.vehicles
-            if (m := v.mass_estimate_kg) is not None
-            and math.isfinite(m)
-            and -margin <= m <= st.capacity_kg + margin
-        ]
+        # an insane estimate sets off its failsafe, never reaches the planner
+        own = [self._sane_estimate_kg(v) for v in self.vehicles]
+        estimates = [m for m in own if m is not None]
         st.consensus_mass_kg = float(np.mean(estimates)) if estimates else 0.0
         commands = self._sequence(t_ns)
         st.phase = STAGE_PHASE[st.stage]
@@ -595,13 +599,16 @@ class GroundStation:
         self._last_object = obj
         plans = []
         running = st.mission_start_ns is not None
-        for g, planner in zip(self.setup.grasps, self.planners, strict=True):
+        # each vehicle's envelope from its own estimate (eq. 43, m-hat_i); the fleet's
+        # mean stands in for a vehicle that has none yet
+        masses = [st.consensus_mass_kg if m is None else m for m in own]
+        for g, planner, m in zip(self.setup.grasps, self.planners, masses, strict=True):
             target = end_effector_target(obj, np.array(g.r_O_m))
-            share = g.weight * max(st.consensus_mass_kg, 0.0)
+            share = g.weight * max(m, 0.0)
             plans.append(planner.step(self.dt_s if running else 0.0, target, share))
         st.last_plan = plans
         t_us = t_ns // 1000
-        for i, (v, plan) in enumerate(zip(self.vehicles, plans, strict=True)):
+        for i, (v, plan, m) in enumerate(zip(self.vehicles, plans, masses, strict=True)):
             sp = plan.setpoint
             frames = [
                 *commands[i],
@@ -612,6 +619,7 @@ class GroundStation:
                     t_us,
                     v.system_id,
                     st.consensus_mass_kg,
+                    m,
                     plan.x_bar_m,
                     plan.z_bar_m,
                     plan.x_e_m,

@@ -71,15 +71,18 @@ def compute(
 
     violation = 0.0
     active = np.zeros(idx.size, dtype=bool)
+    limits = []
     for v in series.vehicles:
         x_e, z_e = np.array(v.x_e_m)[idx], np.array(v.z_e_m)[idx]
         x_bar, z_bar = np.array(v.x_bar_m)[idx], np.array(v.z_bar_m)[idx]
+        limits.append(float(np.nanmean(x_bar[transport])) if transport.any() else float("nan"))
         with np.errstate(invalid="ignore"):
             over = np.nan_to_num(np.maximum(x_e - x_bar, z_e - z_bar), nan=0.0, neginf=0.0)
         violation = max(violation, float(over.max(initial=0.0)))
         active |= (np.array(v.h_x)[idx] > 0.0) | (np.array(v.h_z)[idx] > 0.0)
     out["envelope_violation_m"] = max(violation, 0.0)
     out["envelope_active_s"] = float(active.sum() * record_period_s)
+    out["envelope_x_limit_transport_m"] = limits  # each vehicle's mean x-bar_e in transport
     return out
 
 

@@ -81,6 +81,7 @@
       <field type="uint64_t" name="time_usec" units="us">Groundstation time.</field>
       <field type="uint8_t" name="target_system">Vehicle system id.</field>
       <field type="float" name="consensus_mass_kg" units="kg">Mean of the fleet's estimates.</field>
+      <field type="float" name="mass_kg" units="kg">The payload mass this vehicle's envelope comes from: its own estimate (eq. 43).</field>
       <field type="float" name="x_limit_m" units="m">x-bar_e.</field>
       <field type="float" name="z_limit_m" units="m">z-bar_e.</field>
       <field type="float" name="x_e_m" units="m">Planned end-effector x in the body frame.</field>

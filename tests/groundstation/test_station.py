@@ -222,6 +222,25 @@ def test_estimates_are_relayed_to_the_others_and_averaged(station) -> None:
         assert relayed[0].get_srcSystem() == 2 - i
         env = [m for m in got if m.get_type() == "AEROCARRY_ENVELOPE"]
         assert env[0].consensus_mass_kg == pytest.approx(0.25) and env[0].target_system == i + 1
+        assert env[0].mass_kg == pytest.approx((0.20, 0.30)[i])  # its own (eq. 43)
+
+
+def test_each_vehicles_envelope_comes_from_its_own_estimate(station) -> None:
+    """Eq. (43) with m-hat_i: the vehicle that estimates the heavier payload gets the
+    smaller envelope, and a change of the other's estimate leaves its envelope as it was."""
+    gs, radios, vehicles = station
+    limits = []
+    for other_kg in (0.10, 0.40):
+        _report(radios[0], vehicles[0], Phase.HOVER, other_kg, 1)
+        _report(radios[1], vehicles[1], Phase.HOVER, 0.30, 2)
+        gs.step(len(limits) * 40 * MS)
+        env = [
+            next(m for m in _received(r) if m.get_type() == "AEROCARRY_ENVELOPE") for r in radios
+        ]
+        limits.append([e.x_limit_m for e in env])
+    (x1_light, x2_a), (x1_heavy, x2_b) = limits
+    assert x1_heavy < x1_light  # its own estimate grew: its envelope shrank
+    assert x2_a == pytest.approx(x2_b, abs=1e-6)  # the other's estimate is not its own
 
 
 def test_mocap_from_the_bridge_is_forwarded_to_its_own_vehicle(station) -> None:

@@ -116,22 +116,43 @@ def test_a_bad_mismatch_table_names_the_file_the_field_and_the_range(tmp_path: P
     assert code == 2
 
 
-def test_a_lab_run_records_its_draws_and_the_programs_keep_the_file(
-    tmp_path: Path, paper_runs: PaperRuns
-) -> None:
-    """The programs estimate with the vehicle file while the plant is drawn: the mass
-    estimate is off by far more than on the nominal plant (0.3 %)."""
+def test_run_mismatch_lab_records_its_draws(tmp_path: Path) -> None:
     out = tmp_path / "lab"
     code = main(
-        ["run", "--scenario", "paper-i-rod-short", "--mismatch", "lab", "--no-log", "--quiet",
-         "--out", str(out)]
+        ["run", "--scenario", "paper-i-rod-short", "--mismatch", "lab", "--duration", "2",
+         "--no-log", "--quiet", "--out", str(out)]
     )  # fmt: skip
+    assert code == 0
     m = json.loads((out / "metrics.json").read_text())
-    assert code in (0, 1)
     setup = get_scenario("paper-i-rod-short").setup()
     expected = draw(LAB, setup, SeedStreams.from_seed(0, setup.n_vehicles).mismatch)
     assert m["mismatch"]["vehicles"] == expected.report(setup)["vehicles"]
     assert m["mismatch"]["tolerances"]["thrust_coefficient"] == LAB.thrust_coefficient
-    nominal = paper_runs.get("paper-i-rod-short")
-    assert "mismatch" not in nominal
-    assert m["mass_error_pct"] > 3 * nominal["mass_error_pct"] + 2.0
+
+
+def test_on_a_lab_plant_the_programs_keep_the_file(paper_runs: PaperRuns) -> None:
+    """The programs estimate with the vehicle file while the plant is drawn: uncalibrated,
+    the mass estimate is off by far more than on the nominal plant (1.5 % here)."""
+    lab, nominal = (
+        paper_runs.get("paper-i-rod-short", lab=True),
+        paper_runs.get("paper-i-rod-short"),
+    )
+    assert "mismatch" not in nominal and "mismatch" in lab
+    assert lab["mass_error_pct"] > 3 * nominal["mass_error_pct"] + 2.0
+
+
+def test_without_consensus_each_vehicle_has_the_envelope_of_its_own_estimate(
+    paper_runs: PaperRuns,
+) -> None:
+    """Eq. (43) with m-hat_i, on a lab plant (each vehicle's thrust is off by its own
+    draw): without consensus the estimates part, and so do the envelopes, the heavier
+    estimate's the smaller; with consensus they agree."""
+    gaps = {}
+    for consensus in (True, False):
+        m = paper_runs.get("paper-i-rod-short", consensus=consensus, lab=True)
+        m_kg, x_bar = m["mass_estimate_kg"], m["envelope_x_limit_transport_m"]
+        gaps[consensus] = (m_kg[0] - m_kg[1], x_bar[0] - x_bar[1])
+    (dm_with, dx_with), (dm_without, dx_without) = gaps[True], gaps[False]
+    assert abs(dm_without) > 0.02 and abs(dm_with) < abs(dm_without) / 3  # kg: they part
+    assert dx_without * dm_without < 0  # the heavier estimate, the smaller envelope
+    assert abs(dx_without) > 1e-3 and abs(dx_without) > 3 * abs(dx_with), gaps

@@ -29,7 +29,7 @@ def test_every_aerocarry_message_round_trips_as_mavlink2() -> None:
         d.MAVLink_aerocarry_trajectory_message(123, 7, 1, q, q, q),
         d.MAVLink_aerocarry_state_message(456, 2, q, q, 0.28),
         d.MAVLink_aerocarry_mass_estimate_message(789, 7, 0.14),
-        d.MAVLink_aerocarry_envelope_message(1, 7, 0.28, 0.21, -0.06, 0.2, -0.1, 0.5, 0.0),
+        d.MAVLink_aerocarry_envelope_message(1, 7, 0.28, 0.27, 0.21, -0.06, 0.2, -0.1, 0.5, 0.0),
         d.MAVLink_aerocarry_loop_health_message(2, 1000, 3, 1000.0, 1010.0, 1100.0, 12, 40),
     ]
     data = b"".join(mavproto.pack(tx, m) for m in msgs)
