@@ -229,7 +229,7 @@ def test_each_vehicles_envelope_comes_from_its_own_estimate(station) -> None:
     """Eq. (43) with m-hat_i: the vehicle that estimates the heavier payload gets the
     smaller envelope, and a change of the other's estimate leaves its envelope as it was."""
     gs, radios, vehicles = station
-    limits = []
+    limits: list[list[float]] = []
     for other_kg in (0.10, 0.40):
         _report(radios[0], vehicles[0], Phase.HOVER, other_kg, 1)
         _report(radios[1], vehicles[1], Phase.HOVER, 0.30, 2)
