@@ -294,9 +294,11 @@ def test_the_operator_resumes_a_hold_once_its_cause_is_gone_and_the_mission_comp
 def test_a_rotor_at_30_percent_shows_in_rotor_saturated_s_and_not_in_the_rpm_range(
     paper_runs: PaperRuns,
 ) -> None:
-    """The threshold that can fail: a rotor at 30 % makes the mixer clip the others
-    (rotor_saturated_s beyond 0.1 s) while every speed stays inside 1,200 to 9,200 RPM,
-    the range the mixer and the plant clamp to (the threshold it replaced)."""
-    m = _run(SHORT, f"rotor-degrade:rotor=1,k=0.3@{T_FAULT}")
+    """The threshold that can fail: rotor 2 at 30 % on both vehicles makes the mixers
+    clip (rotor_saturated_s beyond 0.1 s; the flight is lost) while every speed stays
+    inside 1,200 to 9,200 RPM, the range the mixer and the plant clamp to (the threshold
+    it replaced). (Rotor 1 at 30 % now lands on envelope-breach before its mixer clips
+    for long: each vehicle's envelope follows its own estimate.)"""
+    m = _run(SHORT, f"rotor-degrade:rotor=2,k=0.3@{T_FAULT}")
     assert m["rotor_saturated_s"] > 0.1
     assert paper_runs.get(SHORT)["rotor_saturated_s"] <= 0.1  # the nominal flight passes it
