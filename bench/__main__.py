@@ -169,6 +169,11 @@ def main() -> int:
         help="skip the FMU against MuJoCo plant comparison (about 150 s)",
     )
     ap.add_argument(
+        "--no-lab",
+        action="store_true",
+        help="skip the lab against nominal comparison (about 100 s)",
+    )
+    ap.add_argument(
         "--no-realtime",
         action="store_true",
         help="skip the 60 s real-time daemon-loop run (about 70 s)",
@@ -200,6 +205,21 @@ def main() -> int:
             f"interleaved runs)  target fmu >= mujoco  {mark}"
         )
         results["fmu_plant"] = {"plant_tick": ticks, **rtf}
+    if not args.no_lab:
+        from bench.lab import TARGET_COST_PCT
+        from bench.lab import realtime_factors as lab_factors
+
+        print("lockstep paper-i-rod-short, nominal and lab in turn, 5 rounds: ...",
+              file=sys.stderr)  # fmt: skip
+        lab = lab_factors()
+        cost = lab["lab_cost_pct"]
+        print(
+            f"{'hil_rtf_lab_vs_nominal':26s} lab {lab['lab_rtf_median']:.2f}x, nominal "
+            f"{lab['nominal_rtf_median']:.2f}x (medians of 5 interleaved runs): the lab costs "
+            f"{cost:.1f} %  target <= {TARGET_COST_PCT:g} %  "
+            f"{'ok' if cost <= TARGET_COST_PCT else 'OVER'}"
+        )
+        results["lab"] = lab
     if not args.no_realtime:
         from bench.realtime_loop import TARGET_MISS_PCT, TARGET_P99_US, daemon_loops
 

@@ -20,6 +20,7 @@ from hil.faults import KINDS, check_faults, parse_fault
 from hil.operator import ACTIONS, parse_operator
 from hil.plants import PLANTS, PlantStopped
 from hil.plants.fmu_plant import FmuOptions
+from hil.sensors import SENSOR_PROFILES
 from onboard.cli import run_command
 from onboard.config import finite_number
 from onboard.errors import ConfigError
@@ -273,6 +274,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         faults=faults,
         operator=tuple(parse_operator(text) for text in args.operator),
         mismatch=mismatch_option(args.mismatch),
+        sensors=None if args.sensors is None else SENSOR_PROFILES[args.sensors],
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
@@ -429,6 +431,16 @@ def parser() -> argparse.ArgumentParser:
         "keep the file): none, lab (a careful lab's: k_f 5 %%, mass 3 %%, CoM 5 mm, inertia "
         "10 %%, motor time constant 20 %%, ...), or FILE's [mismatch] table (a field not given "
         "takes its lab value); default: the scenario's. metrics.json records the draws",
+    )
+    r.add_argument(
+        "--sensors",
+        default=None,
+        choices=sorted(SENSOR_PROFILES),
+        help="what the emulators sense with: ideal (exact servo registers, an ideal serial "
+        "link, no mocap occlusion), lab (Dynamixel register units with current noise and "
+        "offsets, 1 ms serial latency, mocap occlusions) or lab-imu (lab, and the flight "
+        "controller on its own IMU and attitude estimator: the stack does not fly on it "
+        "yet); default: the scenario's",
     )
     r.add_argument("--no-log", action="store_true", help="skip the rosbag2 log (metrics only)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -69,6 +69,7 @@ class InProcessWiring:
     def __init__(self, side: PlantSide, now_ns: Callable[[], int]) -> None:
         n = side.setup.n_vehicles
         imp = side.scenario.impairments
+        serial = side.sensors.fc_serial or imp.flight_controller
         run_id = next(_bus_ids)
         self.fc_companion: list[ChannelEnd] = []  # the nodes' ends
         self.fc_emulator: list[ChannelEnd] = []
@@ -79,8 +80,8 @@ class InProcessWiring:
         self.channels: dict[str, ChannelEnd] = {}
         for i in range(n):
             rng = side.streams.vehicles[i].fc_link
-            up = Channel(now_ns, imp.flight_controller, rng, f"fc{i}.up")
-            down = Channel(now_ns, imp.flight_controller, rng, f"fc{i}.down")
+            up = Channel(now_ns, serial, rng, f"fc{i}.up")
+            down = Channel(now_ns, serial, rng, f"fc{i}.down")
             self.fc_companion.append(ChannelEnd(up, down))
             self.fc_emulator.append(ChannelEnd(down, up))
             channel = f"aerocarry-arm-{run_id}-{i}"

@@ -40,7 +40,7 @@ from hil.plants.base import VehicleTruth
 from hil.programs import ProgramsView, mission_over
 from hil.recorder import Recorder
 from hil.scenarios import Scenario, initial_state
-from hil.sensors import MocapSimulator
+from hil.sensors import MocapSimulator, SensorModels
 from onboard.failsafe import Action, Trigger
 from onboard.links.transport import Link
 from onboard.protocol import px4
@@ -73,6 +73,7 @@ class RunOptions:
     faults: tuple[Fault, ...] = ()  # injected (hil.faults)
     operator: tuple[OperatorCommand, ...] = ()  # the operator's commands (hil.operator)
     mismatch: Tolerances | None = None  # the plants' tolerances (None: the scenario's)
+    sensors: SensorModels | None = None  # the emulators' sensing (None: the scenario's)
 
 
 @dataclass(frozen=True)
@@ -154,6 +155,7 @@ class PlantSide:
         self.setup = setup = scenario.setup()
         self.trajectory = scenario.trajectory()
         self.streams = streams
+        self.sensors = sensors = options.sensors or scenario.sensors
         self.tolerances = tol = options.mismatch or scenario.mismatch
         self.draws = None if tol == NOMINAL else draw(tol, setup, streams.mismatch)
         self.plant = self._make_plant()
@@ -162,7 +164,11 @@ class PlantSide:
         imp = scenario.impairments
         self.fcs = [
             FlightControllerEmulator(
-                i + 1, setup.vehicle, streams.vehicles[i].fc, ground_station_hz=ground_station_hz
+                i + 1,
+                setup.vehicle,
+                streams.vehicles[i].fc,
+                ground_station_hz=ground_station_hz,
+                sensing=sensors.fc_imu,
             )
             for i in range(n)
         ]
@@ -175,7 +181,9 @@ class PlantSide:
             for i in range(n)
         ]
         self.mocap_out: DelayLine[list[MocapFrame]] = DelayLine(now_ns)
-        self.mocap = MocapSimulator(imp.mocap, streams.mocap, self.mocap_out)
+        self.mocap = MocapSimulator(
+            imp.mocap, streams.mocap, self.mocap_out, sensors.mocap_occlusion
+        )
         self.mocap_bridge = MocapBridge()
         self.bridges: list[ArmBridgeEmulator] = []
         self.wiring: Wiring | None = None
@@ -226,7 +234,10 @@ class PlantSide:
         self.view = view
         self.bridges = [
             ArmBridgeEmulator(
-                wiring.arm_bus(i), self.setup.vehicle, self.streams.vehicles[i].bridge
+                wiring.arm_bus(i),
+                self.setup.vehicle,
+                self.streams.vehicles[i].bridge,
+                sensing=self.sensors.servos,
             )
             for i in range(self.setup.n_vehicles)
         ]

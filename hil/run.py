@@ -16,6 +16,7 @@ from hil.plant_side import PlantSide, RunOptions
 from hil.recorder import RECORD_PERIOD_NS, Recorder
 from hil.rosbag_log import write_bag
 from hil.scenarios import Scenario
+from hil.sensors import IDEAL
 from hil.series_log import SERIES_FILE, SeriesLog
 from onboard.config import as_table
 from onboard.model.params import Setup
@@ -59,6 +60,24 @@ def mismatch_fields(side: PlantSide) -> dict[str, Any]:
     return {"tolerances": as_table(side.tolerances), **side.draws.report(side.setup)}
 
 
+def sensors_fields(side: PlantSide) -> dict[str, Any]:
+    """The emulators' sensor models and what they did (metrics.json `sensors`)."""
+    s = side.sensors
+    out: dict[str, Any] = {
+        name: as_table(model)
+        for name, model in (
+            ("fc_imu", s.fc_imu), ("servos", s.servos), ("fc_serial", s.fc_serial),
+            ("mocap_occlusion", s.mocap_occlusion),
+        )
+        if model is not None
+    }  # fmt: skip
+    if s.mocap_occlusion is not None:
+        out["mocap_occluded_frames"] = side.mocap.occluded
+    if s.fc_imu is not None:
+        out["fc_gyro_bias_rad_s"] = [fc.imu.gyro_bias.tolist() for fc in side.fcs if fc.imu]
+    return out
+
+
 def run_fields(
     sc: Scenario, options: RunOptions, rec: Recorder, side: PlantSide, sim_s: float, outcome: str
 ) -> dict[str, Any]:
@@ -78,6 +97,7 @@ def run_fields(
         "faults": [f.as_dict() for f in options.faults],
         **({"operator": side.operator.given} if options.operator else {}),
         **({"mismatch": mismatch_fields(side)} if side.draws is not None else {}),
+        **({"sensors": sensors_fields(side)} if side.sensors != IDEAL else {}),
         **metrics.failsafe_figures(rec.series, events, release, fault_s, handed),
         "scenario": sc.name,
         "plant": options.plant,

@@ -13,7 +13,7 @@ from groundstation.trajectory import PaperTrajectory
 from hil.channels import Impairment
 from hil.mismatch import NOMINAL, Tolerances
 from hil.plants.base import InitialState
-from hil.sensors import MocapModel
+from hil.sensors import IDEAL, MocapModel, SensorModels
 from onboard.model.dynamics import VehicleDynamics
 from onboard.model.frames import rotation_zyx
 from onboard.model.params import Setup, resolve_setup
@@ -50,6 +50,7 @@ class Scenario:
     mocap_path: str = "radio"  # "radio": 25 Hz through the groundstation; "direct": 100 Hz
     jig_release_s: float = 0.3  # after every flight controller is in offboard
     mismatch: Tolerances = NOMINAL  # the plants drawn within these of the vehicle file
+    sensors: SensorModels = IDEAL  # what the emulators sense with
 
     @property
     def duration_s(self) -> float:

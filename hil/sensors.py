@@ -1,5 +1,6 @@
 """Simulated motion capture (Vicon-like): every tracked body at rate_hz with
-position and attitude noise, a latency, and dropped frames; seeded."""
+position and attitude noise, a latency, dropped frames and occlusions; seeded. And
+the bench's sensor models as one profile (`SensorModels`): ideal, or a lab's."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ from typing import Annotated
 import numpy as np
 
 from groundstation.station import MocapFrame
-from hil.channels import DelayLine
+from hil.channels import DelayLine, Impairment
+from hil.emulators.arm_bridge import ServoSensing
+from hil.emulators.imu import ImuModel
 from onboard.config import TABLE, In, check
 from onboard.model.frames import Array
 from onboard.periodic import Periodic
@@ -43,11 +46,54 @@ def small_rotation(v: Array) -> Array:
     return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
 
 
+@dataclass(frozen=True)
+class Occlusion:
+    """Occlusions of one body (markers hidden by the arm or the payload): they start at
+    rate_per_s a body, and each lasts U(0.5, 1.5) x duration_s (ours: a marker set
+    behind a rod for a moment; the state filter coasts through)."""
+
+    __pydantic_config__ = TABLE
+    rate_per_s: Annotated[float, In(0.0, 10.0)] = 0.05
+    duration_s: Annotated[float, In(0.0, 5.0)] = 0.15
+
+
+@dataclass(frozen=True)
+class SensorModels:
+    """What the emulators sense with; None: ideal (the flight controller's loops on
+    truth, exact servo registers, an ideal serial link, no occlusion)."""
+
+    fc_imu: ImuModel | None = None
+    servos: ServoSensing | None = None
+    fc_serial: Impairment | None = None  # the companion's serial link to the FC
+    mocap_occlusion: Occlusion | None = None
+
+
+IDEAL = SensorModels()
+LAB_SENSORS = SensorModels(
+    servos=ServoSensing(),
+    fc_serial=Impairment(latency_s=0.001, jitter_s=0.0005),  # 921,600 baud, a USB hop
+    mocap_occlusion=Occlusion(),
+)
+# the lab's, and the flight controller on its own IMU and estimator: the stack does not
+# fly on it yet (README, "Sensors as a lab has them")
+LAB_IMU_SENSORS = SensorModels(
+    fc_imu=ImuModel(),
+    servos=LAB_SENSORS.servos,
+    fc_serial=LAB_SENSORS.fc_serial,
+    mocap_occlusion=LAB_SENSORS.mocap_occlusion,
+)
+SENSOR_PROFILES = {"ideal": IDEAL, "lab": LAB_SENSORS, "lab-imu": LAB_IMU_SENSORS}
+
+
 class MocapSimulator:
     """Samples the true poses at its rate and delivers noisy frames after its latency."""
 
     def __init__(
-        self, model: MocapModel, rng: np.random.Generator, out: DelayLine[list[MocapFrame]]
+        self,
+        model: MocapModel,
+        rng: np.random.Generator,
+        out: DelayLine[list[MocapFrame]],
+        occlusion: Occlusion | None = None,
     ) -> None:
         model.check()
         self.model = model
@@ -58,6 +104,9 @@ class MocapSimulator:
         self._task = Periodic(self.period_ns, grid=True)
         self.frames = 0
         self.dropped = 0
+        self.occluded = 0  # frames lost to occlusions
+        self.occlusion = occlusion
+        self._hidden_until_ns: dict[str, int] = {}
         # injected faults: the captured batch -> (extra latency ns, frames) groups
         self.edit: Callable[[list[MocapFrame]], list[tuple[int, list[MocapFrame]]]] | None = None
 
@@ -72,6 +121,9 @@ class MocapSimulator:
         sd_att = math.radians(m.attitude_noise_deg)
         for name, (p, R) in bodies.items():
             self.frames += 1
+            if self.occlusion is not None and self._hidden(name, t_ns):
+                self.occluded += 1
+                continue
             if m.dropout > 0.0 and rng.random() < m.dropout:
                 self.dropped += 1
                 continue
@@ -83,3 +135,15 @@ class MocapSimulator:
             return
         for extra_ns, batch in self.edit(frames):  # injected faults
             self.out.put(t_ns + self.latency_ns + extra_ns, batch)
+
+    def _hidden(self, name: str, t_ns: int) -> bool:
+        """Whether the body is occluded at t_ns (an occlusion may start now)."""
+        occ = self.occlusion
+        assert occ is not None
+        if t_ns < self._hidden_until_ns.get(name, -1):
+            return True
+        if self.rng.random() < occ.rate_per_s * self.period_ns * 1e-9:
+            lasts_s = occ.duration_s * self.rng.uniform(0.5, 1.5)
+            self._hidden_until_ns[name] = t_ns + round(lasts_s * 1e9)
+            return True
+        return False

@@ -4,14 +4,37 @@ reports ARM_STATE and ARM_CURRENT (state_hz), ARM_STATUS and ARM_HEARTBEAT
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+from typing import Annotated
+
 import can
 import numpy as np
 
 from hil.plants.base import VehicleTruth
+from onboard.config import TABLE, In
 from onboard.model.frames import Array
 from onboard.model.params import VehicleParams
 from onboard.periodic import Periodic
 from onboard.protocol import arm_can
+
+
+@dataclass(frozen=True)
+class ServoSensing:
+    """What a Dynamixel reports, as its registers have it (defaults: the X-series
+    e-Manual, XM430: 4,096 pulses a turn, 0.229 rev/min, 2.69 mA a unit), with current
+    noise and a power-on offset per servo (ours: a hall-effect sense of a few units)."""
+
+    __pydantic_config__ = TABLE
+    counts_per_turn: Annotated[int, In(16, 1 << 20)] = 4096
+    velocity_unit_rad_s: Annotated[float, In(0.0, 1.0)] = 0.229 * 2.0 * math.pi / 60.0
+    current_unit_a: Annotated[float, In(0.0, 1.0)] = 0.00269
+    current_noise_a: Annotated[float, In(0.0, 1.0)] = 0.005
+    current_offset_a: Annotated[float, In(0.0, 1.0)] = 0.02  # each servo's, U(-x, x)
+
+
+def _quantised(x: Array, unit: float) -> Array:
+    return x if unit <= 0.0 else np.round(x / unit) * unit
 
 
 class ArmBridgeEmulator:
@@ -25,7 +48,10 @@ class ArmBridgeEmulator:
         state_hz: float = 200.0,
         position_noise_rad: float = 0.0015,  # 4096-count encoder and backlash
         velocity_noise_rad_s: float = 0.01,
+        sensing: ServoSensing | None = None,
     ) -> None:
+        """sensing: the servos' registers' resolution, current noise and offsets (None:
+        exact values plus the Gaussian noise above)."""
         self.bus = bus
         self.rng = rng
         self.torque_constant = vehicle.arm.servo_torque_constant_nm_per_a
@@ -33,6 +59,10 @@ class ArmBridgeEmulator:
         self.position_noise_rad = position_noise_rad
         self.velocity_noise_rad_s = velocity_noise_rad_s
         self.torque_enabled = True
+        self.sensing = sensing
+        self.current_offset_a = np.zeros(2)
+        if sensing is not None:  # each servo's, at power-on
+            self.current_offset_a = rng.uniform(-1.0, 1.0, 2) * sensing.current_offset_a
         self.goal_rad: Array | None = None
         self.goal_rate_rad_s = np.zeros(2)
         self.frames_in = 0
@@ -86,6 +116,11 @@ class ArmBridgeEmulator:
             eta = truth.eta_rad + self.rng.normal(0.0, self.position_noise_rad, 2)
             rate = truth.eta_dot_rad_s + self.rng.normal(0.0, self.velocity_noise_rad_s, 2)
             current = truth.servo_torque_nm / self.torque_constant
+            if (sense := self.sensing) is not None:  # as the registers report them
+                eta = _quantised(eta, 2.0 * math.pi / sense.counts_per_turn)
+                rate = _quantised(rate, sense.velocity_unit_rad_s)
+                noise = self.rng.normal(0.0, sense.current_noise_a, 2)
+                current = _quantised(current + self.current_offset_a + noise, sense.current_unit_a)
             self._send(
                 arm_can.STATE,
                 {

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from hil.emulators.imu import AttitudeEstimate, FcImu, ImuModel
 from hil.plants.base import VehicleTruth
 from onboard.core.allocation import Allocator, allocate_kernel, max_collective_thrust_n
 from onboard.jit import jit
@@ -125,14 +126,19 @@ class FlightControllerEmulator:
         telemetry_hz: float = 250.0,
         offboard_loss_timeout_s: float = 1.0,
         gains: AttitudeGains | None = None,
-        noise: FcNoise | None = None,
         ground_station_hz: float = 0.0,
+        sensing: FcNoise | ImuModel | None = None,
     ) -> None:
+        """sensing: an ImuModel gives it its own IMU and attitude estimator, on which its
+        loops and its attitude telemetry run; FcNoise (the default): its loops on truth,
+        its telemetry truth plus white noise."""
         self.system_id = system_id
         self.vehicle = vehicle
         self.rng = rng
         self.gains = gains or AttitudeGains()
-        self.noise = noise or FcNoise()
+        self.noise = sensing if isinstance(sensing, FcNoise) else FcNoise()
+        self.imu = FcImu(sensing, rng) if isinstance(sensing, ImuModel) else None
+        self._estimate: AttitudeEstimate | None = None
         self.mav = mavproto.new_link(system_id, 1)
         self.dialect = mavproto.dialect()
         self.allocator = Allocator(vehicle.hexacopter)
@@ -251,6 +257,10 @@ class FlightControllerEmulator:
     def tick(self, t_ns: int, dt_ns: int, truth: VehicleTruth) -> tuple[bytes, Array]:
         """Run the loops for one plant step: the frames to send and rotor speeds (RPM)."""
         dt = dt_ns * 1e-9
+        R_WB, omega_B = truth.R_WB, truth.omega_B_rad_s
+        if self.imu is not None:  # what it senses, not truth
+            est = self._estimate = self.imu.step(truth, dt)
+            R_WB, omega_B = est.R_WB, est.omega_B_rad_s
         if (
             self.offboard
             and self._setpoint_t_ns is not None
@@ -266,16 +276,16 @@ class FlightControllerEmulator:
             if self.offboard:
                 R_sp, thrust = self._R_sp, self._thrust
             else:  # hold or land: level at the current heading, the last thrust
-                yaw = math.atan2(truth.R_WB[1, 0], truth.R_WB[0, 0])
+                yaw = math.atan2(R_WB[1, 0], R_WB[0, 0])
                 R_sp = rotation_zyx(0.0, 0.0, yaw)
                 if self.custom_mode == px4.MODE_LAND:  # descend: thrust down 2 %/s
                     self._thrust = max(0.0, self._thrust - 0.02 * dt)
                 thrust = self._thrust
             a = self.allocator
             speed, saturated = fc_kernel(
-                truth.R_WB,
+                R_WB,
                 R_sp,
-                truth.omega_B_rad_s,
+                omega_B,
                 self._integral,
                 self._gain_table,
                 self.gains.integrator_limit,
@@ -323,18 +333,24 @@ class FlightControllerEmulator:
     def _send_telemetry(self, t_ns: int, truth: VehicleTruth) -> None:
         d, n, rng = self.dialect, self.noise, self.rng
         t_ms = t_ns // 1_000_000
-        noise = rng.normal(0.0, 1.0, 9)
-        q = quat_multiply(
-            quat_wxyz_from_rotation(truth.R_WB), _small_quat(noise[:3] * n.attitude_rad)
-        )
+        est = self._estimate
+        if est is None:  # truth plus white noise
+            noise = rng.normal(0.0, 1.0, 9)
+            q = quat_multiply(
+                quat_wxyz_from_rotation(truth.R_WB), _small_quat(noise[:3] * n.attitude_rad)
+            )
+            rate = gyro = truth.omega_B_rad_s + noise[3:6] * n.gyro_rad_s
+            acc = truth.specific_force_B_m_s2 + noise[6:9] * n.accel_m_s2
+        else:  # its estimate, and the raw IMU sample it came from
+            q, rate = quat_wxyz_from_rotation(est.R_WB), est.omega_B_rad_s
+            gyro, acc = est.gyro_B_rad_s, est.accel_B_m_s2
         q_ned = mavproto.quat_to_ned(q)
-        gyro = truth.omega_B_rad_s + noise[3:6] * n.gyro_rad_s
-        acc = truth.specific_force_B_m_s2 + noise[6:9] * n.accel_m_s2
         g_frd = mavproto.vec_to_ned(gyro)
         a_frd = mavproto.vec_to_ned(acc)
+        r_frd = mavproto.vec_to_ned(rate)
         self._send(
             d.MAVLink_attitude_quaternion_message(
-                t_ms, *q_ned.tolist(), *g_frd.tolist(), [1.0, 0.0, 0.0, 0.0]
+                t_ms, *q_ned.tolist(), *r_frd.tolist(), [1.0, 0.0, 0.0, 0.0]
             )
         )
         self._send(

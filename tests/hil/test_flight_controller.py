@@ -6,11 +6,12 @@ import math
 from typing import Any
 
 import numpy as np
+import pytest
 
 from hil.emulators.flight_controller import FlightControllerEmulator, attitude_kernel
 from hil.plants.mujoco_plant import MujocoPlant
-from onboard.model.frames import quat_wxyz_from_euler
-from onboard.model.params import Setup
+from onboard.model.frames import euler_zyx, quat_wxyz_from_euler, rotation_from_quat_wxyz
+from onboard.model.params import GRAVITY_M_S2, Setup
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
 
@@ -197,3 +198,41 @@ def test_closed_attitude_loop_on_the_plant(i_rod: Setup, plant: MujocoPlant) -> 
     assert np.abs(late - roll_sp).max() < math.radians(0.5)
     assert np.abs(np.array(pitches[600:])).max() < math.radians(0.5)  # the arm's torque is held
     assert rpm_max <= i_rod.vehicle.hexacopter.rotor_speed_max_rpm
+
+
+def test_with_its_own_imu_the_loops_and_telemetry_run_on_its_estimate(
+    i_rod: Setup, plant: MujocoPlant
+) -> None:
+    """An accelerometer biased along body y: the estimate rolls, its ATTITUDE_QUATERNION
+    says so, and for a level setpoint it commands a roll torque on a level vehicle, where
+    an FC on truth commands none."""
+    from hil.emulators.imu import ImuModel
+    from onboard.core.allocation import Allocator
+
+    model = ImuModel(accel_turn_on_bias=0.0, gyro_turn_on_bias=0.0, accel_random_walk=0.0)
+    torques, rolls = {}, {}
+    for name, sensing in (("truth", None), ("imu", model)):
+        fc, gcs = FlightControllerEmulator(1, i_rod.vehicle, np.random.default_rng(0),
+                                           sensing=sensing), Companion()  # fmt: skip
+        if fc.imu is not None:
+            fc.imu.accel_bias = np.array([0.0, 0.5, 0.0])  # about 2.9 deg of roll
+        fc.receive(0, gcs.arm() + gcs.setpoint(0.0, 0.0, 0.4) + gcs.offboard())
+        truth = plant.vehicle(0)._replace(  # level and still, as on the jig
+            specific_force_B_m_s2=np.array([0.0, 0.0, GRAVITY_M_S2])
+        )
+        att = []
+        steps = 60_000 if sensing else 2_000  # 60 s: its estimate settles (10 s decay)
+        for k in range(1, steps + 1):
+            if k % 4 == 0:
+                fc.receive(k * MS, gcs.setpoint(0.0, 0.0, 0.4))
+            out, rpm = fc.tick(k * MS, MS, truth)
+            att += [m for m in gcs.parse(out) if m.get_type() == "ATTITUDE_QUATERNION"]
+        q = mavproto.quat_from_ned(np.array([att[-1].q1, att[-1].q2, att[-1].q3, att[-1].q4]))
+        rolls[name] = math.degrees(euler_zyx(rotation_from_quat_wxyz(q))[0])
+        force = (
+            Allocator(i_rod.vehicle.hexacopter).hexa.thrust_coefficient_n_s2
+            * (rpm / 60.0 * 2.0 * math.pi) ** 2
+        )
+        torques[name] = float(np.sin(np.radians(30.0 + 60.0 * np.arange(6))) @ force)  # ~roll
+    assert abs(rolls["truth"]) < 0.5 and abs(rolls["imu"]) == pytest.approx(2.9, abs=0.4)
+    assert abs(torques["imu"]) > 10 * abs(torques["truth"]) + 0.01

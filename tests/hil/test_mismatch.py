@@ -18,6 +18,7 @@ from hil.plant_side import SeedStreams
 from hil.plants import PLANTS, make_plant
 from hil.plants.base import InitialState, VehicleBuild
 from hil.scenarios import get_scenario, initial_state
+from hil.sensors import LAB_SENSORS
 from onboard.core.allocation import RPM_PER_RAD_S
 from onboard.errors import ConfigError
 from onboard.model.params import Setup
@@ -116,14 +117,18 @@ def test_a_bad_mismatch_table_names_the_file_the_field_and_the_range(tmp_path: P
     assert code == 2
 
 
-def test_run_mismatch_lab_records_its_draws(tmp_path: Path) -> None:
+def test_run_mismatch_lab_records_its_draws_and_the_sensors(tmp_path: Path) -> None:
     out = tmp_path / "lab"
     code = main(
-        ["run", "--scenario", "paper-i-rod-short", "--mismatch", "lab", "--duration", "2",
-         "--no-log", "--quiet", "--out", str(out)]
+        ["run", "--scenario", "paper-i-rod-short", "--mismatch", "lab", "--sensors", "lab",
+         "--duration", "2", "--no-log", "--quiet", "--out", str(out)]
     )  # fmt: skip
     assert code == 0
     m = json.loads((out / "metrics.json").read_text())
+    assert m["sensors"]["servos"]["counts_per_turn"] == 4096
+    assert LAB_SENSORS.fc_serial is not None
+    assert m["sensors"]["fc_serial"]["latency_s"] == LAB_SENSORS.fc_serial.latency_s
+    assert "fc_imu" not in m["sensors"]  # the lab profile flies the FC on truth (README)
     setup = get_scenario("paper-i-rod-short").setup()
     expected = draw(LAB, setup, SeedStreams.from_seed(0, setup.n_vehicles).mismatch)
     assert m["mismatch"]["vehicles"] == expected.report(setup)["vehicles"]
