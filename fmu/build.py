@@ -76,7 +76,7 @@ def build(spec: FmuSpec, out_dir: Path, cc: str = "gcc") -> Path:
         if done.returncode != 0:
             raise BuildError(f"{spec.identifier}: {cc} failed:\n{done.stderr}")
         fmu_path = out_dir / f"{spec.identifier}.fmu"
-        partial = fmu_path.with_suffix(".partial")
+        partial = fmu_path.with_suffix(f".{os.getpid()}.partial")  # one per builder
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
             for f in sorted(root.rglob("*")):
                 if f.is_file():

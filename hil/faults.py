@@ -278,11 +278,16 @@ class Faults:
     mission_s: float = -1.0  # the plant side sets it each step (< 0: not started)
 
     def active(self, kind: str, index: int) -> Fault | None:
-        """The first fault of kind active now on vehicle index (from 0)."""
-        if self.mission_s < 0.0:
+        """The first fault of kind active now (mission_s) on vehicle index (from 0)."""
+        return self.active_at(kind, index, self.mission_s)
+
+    def active_at(self, kind: str, index: int, mission_s: float) -> Fault | None:
+        """The first fault of kind active at mission_s (< 0: before the mission) on
+        vehicle index (from 0)."""
+        if mission_s < 0.0:
             return None
         for f in self.faults:
-            if f.kind == kind and f.applies_to(index) and f.active(self.mission_s):
+            if f.kind == kind and f.applies_to(index) and f.active(mission_s):
                 return f
         return None
 

@@ -408,19 +408,21 @@ class RealtimeBench:
             self.supervisor.terminate_all()
 
     def _process_faults(self, now_ns: int) -> None:
-        """kill-onboard (SIGKILL) and stall-onboard (SIGSTOP for D, then SIGCONT)."""
-        faults = self.side.faults
+        """kill-onboard (SIGKILL) and stall-onboard (SIGSTOP for D, then SIGCONT), timed
+        on the wall clock's mission time (the processes run on it; the plant may lag)."""
+        faults, tap = self.side.faults, self.tap
+        mission_s = -1.0 if tap.mission_start_ns is None else mission_time_s(tap, now_ns)
         for i in range(self.setup.n_vehicles):
             name = f"vehicle{i + 1}"
             for kind, sig in (("kill-onboard", signal.SIGKILL), ("stall-onboard", signal.SIGSTOP)):
-                if (kind, i) in self._signalled or faults.active(kind, i) is None:
+                if (kind, i) in self._signalled or faults.active_at(kind, i, mission_s) is None:
                     continue
                 self._signalled.add((kind, i))
                 if self.supervisor.signal(name, sig):
                     what = {"t_s": now_ns * 1e-9, "vehicle": i + 1, "signal": sig.name}
                     self.process_faults.append(what)
             stalled = ("stall-onboard", i) in self._signalled
-            if stalled and faults.active("stall-onboard", i) is None:
+            if stalled and faults.active_at("stall-onboard", i, mission_s) is None:
                 self._signalled.discard(("stall-onboard", i))
                 self._signalled.add(("stall-onboard-over", i))
                 if self.supervisor.signal(name, signal.SIGCONT):

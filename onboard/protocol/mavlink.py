@@ -61,7 +61,7 @@ def _generate(out_py: Path) -> None:
         if not ok:
             raise RuntimeError(f"mavgen failed on {XML}")
         out_py.parent.mkdir(parents=True, exist_ok=True)
-        partial = out_py.with_suffix(".tmp")
+        partial = out_py.with_suffix(f".{os.getpid()}.tmp")  # one per builder
         shutil.copy(Path(tmp) / "aerocarry.py", partial)
         partial.replace(out_py)  # atomic: concurrent first uses see a whole file
 

@@ -9,6 +9,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from groundstation.fc_status import first, read_fc_status
@@ -17,6 +18,8 @@ from hil.plant_side import RunOptions
 from hil.realtime import MAVSDK_PORT_BASE, RealtimeBench
 from hil.run import run_realtime
 from hil.scenarios import get_scenario
+
+pytestmark = pytest.mark.realtime  # make test runs these alone (they need the machine)
 
 # the lockstep thresholds, every one (TARGETS less the realtime factor, which is 1 here)
 THRESHOLDS = {name: check for name, _, _, check in TARGETS if check and name != "realtime_factor"}
@@ -202,6 +205,7 @@ def test_kill_onboard_mid_transport_the_fleet_holds_and_lands(tmp_path: Path) ->
     offboard on its own (COM_OF_LOSS_T), the groundstation declares it lost, and the
     other vehicle holds, then lands."""
     from hil.faults import parse_fault
+    from onboard.mode import Phase
 
     kill_at = 17.0
     m, run_dir = _valid_run(
@@ -228,7 +232,13 @@ def test_kill_onboard_mid_transport_the_fleet_holds_and_lands(tmp_path: Path) ->
     v1 = run_dir / "realtime" / "vehicle1"
     assert not (v1 / "bag").exists()
     _, rows = read_rows(v1 / ROWS_FILE)
-    assert len(rows) >= 25 * (t_kill - 6.0)  # 25 Hz since its loop began, less a second
+    # 25 Hz rows up to its last flush (each second) before the kill, 95 % of them at least
+    # (a real-time loop late by a period skips one: 1 to 2 % here); the kill came 17 s into
+    # the mission, which began (on its clock) with its first hover row
+    t = np.array([r["t_ns"] for r in rows]) * 1e-9
+    hover = next(tk for tk, r in zip(t, rows, strict=True) if r["phase"] == Phase.HOVER)
+    assert len(rows) >= 0.95 * 25 * (t[-1] - t[0])
+    assert t[-1] >= hover + kill_at - 1.0 - 0.1  # a flush period, a row and the radio
     assert onboard_main(["recover-log", str(v1)]) == 0
     t, _ = read_bag(v1 / "bag").arrays("/vehicle1/mass_estimate")
     assert t.size >= len(rows) - 50  # the rows before its estimator ran have none

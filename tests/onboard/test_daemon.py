@@ -142,6 +142,7 @@ def test_loop_stats_percentiles() -> None:
     assert st.max_us() == 99
 
 
+@pytest.mark.realtime
 def test_sigterm_holds_then_lands_then_exits_cleanly(tmp_path: Path) -> None:
     """A daemon process with a flight controller that reports armed: on SIGTERM it asks
     for hold (AUTO.LOITER), then for landing, then exits 0 with its loop statistics."""
