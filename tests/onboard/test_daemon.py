@@ -83,8 +83,12 @@ def test_a_config_that_is_not_toml_is_refused(tmp_path: Path, capsys) -> None:
 @pytest.mark.parametrize(
     ("fc", "message"),
     [
-        (f"tcp://127.0.0.1:{_closed_port()}", "refused"),
-        ("serial:///dev/aerocarry-no-such-port?baud=921600", "aerocarry-no-such-port"),
+        pytest.param(f"tcp://127.0.0.1:{_closed_port()}", "refused", id="tcp-closed-port"),
+        pytest.param(
+            "serial:///dev/aerocarry-no-such-port?baud=921600",
+            "aerocarry-no-such-port",
+            id="serial-no-such-port",
+        ),
     ],
 )
 def test_an_unreachable_link_exits_3_with_nothing_armed(
