@@ -21,7 +21,7 @@ lint: $(STAMP)
 # the lockstep and unit tests on every core, then the real-time ones alone (they need
 # the machine); each run fails when no test ran
 test: lint
-	$(PY) -m pytest -q -n auto -m "not slow and not realtime"
+	$(PY) -m pytest -q -n auto --dist worksteal -m "not slow and not realtime"
 	$(PY) -m pytest -q -m "realtime and not slow"
 
 # the full 62 s paper scenarios (a few minutes)
