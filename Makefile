@@ -18,11 +18,12 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m mypy
 
-# the lockstep and unit tests on every core, then the real-time ones alone (they need
-# the machine); each run fails when no test ran
+# the real-time tests first and alone (they need the machine, before minutes of work
+# on every core have slowed it), then the lockstep and unit tests on every core; each
+# run fails when no test ran
 test: lint
-	$(PY) -m pytest -q -n auto --dist worksteal -m "not slow and not realtime"
 	$(PY) -m pytest -q -m "realtime and not slow"
+	$(PY) -m pytest -q -n auto --dist worksteal -m "not slow and not realtime"
 
 # the full 62 s paper scenarios (a few minutes)
 test-slow: $(STAMP)
