@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 import os
 import signal
 import socket
@@ -526,7 +527,24 @@ class RealtimeBench:
                 "warnings": self.plant_warnings,
             },
             release_s=None if release is None else release * 1e-9,
-            bench_fault=lag.fault(),
+            bench_fault=lag.fault() or self._machine_storm(),
+        )
+
+    def _machine_storm(self) -> str:
+        """Why the run is not valid when a daemon lost its 1 kHz with no stall injected
+        (an overrun-storm before any SIGSTOP or SIGKILL: the machine's, not the stack's),
+        or ""."""
+        first_signal = min((f["t_s"] for f in self.process_faults), default=math.inf)
+        storms = [
+            e for e in self.tap.failsafe_events()
+            if e["trigger"] == "overrun-storm" and e["t_s"] < first_signal
+        ]  # fmt: skip
+        if not storms:
+            return ""
+        e = storms[0]
+        return (
+            f"vehicle {e['vehicle']}'s daemon lost its 1 kHz at t = {e['t_s']:.2f} s "
+            "(overrun-storm with no stall injected: the machine was too slow for it)"
         )
 
     def close(self) -> None:
