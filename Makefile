@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out
 
-.PHONY: test test-slow fuzz lint demo bench clean
+.PHONY: test test-slow fuzz lint demo bench campaign-demo clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -55,6 +55,11 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+# a small Monte Carlo sweep on a 2-worker local Dask cluster (4 runs, a few minutes):
+# out/campaign/demo/summary.md, plots/ and campaign.parquet; rerun it to resume
+campaign-demo: $(STAMP)
+	$(VENV)/bin/hil campaign hil/campaigns/demo.toml --workers 2 --out $(OUT)/campaign/demo
 
 clean:
 	rm -rf $(VENV) .bench $(OUT) .mypy_cache .ruff_cache .pytest_cache

@@ -9,6 +9,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -200,8 +201,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         print(f"signing        {mission.key_path or 'off (no key: the radio is unsigned)'}")
         print("ok")
         return 0
+    calibrate_s = getattr(args, "hover", None)
     try:
-        flight = Flight(mission, MonotonicClock(), time.time_ns())
+        flight = Flight(mission, MonotonicClock(), time.time_ns(), calibrate_s)
     except LinkError as exc:
         print(f"groundstation: error: {exc} (nothing armed)", file=sys.stderr)
         return 3
@@ -219,11 +221,39 @@ def cmd_fly(args: argparse.Namespace) -> int:
             print(f"groundstation: {key.replace('_', ' ')}: {st[key]}", file=sys.stderr)
     if st["failure"] and not st["armed_any"]:
         print("groundstation: nothing was armed", file=sys.stderr)
+    if calibrate_s is not None:
+        print(calibration_table(st["calibration"]))
+        return result.exit_code
     print(
         f"groundstation: {st['stage']}; consensus m-hat {st['consensus_mass_kg']:.4f} kg; "
         f"loop period error p99 {st['loop']['period_error_p99_us']:.0f} us"
     )
     return result.exit_code
+
+
+def calibration_table(rows: list[dict[str, Any]]) -> str:
+    """The calibration hover's results, one line a vehicle."""
+    lines = ["vehicle  thrust scale        servo current offset (mA)  samples  saved"]
+    for r in rows:
+        if "thrust_scale" not in r:
+            lines.append(f"{r['system_id']:<8d} no AEROCARRY_CALIBRATION received")
+            continue
+        off = ", ".join(f"{1000 * a:+.1f}" for a in r["servo_current_offset_a"])
+        lines.append(
+            f"{r['system_id']:<8d} {r['thrust_scale']:.4f} +- {r['thrust_scale_sd']:.4f}  "
+            f"{off:<26s} {r['samples']:<8d} {'yes' if r['ready'] else 'NO (too short)'}"
+        )
+    lines.append(
+        "each daemon writes its own to its [calibration] file when it stops; the next "
+        "`groundstation fly` checks that every vehicle flies with one"
+    )
+    return "\n".join(lines)
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    if not (6.0 <= args.hover <= 600.0 and math.isfinite(args.hover)):
+        raise ConfigError(f"--hover: must be in [6, 600] s, got {args.hover:g}")
+    return cmd_fly(args)
 
 
 def cmd_abort(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
@@ -310,6 +340,28 @@ def cmd_keys(args: argparse.Namespace) -> int:
         f"over {args.uri}"
     )
     return 0
+
+
+def _calibrate_parser(sub: Any) -> None:
+    c = sub.add_parser(
+        "calibrate",
+        help="fly every vehicle's unloaded calibration hover (thrust scale, servo offsets)",
+        description="With MISSION.toml's vehicles and links, but no payload in the grippers: "
+        "the pre-flight checks, then each vehicle is told to calibrate "
+        "(MAV_CMD_AEROCARRY_CALIBRATE_HOVER), arms, hovers unloaded for --hover s and lands. "
+        "Each estimates its thrust scale (thrust realised / its model's, as PX4's hover-thrust "
+        "estimator does) and its servos' current offsets, reports them "
+        "(AEROCARRY_CALIBRATION) and its daemon writes them to its [calibration] file. "
+        "Exit 0: landed and every vehicle calibrated; 1 otherwise.",
+    )
+    c.add_argument("mission", metavar="MISSION.toml", help="the mission file")
+    c.add_argument(
+        "--hover", type=float, default=12.0, metavar="S",
+        help="the hover's length, s: 4 s to settle, then samples (default: %(default)s)",
+    )  # fmt: skip
+    c.add_argument("--quiet", action="store_true", help="no live table, only the results")
+    c.add_argument("--status-every", type=float, default=1.0, metavar="S", help=argparse.SUPPRESS)
+    c.set_defaults(func=cmd_calibrate, check=False)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -418,6 +470,8 @@ def parser() -> argparse.ArgumentParser:
         help="live table period, s (default: %(default)s)",
     )
     f.set_defaults(func=cmd_fly)
+
+    _calibrate_parser(sub)
 
     ab = sub.add_parser(
         "abort",

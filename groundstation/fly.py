@@ -16,6 +16,7 @@ from typing import Any, TextIO
 
 from groundstation.mission import Mission
 from groundstation.station import GroundStation, Stage
+from groundstation.trajectory import PaperTrajectory
 from onboard.links.transport import Link, LinkError
 from onboard.mode import Phase
 from onboard.periodic import Periodic, period_ns
@@ -73,10 +74,31 @@ def _progress(gs: GroundStation, t_ns: int, width: int = 30) -> str:
     )
 
 
+def calibration_rows(gs: GroundStation) -> list[dict[str, Any]]:
+    """Each vehicle's AEROCARRY_CALIBRATION as last received (a calibration hover's)."""
+    rows: list[dict[str, Any]] = []
+    for v in gs.vehicles:
+        c = v.calibration
+        row: dict[str, Any] = {"system_id": v.system_id, "ready": bool(c and c.ready)}
+        if c is not None:
+            row |= {
+                "thrust_scale": c.thrust_scale,
+                "thrust_scale_sd": c.thrust_scale_sd,
+                "servo_current_offset_a": list(c.servo_current_offset),
+                "samples": c.samples,
+            }
+        rows.append(row)
+    return rows
+
+
 class Flight:
     """One mission's links, station and loop."""
 
-    def __init__(self, mission: Mission, clock: Clock, unix_now_ns: int) -> None:
+    def __init__(
+        self, mission: Mission, clock: Clock, unix_now_ns: int, calibrate_s: float | None = None
+    ) -> None:
+        """calibrate_s: fly every vehicle's unloaded calibration hover of this long
+        instead of the mission's trajectory (`groundstation calibrate`)."""
         self.mission = mission
         self.clock = clock
         self.runner = Runner(clock, period_ns(mission.setup.vehicle.planner.rate_hz))
@@ -98,12 +120,15 @@ class Flight:
             mission.setup,
             radios,
             [v.system_id for v in mission.vehicles],
-            mission.trajectory,
+            mission.trajectory
+            if calibrate_s is None
+            else PaperTrajectory(hover_s=calibrate_s, transport_s=0.0),
             forward_mocap=mission.forward_mocap,
             rules=mission.rules,
             signing=self.signing,
             failsafe=mission.failsafe,
         )
+        self.gs.calibrate = calibrate_s is not None
         self.abort_reason = ""
         self.interrupts = 0
         self.resume_requested = False
@@ -132,7 +157,7 @@ class Flight:
         self.runner.run(self._step, lambda: gs.state.finished or self.interrupts > 1)
         st = gs.state
         ok = st.stage == Stage.LANDED and not (st.failure or st.refusal or st.abort_reason)
-        status = {
+        status: dict[str, Any] = {
             "stage": st.stage,
             "failure": st.failure,
             "refusal": st.refusal,
@@ -154,6 +179,9 @@ class Flight:
             "vehicles": gs.vehicle_rows(),
             "loop": self.loop.stats.summary(),
         }
+        if gs.calibrate:
+            rows = status["calibration"] = calibration_rows(gs)
+            ok = ok and all(row["ready"] for row in rows)
         if self.mission.out_dir is not None:
             self.mission.out_dir.mkdir(parents=True, exist_ok=True)
             (self.mission.out_dir / "status.json").write_text(

@@ -4,7 +4,12 @@ nu = [p_WB (3), eta (2)], then the paper's low-pass filter on nu-dot_3.
 Task 1: the end effector's position and pitch sigma = eta1 + eta2 (38)-(40).
 Task 2: x_e <= x-bar_e, the envelope from the estimated mass (41)-(42).
 Task 3: z_e <= z-bar_e, propeller protection (43).
-x_e and z_e are the end effector's offsets from the body CoM in the body frame.
+x_e and z_e are the end effector's offsets from the body CoM in the body frame: the
+measured ones when the vehicle reports its joints (AEROCARRY_STATE), so that tasks 2
+and 3 act on where the arm is, not where it was planned to be. The configuration nu
+itself stays the planner's integral (a smooth reference: restarted from measured
+joints each step, a position servo's droop under load would walk the arm down by
+its droop every step), and task 1 takes the measured attitude when given.
 We use sigma itself as task 1's pitch variable where the paper uses cos(sigma)
 (following [39]): cos is singular at sigma = 0, which eq. (45) passes through.
 """
@@ -77,8 +82,11 @@ class VehiclePlanner:
         payload_share_kg: float,
         Phi_rad: Array | None = None,
         Phi_dot_rad_s: Array | None = None,
+        eta_measured_rad: Array | None = None,
     ) -> PlannerOutput:
-        """One planning step. Phi, Phi-dot: the vehicle's attitude (default: level, target yaw)."""
+        """One planning step. Phi, Phi-dot: the vehicle's attitude (default: level, target
+        yaw); eta_measured: the joints it reports (default: the planned ones), from which
+        x_e, z_e and the arm's torque for the envelope come."""
         p = self.params
         Phi = np.array([0.0, 0.0, target.yaw_rad]) if Phi_rad is None else Phi_rad
         Phi_dot = (
@@ -100,8 +108,10 @@ class VehiclePlanner:
         g1[:3] = target.v_WE_m_s + p.task_gain * (target.p_WE_m - p_WE) - np.cross(omega_W, arm_W)
         g1[3] = target.pitch_rate_rad_s + p.task_gain * (target.pitch_rad - sigma)
 
-        tau_arm = self.dynamics.arm_pitch_torque_nm(eta)
-        x_e, z_e = float(p_BE[0]), float(p_BE[2])
+        eta_e = eta if eta_measured_rad is None else eta_measured_rad
+        p_BE_e = p_BE if eta_measured_rad is None else self.dynamics.end_effector_in_body(eta_e)[0]
+        tau_arm = self.dynamics.arm_pitch_torque_nm(eta_e)
+        x_e, z_e = float(p_BE_e[0]), float(p_BE_e[2])
         x_bar = self.envelope.x_limit_m(payload_share_kg, tau_arm)
         h_x = activation(x_e, x_bar, self.buffer_m)
         h_z = activation(z_e, self.z_bar_m, self.buffer_m)

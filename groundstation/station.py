@@ -23,6 +23,7 @@ from enum import StrEnum
 from typing import Annotated, Any, ClassVar, NamedTuple
 
 import numpy as np
+from pydantic import Strict
 
 from groundstation.coordination import end_effector_target
 from groundstation.failsafe import FleetFailsafeParams, PeerObservation, fleet_conditions
@@ -44,6 +45,7 @@ from onboard.protocol import px4
 from onboard.protocol.signing import Signing
 
 COMMAND_PERIOD_NS = 200_000_000
+STATE_MAX_AGE_NS = 200_000_000  # an older AEROCARRY_STATE: the planner's own configuration
 REPORT_MAX_AGE_NS = 1_500_000_000  # a vehicle's latched failsafe, resent at 2 Hz, is current
 
 
@@ -72,6 +74,8 @@ class MissionRules:
     land_speed_m_s: Annotated[float, In(0.02, 1.0)] = 0.15
     # object height to descend to; None: where it started
     land_height_m: Annotated[float, In(-10.0, 100.0)] | None = None
+    # refuse a vehicle that flies without a calibration (`groundstation calibrate`)
+    require_calibration: Annotated[bool, Strict()] = True
 
 
 @dataclass
@@ -95,9 +99,11 @@ class VehicleLink:
     last_rx_ns: int | None = None  # its newest frame of its own
     forwarded_ns: int | None = None  # when the pose it was last sent had arrived
     eta_rad: Array | None = None  # its arm joints, as its AEROCARRY_STATE reports them
+    state_rx_ns: int | None = None  # when its newest AEROCARRY_STATE came
     reported: Action = Action.NONE  # the failsafe it reports (resent at 2 Hz while latched)
     reported_ns: int | None = None
     failsafe: str = ""  # its latest failsafe, "trigger -> action"
+    calibration: Any = None  # the newest AEROCARRY_CALIBRATION (a calibration hover's)
 
 
 class Stage(StrEnum):
@@ -176,6 +182,9 @@ class GroundStation:
         failsafe: FleetFailsafeParams | None = None,
     ) -> None:
         self.setup = setup
+        # the flight is every vehicle's unloaded calibration hover (set before the first
+        # step; the trajectory: a hover, no transport)
+        self.calibrate = False
         self.trajectory = trajectory
         self.forward_mocap = forward_mocap
         self.rules = rules or MissionRules()
@@ -296,12 +305,19 @@ class GroundStation:
         kind = msg.get_type()
         if kind == "AEROCARRY_STATE":
             v.phase = int(msg.phase)
-            v.eta_rad = np.array(msg.q[6:8], dtype=np.float64)
+            q, qd = np.array(msg.q, dtype=np.float64), np.array(msg.qdot, dtype=np.float64)
+            if np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.abs(q[3:]) < 7.0):
+                v.eta_rad = q[6:8]
+                v.state_rx_ns = self._t_ns
+            else:
+                self.refused += 1
         elif kind == "AEROCARRY_VEHICLE_STATUS":
             v.status = msg
             v.phase = int(msg.phase)
         elif kind == "AEROCARRY_LOOP_HEALTH":
             v.health = msg
+        elif kind == "AEROCARRY_CALIBRATION":
+            v.calibration = msg
         elif kind == "AEROCARRY_MASS_ESTIMATE":
             v.mass_estimate_kg = float(msg.mass_kg)
             return True
@@ -431,6 +447,17 @@ class GroundStation:
             out.append(f"{name}: no mocap pose at the vehicle for {s.mocap_age_ms} ms")
         if v.pose_rx_ns is None or t_ns - v.pose_rx_ns > r.mocap_max_age_ms * 1_000_000:
             out.append(f"{name}: mocap does not see the vehicle")
+        return out + self._estimate_problems(v)
+
+    def _estimate_problems(self, v: VehicleLink) -> list[str]:
+        """The estimator's pre-flight checks: calibrated (where required), running, sane."""
+        name, out = f"vehicle {v.system_id}", []
+        needed = self.rules.require_calibration and not self.calibrate
+        if needed and not getattr(v.status, "calibrated", 0):
+            out.append(
+                f"{name}: not calibrated (`groundstation calibrate MISSION.toml` writes "
+                "its daemon's [calibration] file; or [rules] require_calibration = false)"
+            )
         m, cap = v.mass_estimate_kg, self.state.capacity_kg
         if m is None:
             out.append(f"{name}: no mass estimate yet (estimator not running)")
@@ -485,6 +512,9 @@ class GroundStation:
         st.armed_any = st.armed_any or any(
             v.status is not None and v.status.fc_armed for v in self.vehicles
         )
+        cal = self.dialect.MAV_CMD_AEROCARRY_CALIBRATE_HOVER
+        if self.calibrate and not all(cal in v.acked for v in self.vehicles):
+            return self._command_all(t_ns, cal, 1.0)  # first: each flies a calibration hover
         if self._stage_s(t_ns) > r.arm_timeout_s:
             late = [str(v.system_id) for v in self.vehicles if v.phase != Phase.HOVER]
             self._fail(
@@ -602,10 +632,19 @@ class GroundStation:
         # each vehicle's envelope from its own estimate (eq. 43, m-hat_i); the fleet's
         # mean stands in for a vehicle that has none yet
         masses = [st.consensus_mass_kg if m is None else m for m in own]
-        for g, planner, m in zip(self.setup.grasps, self.planners, masses, strict=True):
+        for g, planner, m, v in zip(
+            self.setup.grasps, self.planners, masses, self.vehicles, strict=True
+        ):
             target = end_effector_target(obj, np.array(g.r_O_m))
             share = g.weight * max(m, 0.0)
-            plans.append(planner.step(self.dt_s if running else 0.0, target, share))
+            fresh = v.state_rx_ns is not None and t_ns - v.state_rx_ns <= STATE_MAX_AGE_NS
+            # supervision on what is measured: the envelope tasks on the reported joints;
+            # task 1 stays on level flight (on the reported attitude it closed a loop
+            # through the vehicle's own tilt: README, "Supervision on what is measured")
+            eta = v.eta_rad if fresh and running else None
+            plans.append(
+                planner.step(self.dt_s if running else 0.0, target, share, eta_measured_rad=eta)
+            )
         st.last_plan = plans
         t_us = t_ns // 1000
         for i, (v, plan, m) in enumerate(zip(self.vehicles, plans, masses, strict=True)):

@@ -27,6 +27,8 @@ from onboard.errors import ConfigError
 
 if TYPE_CHECKING:
     from hil.mismatch import Tolerances
+    from hil.scenarios import Scenario
+    from onboard.calibration import Calibration
 
 PLANT_MODULES = (
     "mujoco",
@@ -85,6 +87,10 @@ def cmd_scenarios(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse h
     width = max(len(n) for n in SCENARIOS)
     for name, sc in SCENARIOS.items():
         print(f"{name:{width}s}  {sc.duration_s:5.1f} s  {sc.description}")
+    print(
+        "calibrate-NAME: NAME's unloaded calibration hover (12 s); writes "
+        "DIR/calibration/vehicleN.toml for `hil run --calibration DIR`"
+    )
     return 0
 
 
@@ -245,6 +251,23 @@ def mismatch_option(text: str | None) -> Tolerances | None:
     return load_tolerances(Path(text))
 
 
+def calibration_option(
+    text: str | None, scenario: Scenario
+) -> tuple[Scenario, tuple[Calibration, ...] | None]:
+    """--calibration: none (fly uncalibrated, not required), stage (an unloaded
+    calibration hover first) or DIR (its vehicleN.toml); None: the scenario's."""
+    from dataclasses import replace
+
+    from hil.calibration import load_calibrations
+
+    if text is None:
+        return scenario, None
+    if text in ("none", "stage"):
+        return replace(scenario, calibration=text), None
+    cals = load_calibrations(Path(text), scenario.setup().n_vehicles)
+    return replace(scenario, calibration="loaded"), cals
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from hil.plant_side import RunOptions
     from hil.run import run_scenario
@@ -265,6 +288,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--out: {out} exists and is not a directory")
     faults = tuple(parse_fault(text) for text in args.fault)
     check_faults(faults, args.realtime, args.plant, scenario.setup().n_vehicles)
+    scenario, calibrations = calibration_option(args.calibration, scenario)
     options = RunOptions(
         seed=args.seed,
         consensus=not args.no_consensus,
@@ -275,6 +299,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         operator=tuple(parse_operator(text) for text in args.operator),
         mismatch=mismatch_option(args.mismatch),
         sensors=None if args.sensors is None else SENSOR_PROFILES[args.sensors],
+        calibrations=calibrations,
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
@@ -442,6 +467,16 @@ def parser() -> argparse.ArgumentParser:
         "controller on its own IMU and attitude estimator: the stack does not fly on it "
         "yet); default: the scenario's",
     )
+    r.add_argument(
+        "--calibration",
+        default=None,
+        metavar="none|stage|DIR",
+        help="the vehicles' calibrations (thrust scale, servo current offsets): none (fly "
+        "uncalibrated, the mission does not require one), stage (fly an unloaded "
+        "calibration hover first, against the same drawn plant), or DIR (vehicle1.toml, "
+        "... as `hil run --scenario calibrate-NAME` or a daemon writes them; a "
+        "calibrate run's output directory will do); default: the scenario's",
+    )
     r.add_argument("--no-log", action="store_true", help="skip the rosbag2 log (metrics only)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument(
@@ -506,7 +541,63 @@ def parser() -> argparse.ArgumentParser:
     x.add_argument("--out", default=None, metavar="DIR", help="default out/crosscheck/SCENARIO")
     _fmu_arguments(x)
     x.set_defaults(func=cmd_crosscheck)
+    _campaign_parser(sub)
     return p
+
+
+def _campaign_parser(sub: Any) -> None:
+    from hil.campaign import FACTORS
+
+    k = sub.add_parser(
+        "campaign",
+        help="run a Monte Carlo sweep on Dask: one Parquet row a run, resumable",
+        description="Cross SWEEP.toml's factors into runs and fly each in lockstep on a "
+        "dask.distributed cluster (a LocalCluster of --workers processes, or --scheduler's). "
+        "Each run's row (every factor, every scalar metric, success) goes to "
+        "DIR/runs/RUN_ID.parquet as it finishes; run the same command again after an "
+        "interruption and only the runs not yet done are flown. At the end: "
+        "DIR/campaign.parquet, DIR/summary.md (success rate and mass error by factor) and "
+        "DIR/plots/FACTOR.png. Factors: "
+        + "; ".join(f"{n}: {h}" for n, h in FACTORS.items())
+        + ". Exit 0: every run done.",
+    )
+    k.add_argument("sweep", metavar="SWEEP.toml", help="the sweep (see hil/campaigns/)")
+    k.add_argument("--out", default=None, metavar="DIR", help="default out/campaign/SWEEP")
+    how = k.add_mutually_exclusive_group()
+    how.add_argument("--workers", type=int, default=2, metavar="N",
+                     help="local worker processes (default: %(default)s)")  # fmt: skip
+    how.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="a running dask scheduler, e.g. tcp://10.0.0.5:8786")  # fmt: skip
+    k.add_argument("--max-runs", type=int, default=None, metavar="K", help=argparse.SUPPRESS)
+    k.add_argument("--quiet", action="store_true", help="no progress bar")
+    k.set_defaults(func=cmd_campaign)
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from hil.campaign import load_sweep, run_campaign
+
+    sweep = load_sweep(Path(args.sweep))
+    if not 1 <= args.workers <= 256:
+        raise ConfigError(f"--workers: must be in [1, 256], got {args.workers}")
+    out = Path(args.out) if args.out else Path("out") / "campaign" / Path(args.sweep).stem
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} exists and is not a directory")
+    try:
+        done, total = run_campaign(
+            sweep, out, args.workers, args.scheduler, not args.quiet, args.max_runs
+        )
+    except KeyboardInterrupt:
+        from hil.campaign import done_ids
+
+        n = len(done_ids(out))
+        print(f"hil: campaign interrupted: {n} of {len(sweep.runs())} runs done; run the "
+              "same command again to resume", file=sys.stderr)  # fmt: skip
+        return 130
+    from hil.campaign import done_ids
+
+    n = len(done_ids(out))
+    print(f"{done} runs flown now, {n} of {total} done: {out / 'summary.md'}")
+    return 0 if n == total else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -82,9 +82,9 @@ class RecordingPlant:
         self._goal[vehicle], self._rate[vehicle] = goal_rad, goal_rate_rad_s
         self._plant.command_servos(vehicle, goal_rad, goal_rate_rad_s)
 
-    def release(self) -> None:
+    def release(self, carry: bool = True) -> None:
         self.log.release_step = self.log.steps
-        self._plant.release()
+        self._plant.release(carry)
 
     @property
     def released(self) -> bool:

@@ -22,7 +22,7 @@ import can
 from groundstation.station import GroundStation
 from hil.channels import Channel, ChannelEnd, Impairment
 from hil.faults import BusOffBus
-from hil.plant_side import PlantSide, RunOptions, SeedStreams
+from hil.plant_side import PlantSide, RunOptions, SeedStreams, bench_rules
 from hil.programs import InProcessPrograms, mission_time_s
 from hil.recorder import Recorder
 from hil.scenarios import Scenario
@@ -159,7 +159,12 @@ class Lockstep:
         self.nodes = [
             VehicleNode(
                 given,
-                NodeConfig(i + 1, i, consensus=options.consensus),
+                NodeConfig(
+                    i + 1,
+                    i,
+                    consensus=options.consensus,
+                    calibration=None if options.calibrations is None else options.calibrations[i],
+                ),
                 sim(f"fc{i}"),
                 sim(f"radio{i}"),
                 wiring.buses_onboard[i],
@@ -175,8 +180,10 @@ class Lockstep:
             [i + 1 for i in range(setup.n_vehicles)],
             self.trajectory,
             forward_mocap=scenario.mocap_path == "radio",
+            rules=bench_rules(scenario),
             signing=Signing(fleet_key, link_id=0, known_link_ids=links),
         )
+        self.gs.calibrate = scenario.stage == "calibrate"
         self.programs = InProcessPrograms(self.gs, self.nodes)
         side.connect(wiring, self.programs)
         self.gs_period_ns = round(1e9 / setup.vehicle.planner.rate_hz)

@@ -12,6 +12,7 @@ The lab defaults (`LAB`) are a careful lab's (see the README's table for the sou
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -44,6 +45,11 @@ class Tolerances:
     link_mass: Relative = 0.03  # arm links, weighed
     servo_gain: Relative = 0.10  # the servos' position loop (kp, kd), +-10 %
     payload_com_offset_m: Length = 0.005  # the payload's CoM from its grasp frame
+    # every vehicle's k_f off by this much besides its band (a propeller batch's data
+    # off, a battery's voltage): relative, -0.05 is 5 % low
+    thrust_coefficient_bias: Annotated[float, In(-0.5, 0.5)] = 0.0
+    # where each servo settles off its goal, U(-d, d) deg each (gear play under load)
+    servo_offset_deg: Annotated[float, In(0.0, 20.0)] = 0.5
 
 
 LAB = Tolerances()
@@ -101,6 +107,7 @@ class Draws:
                     ],
                     "servo_kp_pct": pct(b.servo.kp_nm_per_rad, servo.kp_nm_per_rad),
                     "servo_kd_pct": pct(b.servo.kd_nm_s_per_rad, servo.kd_nm_s_per_rad),
+                    "servo_offset_deg": [round(math.degrees(x), 4) for x in b.servo.offset_rad],
                 }
             )
         return {
@@ -127,7 +134,9 @@ def draw(tol: Tolerances, setup: Setup, rng: np.random.Generator) -> Draws:
         inertia, links, gains = rel(tol.inertia, 3), rel(tol.link_mass, 2), rel(tol.servo_gain, 2)
         drawn_hexa = dataclasses.replace(
             hexa,
-            thrust_coefficient_n_s2=hexa.thrust_coefficient_n_s2 * float(k_f[0]),
+            thrust_coefficient_n_s2=hexa.thrust_coefficient_n_s2
+            * (1.0 + tol.thrust_coefficient_bias)
+            * float(k_f[0]),
             drag_ratio_m=hexa.drag_ratio_m * float(k_m[0]),
             motor_time_constant_s=hexa.motor_time_constant_s * float(tau[0]),
             mass_kg=hexa.mass_kg * float(mass[0]),
@@ -153,6 +162,10 @@ def draw(tol: Tolerances, setup: Setup, rng: np.random.Generator) -> Draws:
             )
         )
     c = tol.payload_com_offset_m * rng.uniform(-1.0, 1.0, 3)
+    for i, b in enumerate(builds):  # drawn last: the draws above stay as they were
+        off = np.radians(tol.servo_offset_deg) * rng.uniform(-1.0, 1.0, 2)
+        servo_i = dataclasses.replace(b.servo, offset_rad=(float(off[0]), float(off[1])))
+        builds[i] = dataclasses.replace(b, servo=servo_i)
     return Draws(tuple(builds), _vec3(c))
 
 

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Protocol
 import can
 import numpy as np
 
-from groundstation.station import MocapBridge, MocapFrame
+from groundstation.station import MissionRules, MocapBridge, MocapFrame
 from hil.channels import Channel, DelayLine
 from hil.emulators.arm_bridge import ArmBridgeEmulator
 from hil.emulators.flight_controller import FlightControllerEmulator
@@ -41,6 +41,7 @@ from hil.programs import ProgramsView, mission_over
 from hil.recorder import Recorder
 from hil.scenarios import Scenario, initial_state
 from hil.sensors import MocapSimulator, SensorModels
+from onboard.calibration import Calibration
 from onboard.failsafe import Action, Trigger
 from onboard.links.transport import Link
 from onboard.protocol import px4
@@ -56,6 +57,7 @@ __all__ = [
     "SeedStreams",
     "VehicleStreams",
     "Wiring",
+    "bench_rules",
     "lost_control",
 ]
 
@@ -74,6 +76,7 @@ class RunOptions:
     operator: tuple[OperatorCommand, ...] = ()  # the operator's commands (hil.operator)
     mismatch: Tolerances | None = None  # the plants' tolerances (None: the scenario's)
     sensors: SensorModels | None = None  # the emulators' sensing (None: the scenario's)
+    calibrations: tuple[Calibration, ...] | None = None  # the nodes' (None: uncalibrated)
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,12 @@ class SeedStreams:
             mismatch=g[3],
             vehicles=tuple(VehicleStreams(*g[4 + 4 * i : 8 + 4 * i]) for i in range(n_vehicles)),
         )
+
+
+def bench_rules(scenario: Scenario, **rules: float) -> MissionRules:
+    """The mission's rules in the bench: a calibration is required where the scenario
+    calibrates its vehicles (the others' missions say otherwise)."""
+    return MissionRules(require_calibration=scenario.calibration != "none", **rules)  # type: ignore[arg-type]
 
 
 def lost_control(truths: Sequence[VehicleTruth]) -> str:
@@ -381,7 +390,7 @@ class PlantSide:
             if self.offboard_since_ns is None:
                 self.offboard_since_ns = t_ns
             if t_ns - self.offboard_since_ns >= self.jig_release_ns:
-                self.plant.release()
+                self.plant.release(carry=self.scenario.stage != "calibrate")
                 self.release_ns = t_ns
 
     def check(self, t_ns: int) -> str:

@@ -30,16 +30,16 @@ import numpy as np
 import tomli_w
 
 from groundstation.mission import MissionFile, MissionTable, MocapTable, OutputTable, VehicleEntry
-from groundstation.station import MissionRules
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.emulators.slcan import SlcanDevice
-from hil.plant_side import PlantSide, RunOptions, SeedStreams
+from hil.plant_side import PlantSide, RunOptions, SeedStreams, bench_rules
 from hil.processes import Supervisor
 from hil.programs import RadioTap, mission_time_s
 from hil.recorder import Recorder
 from hil.scenarios import Scenario
 from onboard.config import as_table
 from onboard.daemon import (
+    CalibrationTable,
     CanTable,
     DaemonFile,
     LinksTable,
@@ -315,6 +315,11 @@ class RealtimeBench:
             ),
             log=LogTable(f"vehicle{sid}"),
             shutdown=ShutdownTable("land", 2.0),
+            calibration=CalibrationTable(
+                f"calibration/vehicle{sid}.toml"
+                if self.options.calibrations or self.scenario.stage == "calibrate"
+                else ""
+            ),
         )
 
     def mission_config(self) -> MissionFile:
@@ -328,7 +333,7 @@ class RealtimeBench:
             ),
             mocap=MocapTable(f"udpin://127.0.0.1:{w.mocap_port}", sc.mocap_path == "radio"),
             signing=SigningTable(key=KEY_FILE, link_ids=self.link_ids),
-            rules=MissionRules(connect_timeout_s=60.0, checks_timeout_s=30.0),
+            rules=bench_rules(sc, connect_timeout_s=60.0, checks_timeout_s=30.0),
             output=OutputTable("groundstation"),
         )
 
@@ -345,6 +350,10 @@ class RealtimeBench:
             path = w / f"vehicle{i + 1}.toml"
             path.write_text(HEADER + tomli_w.dumps(as_table(self.daemon_config(i))))
             daemons.append(path)
+        if self.options.calibrations:  # each daemon's file, as a calibration hover wrote it
+            from hil.calibration import save_calibrations
+
+            save_calibrations(list(self.options.calibrations), w)
         mission = w / "mission.toml"
         mission.write_text(HEADER + tomli_w.dumps(as_table(self.mission_config())))
         return daemons, mission
@@ -355,9 +364,10 @@ class RealtimeBench:
             self.supervisor.spawn(
                 f"vehicle{i + 1}", ["-m", "onboard.cli", "run", "--config", str(path)]
             )
-        gs = self.supervisor.spawn(
-            "groundstation", ["-m", "groundstation.cli", "fly", str(mission), "--quiet"]
-        )
+        fly = ["fly", str(mission)]
+        if self.scenario.stage == "calibrate":  # as a lab calibrates its vehicles
+            fly = ["calibrate", str(mission), "--hover", f"{self.scenario.hover_s:g}"]
+        gs = self.supervisor.spawn("groundstation", ["-m", "groundstation.cli", *fly, "--quiet"])
         if self.gs_fifo_priority > 0:
             try:
                 param = os.sched_param(self.gs_fifo_priority)

@@ -6,11 +6,17 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hil import metrics
+from hil.calibration import (
+    calibration_fields,
+    calibration_stage,
+    node_calibrations,
+    save_calibrations,
+)
 from hil.lockstep import Lockstep
 from hil.plant_side import PlantSide, RunOptions
 from hil.recorder import RECORD_PERIOD_NS, Recorder
@@ -18,7 +24,9 @@ from hil.rosbag_log import write_bag
 from hil.scenarios import Scenario
 from hil.sensors import IDEAL
 from hil.series_log import SERIES_FILE, SeriesLog
+from onboard.calibration import Calibration
 from onboard.config import as_table
+from onboard.errors import ConfigError
 from onboard.model.params import Setup
 
 if TYPE_CHECKING:
@@ -136,7 +144,9 @@ def run_scenario(
     programs_setup: Setup | None = None,
 ) -> RunOutput:
     """Run, then write metrics.json (and the log) into out_dir when given; programs_setup:
-    what the programs are given, if not the plant's setup (see Lockstep)."""
+    what the programs are given, if not the plant's setup (see Lockstep). A scenario
+    calibrated by a stage flies its calibration hover first (hil.calibration)."""
+    options, cal_fields = calibrated(scenario, options, progress, programs_setup)
     bench = Lockstep(scenario, options, programs_setup)
     rows = _series_log(bench.recorder, out_dir if write_log else None, bench.setup, options)
     t0 = time.perf_counter()  # the bench's own wall time, for the realtime factor only
@@ -181,6 +191,13 @@ def run_scenario(
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
         }
     )
+    if sc.stage == "calibrate":
+        cals = node_calibrations(bench.nodes, result.outcome)
+        m["calibration"] = _calibration_fields(bench, cals)
+        if out_dir is not None:
+            save_calibrations(cals, out_dir)
+    elif options.calibrations is not None:
+        m["calibration"] = cal_fields
     metrics_path = bag_path = None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -197,6 +214,34 @@ def run_scenario(
     else:
         m = metrics.rounded(m)
     return RunOutput(m, metrics_path, bag_path)
+
+
+def calibrated(
+    scenario: Scenario,
+    options: RunOptions,
+    progress: Callable[[float, float], None] | None = None,
+    programs_setup: Setup | None = None,
+) -> tuple[RunOptions, dict[str, Any] | None]:
+    """The options with the nodes' calibrations, and metrics.json `calibration`: for a
+    scenario calibrated by a stage, its unloaded hover is flown first in lockstep against
+    the same drawn plant (the same seed, sensors, no faults or operator)."""
+    if options.calibrations is not None:
+        loaded = [as_table(c) for c in options.calibrations]
+        return options, {"stage": "loaded", "vehicles": loaded}
+    if scenario.calibration != "stage" or scenario.stage == "calibrate":
+        return options, None
+    stage_options = replace(options, faults=(), operator=(), duration_s=None)
+    stage = Lockstep(calibration_stage(scenario), stage_options, programs_setup)
+    outcome = stage.run(progress).outcome
+    cals = node_calibrations(stage.nodes, outcome)
+    fields = {"stage": "flown first", **_calibration_fields(stage, cals)}
+    return replace(options, calibrations=tuple(cals)), fields
+
+
+def _calibration_fields(bench: Lockstep, cals: list[Calibration]) -> dict[str, Any]:
+    side = bench.side
+    offsets = [b.current_offset_a.tolist() for b in side.bridges]
+    return calibration_fields(cals, side.setup, side.draws, offsets)
 
 
 def without_wall_clock(m: dict[str, Any]) -> dict[str, Any]:
@@ -216,6 +261,7 @@ def run_realtime(
     daemon's loop statistics, the groundstation's outcome and the plant loop's lag."""
     from hil.realtime import RealtimeBench
 
+    options, cal_fields = calibrated(scenario, options, progress)
     bench = RealtimeBench(scenario, options, out_dir / REALTIME_WORK_DIR, processes=processes)
     rows = _series_log(bench.recorder, out_dir if write_log else None, bench.setup, options)
     t0, cpu0 = time.perf_counter(), time.process_time()
@@ -250,6 +296,7 @@ def run_realtime(
             "process_faults": bench.process_faults,
             "plant_loop": {**result.plant_loop, "cpu_s": time.process_time() - cpu0},
             "can_dropped": [dev.dropped for dev in bench.wiring.slcan],
+            **({"calibration": cal_fields} if cal_fields is not None else {}),
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
         }
@@ -261,6 +308,17 @@ def run_realtime(
         write_bag(bag_path, series, options.consensus, links, bench.setup.payload.mass_kg)
         if rows is not None:
             rows.close(remove=True)
+    if sc.stage == "calibrate":  # what each daemon wrote at its exit
+        from hil.calibration import load_calibrations
+
+        work = out_dir / REALTIME_WORK_DIR
+        try:
+            cals = list(load_calibrations(work, bench.setup.n_vehicles))
+        except ConfigError as exc:
+            raise RuntimeError(f"calibration hover: {exc} ({result.outcome})") from None
+        offsets = [b.current_offset_a.tolist() for b in bench.side.bridges]
+        m["calibration"] = calibration_fields(cals, bench.setup, bench.side.draws, offsets)
+        save_calibrations(cals, out_dir)
     from hil.loop_plot import plot_loops
 
     work = out_dir / REALTIME_WORK_DIR

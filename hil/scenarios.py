@@ -11,9 +11,9 @@ from groundstation.coordination import end_effector_target
 from groundstation.planner import nu_from_target
 from groundstation.trajectory import PaperTrajectory
 from hil.channels import Impairment
-from hil.mismatch import NOMINAL, Tolerances
+from hil.mismatch import LAB, NOMINAL, Tolerances
 from hil.plants.base import InitialState
-from hil.sensors import IDEAL, MocapModel, SensorModels
+from hil.sensors import IDEAL, LAB_SENSORS, MocapModel, SensorModels
 from onboard.model.dynamics import VehicleDynamics
 from onboard.model.frames import rotation_zyx
 from onboard.model.params import Setup, resolve_setup
@@ -51,6 +51,10 @@ class Scenario:
     jig_release_s: float = 0.3  # after every flight controller is in offboard
     mismatch: Tolerances = NOMINAL  # the plants drawn within these of the vehicle file
     sensors: SensorModels = IDEAL  # what the emulators sense with
+    stage: str = "mission"  # "calibrate": an unloaded hover (the jig keeps the payload)
+    # the vehicles' calibrations: "none" (uncalibrated, not required), "stage" (an
+    # unloaded calibration hover first, hil.calibration), "loaded" (RunOptions')
+    calibration: str = "none"
 
     @property
     def duration_s(self) -> float:
@@ -66,6 +70,21 @@ class Scenario:
         """The same scenario cut to duration_s: the hover first, then what is left."""
         hover = min(self.hover_s, duration_s)
         return replace(self, hover_s=hover, transport_s=max(duration_s - hover, 0.0))
+
+
+def lab_scenario(base: Scenario) -> Scenario:
+    """base on a lab's vehicles: the plants drawn within the lab tolerances, the lab's
+    sensors, and an unloaded calibration hover first (NAME-lab, NAME-short -> NAME-lab-short)."""
+    name = base.name.replace("-short", "") + "-lab" + ("-short" if "-short" in base.name else "")
+    return replace(
+        base,
+        name=name,
+        description=f"{base.description}; on a lab's vehicles (drawn plants, lab sensors), "
+        "calibrated by an unloaded hover first",
+        mismatch=LAB,
+        sensors=LAB_SENSORS,
+        calibration="stage",
+    )
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -112,8 +131,22 @@ SCENARIOS: dict[str, Scenario] = {
 }
 
 
+SCENARIOS |= {
+    lab.name: lab
+    for lab in (
+        lab_scenario(SCENARIOS[n])
+        for n in ("paper-i-rod", "paper-l-rod", "paper-i-rod-short", "paper-l-rod-short")
+    )
+}
+
+
 def get_scenario(name: str) -> Scenario:
-    """A scenario by name; an unknown name is an error listing the known ones."""
+    """A scenario by name (calibrate-NAME: NAME's unloaded calibration hover); an
+    unknown name is an error listing the known ones."""
+    if name.startswith("calibrate-") and name.removeprefix("calibrate-") in SCENARIOS:
+        from hil.calibration import calibration_stage
+
+        return calibration_stage(SCENARIOS[name.removeprefix("calibrate-")])
     try:
         return SCENARIOS[name]
     except KeyError:

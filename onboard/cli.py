@@ -108,6 +108,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 3
     finally:
         daemon.close()
+        daemon.save_calibration()  # after a calibration hover (and a kill's SIGTERM)
     daemon.write_log()
     print(json.dumps(daemon.summary()))
     return 0

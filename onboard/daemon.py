@@ -21,6 +21,7 @@ import can
 import numpy as np
 from pydantic import Strict
 
+from onboard.calibration import Calibration, load_calibration, save
 from onboard.config import TABLE, FieldProblem, In, load
 from onboard.errors import ConfigError
 from onboard.links.can_bus import open_can
@@ -99,6 +100,15 @@ class ShutdownTable:
 
 
 @dataclass(frozen=True)
+class CalibrationTable:
+    __pydantic_config__ = TABLE
+    # this vehicle's calibration TOML: loaded at start (missing: the vehicle flies
+    # uncalibrated, and a mission that requires one refuses it); a calibration hover
+    # (`groundstation calibrate`) writes its result here at exit
+    file: Text = ""
+
+
+@dataclass(frozen=True)
 class DaemonFile:
     """A daemon TOML (onboard/configs/daemon-vehicle1.toml is a commented example)."""
 
@@ -110,6 +120,7 @@ class DaemonFile:
     realtime: RealtimeTable = field(default_factory=RealtimeTable)
     log: LogTable = field(default_factory=LogTable)
     shutdown: ShutdownTable = field(default_factory=ShutdownTable)
+    calibration: CalibrationTable = field(default_factory=CalibrationTable)
 
 
 @dataclass(frozen=True)
@@ -155,6 +166,18 @@ class DaemonConfig:
 
     def load_setup(self) -> Setup:
         return setup_named_by(self.file.vehicle.setup, self.base, self.path, "vehicle.setup")
+
+    @property
+    def calibration_path(self) -> Path | None:
+        f = self.file.calibration.file
+        return self.base / f if f else None
+
+    def load_calibration(self) -> Calibration | None:
+        """The calibration file's (None: none named, or not written yet)."""
+        path = self.calibration_path
+        if path is None or not path.exists():
+            return None
+        return load_calibration(path)
 
 
 def load_daemon_config(path: str | Path) -> DaemonConfig:
@@ -209,6 +232,7 @@ class Daemon:
                 cfg.vehicle_index,
                 consensus=f.vehicle.consensus,
                 control_period_ns=period_ns(f.realtime.rate_hz),
+                calibration=cfg.load_calibration(),
             ),
             fc,
             radio,
@@ -348,6 +372,18 @@ class Daemon:
         full = {**self.summary(), "histograms": self.loop.stats.histograms()}
         (self.cfg.log_dir / "loop.json").write_text(json.dumps(full) + "\n")
         return write_daemon_bag(self.cfg.log_dir / "bag", self.log_rows, self.summary())
+
+    def save_calibration(self) -> Path | None:
+        """After a calibration hover: its result into the [calibration] file (None:
+        no hover flown, too short, or no file named)."""
+        cal, path = self.node.calibrator, self.cfg.calibration_path
+        if cal is None or not cal.ready or path is None:
+            if cal is not None:
+                log.warning("calibration hover: %d samples, too few to save", cal.samples)
+            return None
+        save(cal.result(), path)
+        log.warning("calibration written to %s", path)
+        return path
 
     def close(self) -> None:
         self.runner.close()

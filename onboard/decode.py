@@ -192,11 +192,14 @@ def decode_radio(msg: Any, t_ns: int, system_id: int) -> RadioEvent | None:
 
 class ArmDecoder:
     """CAN frames of the arm bridge (arm_bridge.dbc) into events; keeps the servos' last
-    torque (ARM_CURRENT x torque constant, N m) for the joint samples."""
+    torque ((ARM_CURRENT - calibrated offset) x torque constant, N m) for the joint
+    samples."""
 
-    def __init__(self, vehicle: VehicleParams) -> None:
+    def __init__(self, vehicle: VehicleParams, current_offset_a: Array | None = None) -> None:
         self.torque_constant_nm_per_a = vehicle.arm.servo_torque_constant_nm_per_a
+        self.current_offset_a = np.zeros(2) if current_offset_a is None else current_offset_a
         self.servo_torque_nm: Array | None = None
+        self.present_current_a: Array | None = None  # as read, before the offset
 
     def decode(self, frame: can.Message, t_ns: int) -> ArmEvent:
         if frame.is_error_frame:
@@ -217,7 +220,7 @@ class ArmDecoder:
         if name == arm_can.STATUS:
             return ArmStatus(int(s["hardware_error_1"]) | int(s["hardware_error_2"]))
         if name == arm_can.CURRENT:
-            self.servo_torque_nm = self.torque_constant_nm_per_a * np.array(
-                [s["present_current_1"], s["present_current_2"]]
-            )
+            current = np.array([s["present_current_1"], s["present_current_2"]])
+            self.present_current_a = current
+            self.servo_torque_nm = self.torque_constant_nm_per_a * (current - self.current_offset_a)
         return None  # a frame the node reads but that is no event (or one it ignores)

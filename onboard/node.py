@@ -28,6 +28,7 @@ from typing import Any
 import can
 import numpy as np
 
+from onboard.calibration import Calibration, HoverCalibrator
 from onboard.core.allocation import fleet_capacity_kg, max_collective_thrust_n
 from onboard.core.controller import Setpoint
 from onboard.core.estimator import NeighbourEstimate
@@ -75,6 +76,7 @@ from onboard.telemetry import (
     LinkCounters,
     PeriodWindow,
     Schedule,
+    calibration_frame,
     health_frames,
     state_frames,
     status_frame,
@@ -102,6 +104,7 @@ class NodeConfig:
     status_hz: float = 2.0  # AEROCARRY_VEHICLE_STATUS, for the pre-flight checks
     setpoint_max_age_s: float = 0.5  # older: hold the last setpoint at rest
     control_period_ns: int = 1_000_000  # a step later than 1.5 periods is an overrun
+    calibration: Calibration | None = None  # this vehicle's (onboard.calibration)
 
 
 class VehicleNode:
@@ -131,12 +134,14 @@ class VehicleNode:
             signing.attach(self.radio_mav)
         self.mode = ModeMachine()
         self.max_thrust_n = max_collective_thrust_n(setup.vehicle.hexacopter)
+        self.calibrator: HoverCalibrator | None = None  # a calibration hover's (the GCS asks)
+        self._use_calibration(config.calibration)
         self.core: OnboardCore | None = None
         self.output: OnboardOutput | None = None
         self.counters = LinkCounters()
         self.window = PeriodWindow(config.control_period_ns)
         self.schedule = Schedule(config)
-        self._arm = ArmDecoder(setup.vehicle)
+        self._arm = ArmDecoder(setup.vehicle, self._current_offset_a)
         self._pending: list[Measurement] = []
         self._last_pose: MocapPose | None = None
         self._last_joints: JointSample | None = None
@@ -164,6 +169,17 @@ class VehicleNode:
         self._home_z_m: float | None = None  # where the vehicle started: a landing's end
         self._flying_since_ns: int | None = None
         self._descent: tuple[int, Array] | None = None  # the node's own: start (ns), from q
+
+    def _use_calibration(self, cal: Calibration | None) -> None:
+        """Fly with cal (None: uncalibrated): thrust commands over its scale, the servos'
+        currents less its offsets."""
+        self.calibrated = cal is not None
+        self.thrust_scale = 1.0 if cal is None else cal.thrust_scale  # realised / modelled
+        self._current_offset_a = (
+            np.zeros(2) if cal is None else np.array(cal.servo_current_offset_a)
+        )
+        if hasattr(self, "_arm"):
+            self._arm.current_offset_a = self._current_offset_a
 
     # -- what the runner and the groundstation read -------------------------------------
 
@@ -326,6 +342,8 @@ class VehicleNode:
                 mode.gcs_resume()
         elif cmd.command == d.MAV_CMD_NAV_LAND:
             mode.land()
+        elif cmd.command == d.MAV_CMD_AEROCARRY_CALIBRATE_HOVER:
+            result = self._calibrate_command(cmd.param1 > 0.5)
         else:
             result = d.MAV_RESULT_UNSUPPORTED
         self._acks.append((cmd.command, result))
@@ -493,7 +511,31 @@ class VehicleNode:
         self._send_fc(self._attitude(t_ns, out) + self._fc_requests(t_ns))
         self._command_arm(t_ns, out)
         self._report(t_ns)
+        if self.calibrator is not None:
+            self._calibrate(t_ns, core, out)
         return out
+
+    def _calibrate_command(self, on: bool) -> int:
+        """The groundstation asks for a calibration hover (on the ground only): fly it
+        uncalibrated and measure; off: back to the calibration given."""
+        d = self.dialect
+        if self.phase != Phase.PREFLIGHT or self.fc_armed:
+            return int(d.MAV_RESULT_DENIED)
+        if on and self.calibrator is None:
+            self.calibrator = HoverCalibrator(self.setup.vehicle)
+            self._use_calibration(None)
+        elif not on:
+            self.calibrator = None
+            self._use_calibration(self.config.calibration)
+        return int(d.MAV_RESULT_ACCEPTED)
+
+    def _calibrate(self, t_ns: int, core: OnboardCore, out: OnboardOutput) -> None:
+        """A calibration hover's sample each 10 ms, once the hover has settled."""
+        assert self.calibrator is not None
+        if not self.calibrator.due(t_ns, hovering=self.phase == Phase.HOVER):
+            return
+        q, qd, qdd = core.filter.state()
+        self.calibrator.add(q, qd, qdd, out.attitude.thrust_n, self._arm.present_current_a)
 
     # -- links out ----------------------------------------------------------------------
 
@@ -507,7 +549,7 @@ class VehicleNode:
             return []
         att = out.attitude
         q_ned = mavproto.quat_to_ned(quat_wxyz_from_euler(att.roll_rad, att.pitch_rad, att.yaw_rad))
-        thrust = min(max(att.thrust_n / self.max_thrust_n, 0.0), 1.0)
+        thrust = min(max(att.thrust_n / (self.thrust_scale * self.max_thrust_n), 0.0), 1.0)
         return [
             self.dialect.MAVLink_set_attitude_target_message(
                 (t_ns // 1_000_000) & 0xFFFFFFFF,
@@ -607,8 +649,12 @@ class VehicleNode:
         if sch.status.due(t_ns):
             rejected = self.signing.rejected if self.signing else 0
             frames.append(
-                status_frame(d, t_ns, phase, self.fc_armed, self.fc_mode, self.counters, rejected)
-            )
+                status_frame(
+                    d, t_ns, phase, self.fc_armed, self.fc_mode, self.counters, rejected,
+                    self.calibrated,
+                )
+            )  # fmt: skip
+
         for cmd, result in self._acks:
             frames.append(d.MAVLink_command_ack_message(cmd, result, 0, 0, GCS_SYSTEM_ID, 190))
         self._acks.clear()
@@ -625,6 +671,8 @@ class VehicleNode:
         self._fs_out.clear()
         if sch.health.due(t_ns):
             frames += health_frames(d, t_ns, phase, self.window, self.counters)
+            if self.calibrator is not None:  # a calibration hover's, at 1 Hz
+                frames.append(calibration_frame(d, t_ns, self.calibrator))
             self.window.periods.clear()  # the next report: the periods since this one
         for f in frames:  # one radio packet per frame
             self.radio.send(mavproto.pack(self.radio_mav, f))

@@ -13,6 +13,7 @@ from onboard.periodic import Periodic
 from onboard.runtime import Histogram
 
 if TYPE_CHECKING:
+    from onboard.calibration import HoverCalibrator
     from onboard.core.step import OnboardOutput
 
 __all__ = [
@@ -135,7 +136,14 @@ def state_frames(d: Any, t_ns: int, phase: int, system_id: int, out: OnboardOutp
 
 
 def status_frame(
-    d: Any, t_ns: int, phase: int, armed: bool, mode: int, c: LinkCounters, rejected: int
+    d: Any,
+    t_ns: int,
+    phase: int,
+    armed: bool,
+    mode: int,
+    c: LinkCounters,
+    rejected: int,
+    calibrated: bool = False,
 ) -> Any:
     """AEROCARRY_VEHICLE_STATUS (2 Hz): what the groundstation's pre-flight checks need."""
     return d.MAVLink_aerocarry_vehicle_status_message(
@@ -148,6 +156,15 @@ def status_frame(
         c.arm_hardware_error,
         age_ms(t_ns, c.last_mocap_ns),
         rejected,
+        int(calibrated),
+    )
+
+
+def calibration_frame(d: Any, t_ns: int, cal: HoverCalibrator) -> Any:
+    """AEROCARRY_CALIBRATION (1 Hz during a calibration hover): what it has measured."""
+    scale, sd, offset = cal.estimate()
+    return d.MAVLink_aerocarry_calibration_message(
+        t_ns // 1000, scale, sd, [float(offset[0]), float(offset[1])], cal.samples, int(cal.ready)
     )
 
 

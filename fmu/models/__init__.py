@@ -123,7 +123,14 @@ def _vehicle(i: int) -> list[Var]:
 
 def _plant_parameters() -> list[Var]:
     p = [
-        Var("jig", "input", "1", 1.0, "1: the launch jig holds vehicles and payload; 0: released"),
+        Var(
+            "jig",
+            "input",
+            "1",
+            1.0,
+            "1: the launch jig holds vehicles and payload; 0: released; "
+            "2: it holds the payload alone, the grasps open (an unloaded hover)",
+        ),
         *_vector("payload.p0_WO", 3, "parameter", "m", "payload start position (its CoM)"),
         *_vector(
             "payload.quat0_WO",

@@ -19,7 +19,8 @@
  * enter the matrix (M + h D + h^2 K) of one dense solve for the whole chain, so stiff
  * grasps are stable at any sub-step; positions then move with the new velocities.
  * Rotor thrusts and drag torques are inputs (from the rotors FMU), held over a step.
- * While `jig` is 1 the vehicles' bodies and the payload are held still. */
+ * While `jig` is 1 the vehicles' bodies and the payload are held still; at 2 the payload
+ * is held and the grasps are open, the vehicles free (an unloaded calibration hover). */
 #include <math.h>
 #include <stddef.h>
 #include <stdio.h>
@@ -301,7 +302,10 @@ static void rotor_position(const double *r, int i, int rotor, double rho[3]) {
     rho[2] = -VP(i, COM_1)[2];
 }
 
-static int substep(double *r, ModelState *x, double h, int held) {
+/* held: 0 free, 1 the jig holds vehicles and payload, 2 it holds the payload alone and
+ * the grasps are open */
+static int substep(double *r, ModelState *x, double h, int jig) {
+    const int held = jig == 1, payload_held = jig != 0, grasped = jig != 2;
     System s;
     memset(&s, 0, sizeof s);
     const double g = r[VR_GRAVITY];
@@ -388,7 +392,7 @@ static int substep(double *r, ModelState *x, double h, int held) {
          * F = -k d - (c + h k) G u, and A += h (c + h k) G^T G */
         double pts[2][3];
         link_points(r, k, pts);
-        for (int a = 0; a < 2; a++) {
+        for (int a = 0; a < 2 && grasped; a++) {
             double JL[3][NV], JP[3][6], xp[3], dp[3], G[3][NV + 6];
             mat_vec(PR, x->anchor_O[i][a], dp);
             for (int j = 0; j < 3; j++) xp[j] = P->p[j] + dp[j];
@@ -444,8 +448,8 @@ static int substep(double *r, ModelState *x, double h, int held) {
         s.b[PO + 3 + a] -= gyro[a];
     }
     /* the jig: bodies held (their rows and columns replaced by the identity) */
-    if (held) {
-        for (int d = 0; d < ND; d++) {
+    if (payload_held) {
+        for (int d = held ? 0 : PO; d < ND; d++) {
             int vehicle_body = d < PO && (d % NV) < 6;
             if (!vehicle_body && d < PO) continue;
             for (int c = 0; c < ND; c++) s.A[d][c] = s.A[c][d] = 0.0;
@@ -472,8 +476,8 @@ static int substep(double *r, ModelState *x, double h, int held) {
     }
     const double *a = &s.b[PO];
     for (int j = 0; j < 3; j++) {
-        P->v[j] = held ? 0.0 : P->v[j] + h * a[j];
-        P->w[j] = held ? 0.0 : P->w[j] + h * a[3 + j];
+        P->v[j] = payload_held ? 0.0 : P->v[j] + h * a[j];
+        P->w[j] = payload_held ? 0.0 : P->w[j] + h * a[3 + j];
         P->p[j] += h * P->v[j];
     }
     quat_turn(P->q, P->w, h);
@@ -606,11 +610,11 @@ int model_step(double *r, ModelState *x, double t, double h, char *msg, size_t n
             x->goal[i][j] += clamp(VP(i, SERVO_GOAL_1)[j] - x->goal[i][j], -rate * h, rate * h);
         }
     }
-    int held = r[VR_JIG] > 0.5;
+    int jig = r[VR_JIG] > 1.5 ? 2 : r[VR_JIG] > 0.5;
     int steps = (int)ceil(h / r[VR_SUBSTEP] - 1e-9);
     if (steps < 1) steps = 1;
     for (int k = 0; k < steps; k++) {
-        if (substep(r, x, h / steps, held)) {
+        if (substep(r, x, h / steps, jig)) {
             snprintf(msg, n, "plant: the chain's mass matrix is not positive definite at t = %g s",
                      t);
             return 3;

@@ -19,6 +19,9 @@ class ServoModel:
     kp_nm_per_rad: float = 40.0
     kd_nm_s_per_rad: float = 0.8
     max_rate_rad_s: float = 6.0  # no-load speed of an MX-64 class servo
+    # where each servo settles off its goal (rad): gear play taken up under load, a horn
+    # a spline tooth off; the servo reports where it is
+    offset_rad: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -104,8 +107,9 @@ class Plant(Protocol):
     def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
         """Arm servo goals: position (rad) and profile velocity (rad/s)."""
 
-    def release(self) -> None:
-        """Open the launch jig holding the payload (start of flight)."""
+    def release(self, carry: bool = True) -> None:
+        """Open the launch jig (start of flight); carry=False: the jig keeps the payload
+        and the grasps open, the vehicles fly unloaded (a calibration hover)."""
 
     @property
     def released(self) -> bool:

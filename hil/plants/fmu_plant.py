@@ -161,6 +161,7 @@ class FmuPlant:
         plant_file = _load(opts.plant, PLANT, n, "plant")
         rotors_file = _load(opts.rotors, ROTORS, n, "rotors")
         self.builds = builds = vehicle_builds(setup, builds)
+        self._servo_offset = np.array([b.servo.offset_rad for b in builds], dtype=np.float64)
         hexa = setup.vehicle.hexacopter
         hover_rpm = hexa.hover_speed_rad_s(setup.vehicle.total_mass_kg) * RPM_PER_RAD_S
         rotor_params = [
@@ -258,16 +259,17 @@ class FmuPlant:
         self._rpm_in[vehicle].values[:] = speed_rpm
 
     def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
-        """Goal position; the profile velocity is |goal rate| (0: the servo's top speed)."""
-        self._in[vehicle, self._io["servo_goal"]] = goal_rad
+        """Goal position; the profile velocity is |goal rate| (0: the servo's top speed).
+        The servo settles at its build's offset from the goal."""
+        self._in[vehicle, self._io["servo_goal"]] = goal_rad + self._servo_offset[vehicle]
         self._in[vehicle, self._io["servo_rate"]] = goal_rate_rad_s
 
-    def release(self) -> None:
-        self._plant_in.values[-1] = 0.0
+    def release(self, carry: bool = True) -> None:
+        self._plant_in.values[-1] = 0.0 if carry else 2.0  # the plant's `jig` input
 
     @property
     def released(self) -> bool:
-        return bool(self._plant_in.values[-1] == 0.0)
+        return bool(self._plant_in.values[-1] != 1.0)
 
     def step(self) -> None:
         """One communication step; PlantStopped when an FMU returns Discard, Error or Fatal."""

@@ -261,6 +261,9 @@ class MujocoPlant:
         self._body = ids(mujoco.mjtObj.mjOBJ_BODY, "v{}", n)
         eq = mujoco.mjtObj.mjOBJ_EQUALITY
         self._jig = [mujoco.mj_name2id(m, eq, "jig"), *ids(eq, "jig{}", n)]
+        self._grasp_eq = [
+            mujoco.mj_name2id(m, eq, f"grasp{i}_{k}") for i in range(n) for k in range(2)
+        ]
 
         hexas = [b.vehicle.hexacopter for b in builds]
         self._kf = np.array([h.thrust_coefficient_n_s2 for h in hexas])
@@ -273,6 +276,7 @@ class MujocoPlant:
         self._goal = np.array([q[6:8] for q in initial.q_vehicles], dtype=np.float64)
         self._goal_target = self._goal.copy()
         self._top_rate = [b.servo.max_rate_rad_s for b in builds]
+        self._servo_offset = np.array([b.servo.offset_rad for b in builds], dtype=np.float64)
         self._goal_rate = np.array([[r, r] for r in self._top_rate])
         self._dt = dt
         self.data.ctrl[self._servo_act.ravel()] = self._goal.ravel()
@@ -283,8 +287,9 @@ class MujocoPlant:
         self._rpm_cmd[vehicle] = speed_rpm
 
     def command_servos(self, vehicle: int, goal_rad: Array, goal_rate_rad_s: Array) -> None:
-        """Goal position; the profile velocity is |goal rate| (0: the servo's top speed)."""
-        self._goal_target[vehicle] = goal_rad
+        """Goal position; the profile velocity is |goal rate| (0: the servo's top speed).
+        The servo settles at its build's offset from the goal."""
+        self._goal_target[vehicle] = goal_rad + self._servo_offset[vehicle]
         top = self._top_rate[vehicle]
         for j in range(2):
             r = abs(float(goal_rate_rad_s[j]))
@@ -295,15 +300,19 @@ class MujocoPlant:
         until changed (a gust)."""
         self.data.xfrc_applied[self._body[vehicle], :3] = f_W_n
 
-    def release(self) -> None:
-        self.data.eq_active[self._jig] = 0
+    def release(self, carry: bool = True) -> None:
+        if carry:
+            self.data.eq_active[self._jig] = 0
+            return
+        self.data.eq_active[self._jig[1:]] = 0  # the vehicles free, the payload held
+        self.data.eq_active[self._grasp_eq] = 0
 
     def close(self) -> None:
         """Nothing to free: the model and data go with the object."""
 
     @property
     def released(self) -> bool:
-        return not bool(self.data.eq_active[self._jig[0]])
+        return not bool(self.data.eq_active[self._jig[1]])
 
     def step(self) -> None:
         thrust = actuator_kernel(

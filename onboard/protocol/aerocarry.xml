@@ -10,6 +10,12 @@
   <version>3</version>
   <dialect>43</dialect>
   <enums>
+    <enum name="MAV_CMD">
+      <entry value="43100" name="MAV_CMD_AEROCARRY_CALIBRATE_HOVER" hasLocation="false" isDestination="false">
+        <description>Groundstation to vehicle, before arming: the coming flight is an unloaded calibration hover (thrust scale, servo current offsets); the vehicle flies uncalibrated and reports AEROCARRY_CALIBRATION.</description>
+        <param index="1">1: calibrate; 0: cancel.</param>
+      </entry>
+    </enum>
     <enum name="AEROCARRY_PHASE">
       <description>Where a vehicle or the mission is.</description>
       <entry value="0" name="AEROCARRY_PHASE_PREFLIGHT"><description>Links coming up, not armed.</description></entry>
@@ -111,6 +117,8 @@
       <field type="uint8_t" name="arm_hardware_error">Dynamixel hardware-error bits of both servos (OR).</field>
       <field type="uint16_t" name="mocap_age_ms" units="ms">Age of the newest mocap pose.</field>
       <field type="uint32_t" name="signing_rejected">Radio frames refused by signing so far.</field>
+      <extensions/>
+      <field type="uint8_t" name="calibrated">1 when the vehicle flies with a calibration (AEROCARRY_CALIBRATION) loaded.</field>
     </message>
     <message id="43006" name="AEROCARRY_FAILSAFE">
       <description>A failsafe event: a vehicle's (vehicle to groundstation) or the fleet's (groundstation to every vehicle, vehicle_id 0).</description>
@@ -119,6 +127,15 @@
       <field type="uint8_t" name="subject_id">System id of the vehicle the trigger is about; 0: the fleet.</field>
       <field type="uint8_t" name="trigger" enum="AEROCARRY_FAILSAFE_TRIGGER">What set it off.</field>
       <field type="uint8_t" name="action" enum="AEROCARRY_FAILSAFE_ACTION">What is done.</field>
+    </message>
+    <message id="43007" name="AEROCARRY_CALIBRATION">
+      <description>Vehicle to groundstation (1 Hz) during and after a calibration hover: what it has measured of itself.</description>
+      <field type="uint64_t" name="time_usec" units="us">Vehicle time.</field>
+      <field type="float" name="thrust_scale">Realised thrust over the model's for one command.</field>
+      <field type="float" name="thrust_scale_sd">Its standard deviation (1 sigma).</field>
+      <field type="float[2]" name="servo_current_offset" units="A">Servo current read at zero torque, per servo.</field>
+      <field type="uint32_t" name="samples">Hover samples so far (100 Hz once the hover has settled).</field>
+      <field type="uint8_t" name="ready">1 when the calibration has enough samples to be used.</field>
     </message>
   </messages>
 </mavlink>

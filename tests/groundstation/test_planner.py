@@ -10,6 +10,7 @@ import pytest
 from groundstation.coordination import end_effector_target
 from groundstation.dryrun import dry_run
 from groundstation.planner import VehiclePlanner
+from groundstation.task_priority import activation
 from groundstation.trajectory import PaperTrajectory
 from onboard.model.params import Setup
 
@@ -99,3 +100,32 @@ def test_unilateral_task_off_below_buffer_and_full_at_limit(i_rod: Setup) -> Non
     assert on.x_bar_m == pytest.approx(x_e[0])
     # fully active: the arm is pulled in, the end effector still on target
     assert on.setpoint.qdot[6] != pytest.approx(off.setpoint.qdot[6])
+
+
+def test_the_envelope_tasks_act_on_the_measured_joints(i_rod: Setup) -> None:
+    """A servo 3 deg off its goal (a mismatch draw) moves the measured x_e: the envelope
+    task sees it and acts, where on the planned joints it would not."""
+    obj = PaperTrajectory().sample(0.0)
+    g = i_rod.grasps[0]
+    target = end_effector_target(obj, np.array(g.r_O_m))
+    probe = VehiclePlanner.starting_at(i_rod.vehicle, target, np.radians(g.initial_arm_deg))
+    nu0 = probe.nu.copy()
+    planned = probe.dynamics.end_effector_in_body(nu0[3:])[0][0]
+    candidates = [nu0[3:] + np.radians(d) for d in ([3, 0], [-3, 0], [0, 3], [0, -3])]
+    measured_eta = max(candidates, key=lambda e: probe.dynamics.end_effector_in_body(e)[0][0])
+    measured = probe.dynamics.end_effector_in_body(measured_eta)[0][0]  # one servo 3 deg out
+    assert measured - planned > 0.002  # 3 deg at a joint: millimetres outward at the tip
+    b = i_rod.vehicle.envelope.deactivation_buffer_m
+    env = probe.envelope
+    tau = probe.dynamics.arm_pitch_torque_nm(measured_eta)
+    x_bar = planned + b  # the plan just inside the buffer, the arm in it
+    free = (1 - env.margin) * env.moment_budget_nm - math.sqrt(3) * abs(tau)
+    share = free / (9.81 * (x_bar + env.arm_length_m))
+    blind = VehiclePlanner(i_rod.vehicle, nu0).step(0.04, target, share)
+    seen = VehiclePlanner(i_rod.vehicle, nu0).step(
+        0.04, target, share, eta_measured_rad=measured_eta
+    )
+    assert blind.x_e_m == pytest.approx(planned) and blind.h_x == 0.0
+    assert seen.x_e_m == pytest.approx(measured)  # the envelope frames carry it
+    assert seen.h_x == pytest.approx(activation(measured, x_bar, b)) and seen.h_x > 0.0
+    assert seen.setpoint.qdot[6:] != pytest.approx(blind.setpoint.qdot[6:])  # it acts

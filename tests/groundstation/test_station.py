@@ -46,6 +46,7 @@ def _received(radio: Pipe) -> list[Any]:
 def _status(radio: Pipe, mav, phase: int, **fields: int) -> None:
     d = mavproto.dialect()
     f = {"fc_armed": 0, "fc_age_ms": 4, "arm_age_ms": 50, "arm_error": 0, "mocap_age_ms": 40}
+    f["calibrated"] = 1
     f.update(fields)
     radio.inbox += mavproto.pack(
         mav,
@@ -59,6 +60,7 @@ def _status(radio: Pipe, mav, phase: int, **fields: int) -> None:
             f["arm_error"],
             f["mocap_age_ms"],
             0,
+            f["calibrated"],
         ),
     )
 
@@ -176,6 +178,26 @@ def test_failing_checks_refuse_with_their_reasons_and_arm_nothing(station) -> No
     assert "vehicle 1: arm bridge offline" in gs.state.failure
     assert "vehicle 2: arm servo hardware error 0x20" in gs.state.failure
     assert "vehicle 2: mass estimate nan kg not sane" in gs.state.failure
+
+
+@pytest.mark.parametrize("required", [True, False])
+def test_an_uncalibrated_vehicle_is_refused_unless_the_mission_allows_it(
+    station, required: bool
+) -> None:
+    gs, radios, vehicles = station
+    gs.rules = replace(gs.rules, require_calibration=required)
+    for t in range(0, 400 * MS, 40 * MS):
+        _see(gs, t)
+        _status(radios[0], vehicles[0], Phase.PREFLIGHT, calibrated=0)
+        _status(radios[1], vehicles[1], Phase.PREFLIGHT)
+        for i in range(2):
+            _report(radios[i], vehicles[i], Phase.PREFLIGHT, 0.0, i + 1)
+        gs.step(t)
+    problems = gs.preflight_problems(400 * MS)
+    assert any("vehicle 1: not calibrated" in p for p in problems) == required
+    assert not any("vehicle 2" in p for p in problems)
+    gs.calibrate = True  # a calibration flight: what it is for
+    assert not any("calibrated" in p for p in gs.preflight_problems(400 * MS))
 
 
 def test_transport_is_refused_when_the_fleet_cannot_carry_the_estimate(station) -> None:

@@ -161,3 +161,48 @@ def test_without_consensus_each_vehicle_has_the_envelope_of_its_own_estimate(
     assert abs(dm_without) > 0.02 and abs(dm_with) < abs(dm_without) / 3  # kg: they part
     assert dx_without * dm_without < 0  # the heavier estimate, the smaller envelope
     assert abs(dx_without) > 1e-3 and abs(dx_without) > 3 * abs(dx_with), gaps
+
+
+def test_a_k_f_bias_moves_every_vehicle_and_servo_offsets_are_drawn(i_rod: Setup) -> None:
+    biased = dataclasses.replace(NOMINAL, thrust_coefficient_bias=-0.05, servo_offset_deg=3.0)
+    d = draw(biased, i_rod, np.random.default_rng(0))
+    k_nom = i_rod.vehicle.hexacopter.thrust_coefficient_n_s2
+    for v in d.vehicles:
+        assert v.vehicle.hexacopter.thrust_coefficient_n_s2 == pytest.approx(0.95 * k_nom)
+        assert max(abs(x) for x in v.servo.offset_rad) <= np.radians(3.0)
+    offsets = np.abs([x for v in d.vehicles for x in v.servo.offset_rad])
+    assert offsets.max() > np.radians(0.5)
+    lab = draw(LAB, i_rod, np.random.default_rng(0))  # the offsets are drawn after the rest
+    with_offsets = draw(
+        dataclasses.replace(LAB, servo_offset_deg=3.0), i_rod, np.random.default_rng(0)
+    )
+    assert [v.vehicle for v in lab.vehicles] == [v.vehicle for v in with_offsets.vehicles]
+
+
+def test_a_servo_off_its_goal_shows_in_the_measured_x_e() -> None:
+    """3 deg servo offsets in the plant: the groundstation's envelope tasks (and its
+    AEROCARRY_ENVELOPE frames) carry the x_e of the joints the vehicle reports, which
+    follow the plant's joints, not the planner's own. (The node's arm trim takes most of
+    an offset out in flight, 1 / (1 + rate x leak) of it remains: off here, so that the
+    whole offset is there to be seen.)"""
+    from hil.lockstep import Lockstep
+    from hil.plant_side import RunOptions
+
+    sc = get_scenario("paper-i-rod-short")
+    setup = sc.setup()
+    v = setup.vehicle
+    gains = dataclasses.replace(v.controller, arm_trim_rate=0.0)
+    no_trim = dataclasses.replace(setup, vehicle=dataclasses.replace(v, controller=gains))
+    tol = dataclasses.replace(NOMINAL, servo_offset_deg=3.0)
+    options = RunOptions(seed=1, duration_s=4.0, mismatch=tol)
+    bench = Lockstep(sc, options, programs_setup=no_trim)
+    result = bench.run()
+    assert result.outcome == "completed"
+    dyn = bench.gs.planners[0].dynamics
+    for i, plan in enumerate(bench.gs.state.last_plan):
+        true_eta = bench.side.plant.vehicle(i).eta_rad
+        assert np.abs(true_eta - bench.gs.planners[i].nu[3:]).max() > np.radians(1.0)
+        planned = dyn.end_effector_in_body(bench.gs.planners[i].nu[3:])[0][0]
+        truth = dyn.end_effector_in_body(true_eta)[0][0]
+        assert abs(truth - planned) > 5e-4  # the offset moves the end effector
+        assert abs(plan.x_e_m - truth) < 0.3 * abs(truth - planned)  # and it is measured

@@ -79,6 +79,22 @@ def test_the_jig_holds_then_with_rotors_stopped_the_chain_falls_freely(
         assert np.linalg.norm(plant.vehicle(i).specific_force_B_m_s2) < 0.5  # in free fall
 
 
+def test_an_unloaded_release_keeps_the_payload_on_the_jig_and_frees_the_vehicles(
+    plant: Plant, i_rod_start: InitialState
+) -> None:
+    for i in range(plant.n_vehicles):
+        plant.command_rotors(i, np.zeros(6))
+    _steps(plant, 500)
+    plant.release(carry=False)  # a calibration hover's: the grasps open
+    assert plant.released
+    t_s = 0.3
+    _steps(plant, round(t_s / DT_S))
+    np.testing.assert_allclose(plant.payload().p_WO_m, i_rod_start.p_WO_m, atol=1e-3)
+    for i, q in enumerate(i_rod_start.q_vehicles):  # each falls on its own, nothing holds it
+        drop = q[2] - plant.vehicle(i).p_WB_m[2]
+        assert drop == pytest.approx(0.5 * GRAVITY_M_S2 * t_s**2, rel=0.05)
+
+
 def test_servo_torque_is_held_to_its_limit(
     plant: Plant, i_rod: Setup, i_rod_start: InitialState
 ) -> None:
