@@ -174,6 +174,11 @@ def main() -> int:
         help="skip the lab against nominal comparison (about 100 s)",
     )
     ap.add_argument(
+        "--no-campaign",
+        action="store_true",
+        help="skip the campaign throughput at 1 and 2 Dask workers (about 4 minutes)",
+    )
+    ap.add_argument(
         "--no-realtime",
         action="store_true",
         help="skip the 60 s real-time daemon-loop run (about 70 s)",
@@ -220,6 +225,10 @@ def main() -> int:
             f"{'ok' if cost <= TARGET_COST_PCT else 'OVER'}"
         )
         results["lab"] = lab
+    if not args.no_campaign:
+        from bench.campaign import report
+
+        results["campaign"] = report()
     if not args.no_realtime:
         from bench.realtime_loop import TARGET_MISS_PCT, TARGET_P99_US, daemon_loops
 

@@ -400,9 +400,28 @@ def summarise(out_dir: Path, factors: list[str]) -> Path:
         fig.tight_layout()
         fig.savefig(plots / f"{factor}.png", dpi=110)
         plt.close(fig)
+    varied = [f for f in factors if len({r.get(f"factor_{f}") for r in rows}) > 1]
+    if len(varied) >= 2:
+        lines += _cross_table(rows, varied[0], varied[1])
     path = out_dir / "summary.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _cross_table(rows: Sequence[dict[str, Any]], a: str, b: str) -> list[str]:
+    """The median mass error (and successes / runs) of every pair of a's and b's values."""
+    b_values = [v for v, _ in _groups(rows, b)]
+    lines = ["", f"## mass error: {a} against {b}", ""]
+    lines.append(f"| {a} | " + " | ".join(f"{b} = {v}" for v in b_values) + " |")
+    lines.append("| --- |" + " --- |" * len(b_values))
+    for va, group in _groups(rows, a):
+        cells = []
+        for _, cell in _groups(group, b):
+            e = [r["mass_error_pct"] for r in cell if _number(r.get("mass_error_pct"))]
+            ok = sum(bool(r["success"]) for r in cell)
+            cells.append(f"{np.median(e):.2f} % ({ok}/{len(cell)})" if e else f"- (0/{len(cell)})")
+        lines.append(f"| {va} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _pct(k: int, n: int) -> str:

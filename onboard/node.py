@@ -134,6 +134,7 @@ class VehicleNode:
             signing.attach(self.radio_mav)
         self.mode = ModeMachine()
         self.max_thrust_n = max_collective_thrust_n(setup.vehicle.hexacopter)
+        self._arm = ArmDecoder(setup.vehicle)
         self.calibrator: HoverCalibrator | None = None  # a calibration hover's (the GCS asks)
         self._use_calibration(config.calibration)
         self.core: OnboardCore | None = None
@@ -141,7 +142,6 @@ class VehicleNode:
         self.counters = LinkCounters()
         self.window = PeriodWindow(config.control_period_ns)
         self.schedule = Schedule(config)
-        self._arm = ArmDecoder(setup.vehicle, self._current_offset_a)
         self._pending: list[Measurement] = []
         self._last_pose: MocapPose | None = None
         self._last_joints: JointSample | None = None
@@ -175,11 +175,8 @@ class VehicleNode:
         currents less its offsets."""
         self.calibrated = cal is not None
         self.thrust_scale = 1.0 if cal is None else cal.thrust_scale  # realised / modelled
-        self._current_offset_a = (
-            np.zeros(2) if cal is None else np.array(cal.servo_current_offset_a)
-        )
-        if hasattr(self, "_arm"):
-            self._arm.current_offset_a = self._current_offset_a
+        offset = (0.0, 0.0) if cal is None else cal.servo_current_offset_a
+        self._arm.current_offset_a = np.array(offset)
 
     # -- what the runner and the groundstation read -------------------------------------
 
@@ -654,7 +651,6 @@ class VehicleNode:
                     self.calibrated,
                 )
             )  # fmt: skip
-
         for cmd, result in self._acks:
             frames.append(d.MAVLink_command_ack_message(cmd, result, 0, 0, GCS_SYSTEM_ID, 190))
         self._acks.clear()

@@ -81,3 +81,21 @@ def test_the_full_lab_scenario_meets_every_threshold(name: str) -> None:
     m = run_scenario(get_scenario(name), RunOptions(seed=0), None).metrics
     check_thresholds(m)
     assert m["sim_s"] >= 62.0
+
+
+def test_a_bad_calibration_directory_or_file_is_refused_with_its_reason(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hil.cli import main
+
+    run = ["run", "--scenario", "paper-i-rod-lab-short", "--out", str(tmp_path / "o")]
+    assert main([*run, "--calibration", str(tmp_path / "nope")]) == 2
+    assert "not a calibration directory" in capsys.readouterr().err
+    cal = tmp_path / "cal"
+    cal.mkdir()
+    (cal / "vehicle1.toml").write_text(
+        "[calibration]\nthrust_scale = 1.0\nservo_current_offset_a = [0.0, 0.0]\n"
+    )
+    assert main([*run, "--calibration", str(cal)]) == 2
+    assert "vehicle2.toml: file not found" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # nothing flown

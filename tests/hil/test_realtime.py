@@ -28,13 +28,15 @@ THRESHOLDS = {name: check for name, _, _, check in TARGETS if check and name != 
 ATTEMPTS = 3  # a run the machine stalled (bench_fault) is not a real-time run: run again
 
 
-def _valid_run(tmp_path: Path, options: RunOptions) -> tuple[dict[str, Any], Path]:
-    """The short scenario in real time until a run is valid (ATTEMPTS at most): its
-    metrics and its output directory."""
+def _valid_run(
+    tmp_path: Path, options: RunOptions, scenario: str = "paper-i-rod-short"
+) -> tuple[dict[str, Any], Path]:
+    """A scenario in real time until a run is valid (ATTEMPTS at most): its metrics and
+    its output directory."""
     faults = []
     for attempt in range(ATTEMPTS):
         out = tmp_path / f"rt{attempt}"
-        m = run_realtime(get_scenario("paper-i-rod-short"), options, out, write_log=False).metrics
+        m = run_realtime(get_scenario(scenario), options, out, write_log=False).metrics
         if m["bench_valid"]:
             return m, out
         faults.append(m["bench_fault"])
@@ -183,6 +185,22 @@ def test_ctrl_c_to_the_groundstation_holds_every_vehicle_then_lands(tmp_path: Pa
     assert out["outcome"].startswith("groundstation: landed")  # not a loss of control
     assert [(c["action"], round(c["mission_s"])) for c in out["operator"]] == [("ctrl-c", 6)]
     assert all(d["fc_mode"] == "LAND" and d["exit_code"] == 0 for d in out["daemons"])
+
+
+def test_groundstation_calibrate_and_the_daemons_write_each_vehicles_calibration(
+    tmp_path: Path,
+) -> None:
+    """The real-vehicle path: `groundstation calibrate` flies the unloaded hover, each
+    `onboard run` daemon writes its [calibration] file at exit; against the drawn plant."""
+    m, out = _valid_run(tmp_path, RunOptions(seed=3), "calibrate-paper-i-rod-lab-short")
+    assert m["groundstation"]["stage"] == "landed"
+    cal = m["calibration"]
+    for got, want in zip(cal["vehicles"], cal["true_thrust_scale"], strict=True):
+        assert got["thrust_scale"] == pytest.approx(want, rel=5e-3)
+        assert got["samples"] >= 300
+    status = json.loads((out / "realtime" / "groundstation" / "status.json").read_text())
+    reported = [row["thrust_scale"] for row in status["calibration"]]
+    assert reported == pytest.approx([v["thrust_scale"] for v in cal["vehicles"]], abs=2e-3)
 
 
 def test_the_configs_the_bench_writes_are_the_typed_configs_serialised(tmp_path: Path) -> None:

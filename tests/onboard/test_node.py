@@ -10,6 +10,7 @@ import can
 import numpy as np
 import pytest
 
+from onboard.calibration import Calibration
 from onboard.mode import FcRequest, Phase
 from onboard.model.frames import quat_wxyz_from_euler
 from onboard.model.params import Setup
@@ -24,13 +25,19 @@ _ids = itertools.count()
 
 
 class Harness:
-    def __init__(self, setup: Setup, consensus: bool = True) -> None:
+    def __init__(
+        self, setup: Setup, consensus: bool = True, calibration: Calibration | None = None
+    ) -> None:
         self.fc, self.radio = Pipe(), Pipe()
         ch = f"node-test-{next(_ids)}"
         self.bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
         self.bridge = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
         self.node = VehicleNode(
-            setup, NodeConfig(1, 0, consensus=consensus), self.fc, self.radio, self.bus
+            setup,
+            NodeConfig(1, 0, consensus=consensus, calibration=calibration),
+            self.fc,
+            self.radio,
+            self.bus,
         )
         self.d = mavproto.dialect()
         self.fc_mav, self.gcs_mav = mavproto.new_link(1, 1), mavproto.new_link(255, 190)
@@ -314,6 +321,52 @@ def test_vehicle_status_tells_the_groundstation_what_its_checks_need(harness: Ha
     assert last.phase == Phase.PREFLIGHT and last.fc_armed == 0
     assert last.fc_age_ms == 1000 and last.arm_age_ms == 1000 and last.mocap_age_ms == 1000
     assert last.arm_hardware_error == 4
+
+
+def _thrusts(h: Harness, t0: int, steps: int) -> list[float]:
+    out = []
+    for k in range(steps):
+        h.step(t0 + k * MS)
+        out += [m.thrust for m in h.fc_frames() if m.get_type() == "SET_ATTITUDE_TARGET"]
+    return out
+
+
+def test_a_calibrated_vehicle_commands_thrust_over_its_scale_and_says_so(i_rod: Setup) -> None:
+    plain, scaled = Harness(i_rod), Harness(i_rod, calibration=Calibration(1.1, (0.0, 0.0)))
+    try:
+        t_plain, t_scaled = _to_hover(plain), _to_hover(scaled)
+        assert t_plain == t_scaled
+        a, b = _thrusts(plain, t_plain, 100), _thrusts(scaled, t_scaled, 100)
+        assert len(a) == len(b) > 10
+        np.testing.assert_allclose(np.array(b) * 1.1, a, rtol=1e-6)  # float32 on the wire
+        for h, flag in ((plain, 0), (scaled, 1)):
+            h.step(t_plain + 600 * MS)
+            status = [m for m in h.radio_frames() if m.get_type() == "AEROCARRY_VEHICLE_STATUS"]
+            assert status and all(m.calibrated == flag for m in status)
+    finally:
+        plain.close()
+        scaled.close()
+
+
+def test_a_calibration_hover_is_taken_on_the_ground_and_refused_in_flight(i_rod: Setup) -> None:
+    h = Harness(i_rod, calibration=Calibration(1.05, (0.01, 0.0)))
+    try:
+        d = h.d
+        assert h.node.thrust_scale == 1.05 and h.node.calibrated
+        h.gcs_command(d.MAV_CMD_AEROCARRY_CALIBRATE_HOVER, 1.0)  # taken in the first step
+        t = _to_hover(h)
+        assert h.node.calibrator is not None
+        assert h.node.thrust_scale == 1.0 and not h.node.calibrated  # it flies uncalibrated
+        h.gcs_command(d.MAV_CMD_AEROCARRY_CALIBRATE_HOVER, 0.0)
+        h.step(t)
+        acks = [m for m in h.radio_frames() if m.get_type() == "COMMAND_ACK"]
+        assert [a.result for a in acks] == [d.MAV_RESULT_DENIED]
+        for k in range(1, 1500):
+            h.step(t + k * MS)
+        cals = [m for m in h.radio_frames() if m.get_type() == "AEROCARRY_CALIBRATION"]
+        assert cals and cals[-1].ready == 0  # 1 Hz reports; 4 s to settle, then samples
+    finally:
+        h.close()
 
 
 def test_the_overrun_row_counts_the_periods_an_overrun_lost() -> None:
