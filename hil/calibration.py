@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from hil.errors import CalibrationFailed
 from hil.mismatch import Draws
 from hil.scenarios import Scenario
 from onboard.calibration import Calibration, load_calibration, save
@@ -100,7 +101,7 @@ def node_calibrations(nodes: list[Any], outcome: str) -> list[Calibration]:
     for i, node in enumerate(nodes):
         if node.calibrator is None or not node.calibrator.ready:
             n = 0 if node.calibrator is None else node.calibrator.samples
-            raise RuntimeError(
+            raise CalibrationFailed(
                 f"calibration hover: vehicle {i + 1} has {n} samples, too few ({outcome})"
             )
         cals.append(node.calibrator.result())

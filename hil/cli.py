@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from hil.errors import FmuInterfaceError
+from hil.errors import CalibrationFailed, FmuInterfaceError
 from hil.faults import KINDS, check_faults, parse_fault
 from hil.operator import ACTIONS, parse_operator
 from hil.plants import PLANTS, PlantStopped
@@ -27,6 +27,8 @@ from onboard.errors import ConfigError
 
 if TYPE_CHECKING:
     from hil.mismatch import Tolerances
+    from hil.plant_side import RunOptions
+    from hil.run import RunOutput
     from hil.scenarios import Scenario
     from onboard.calibration import Calibration
 
@@ -268,9 +270,46 @@ def calibration_option(
     return replace(scenario, calibration="loaded"), cals
 
 
+def _fly(
+    args: argparse.Namespace,
+    scenario: Scenario,
+    options: RunOptions,
+    out: Path,
+    progress: Progress | None,
+) -> RunOutput:
+    """The run, lockstep or real time (CalibrationFailed: its calibration hover)."""
+    from hil.run import run_scenario
+
+    if args.realtime:
+        from hil.realtime import ProcessOptions
+        from hil.run import run_realtime
+
+        prios = (args.rt_priority, args.plant_rt_priority)
+        if not all(0 <= p <= 99 for p in prios) or not 0 <= args.rt_spin_us <= 1000:
+            raise ConfigError(
+                "--rt-priority and --plant-rt-priority must be in [0, 99] "
+                "and --rt-spin-us in [0, 1000]"
+            )
+        return run_realtime(
+            scenario,
+            options,
+            out,
+            progress,
+            not args.no_log,
+            ProcessOptions(
+                fifo_priority=args.rt_priority,
+                spin_us=args.rt_spin_us,
+                plant_fifo_priority=args.plant_rt_priority,
+            ),
+        )
+    try:
+        return run_scenario(scenario, options, out, progress, write_log=not args.no_log)
+    except (FmuInterfaceError, PlantStopped) as exc:  # the FMU refused at loading
+        raise ConfigError(f"--plant fmu: {exc}") from None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from hil.plant_side import RunOptions
-    from hil.run import run_scenario
     from hil.scenarios import get_scenario
 
     try:
@@ -303,33 +342,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
-    if args.realtime:
-        from hil.realtime import ProcessOptions
-        from hil.run import run_realtime
-
-        prios = (args.rt_priority, args.plant_rt_priority)
-        if not all(0 <= p <= 99 for p in prios) or not 0 <= args.rt_spin_us <= 1000:
-            raise ConfigError(
-                "--rt-priority and --plant-rt-priority must be in [0, 99] "
-                "and --rt-spin-us in [0, 1000]"
-            )
-        result = run_realtime(
-            scenario,
-            options,
-            out,
-            progress,
-            not args.no_log,
-            ProcessOptions(
-                fifo_priority=args.rt_priority,
-                spin_us=args.rt_spin_us,
-                plant_fifo_priority=args.plant_rt_priority,
-            ),
-        )
-    else:
-        try:
-            result = run_scenario(scenario, options, out, progress, write_log=not args.no_log)
-        except (FmuInterfaceError, PlantStopped) as exc:  # the FMU refused at loading
-            raise ConfigError(f"--plant fmu: {exc}") from None
+    try:
+        result = _fly(args, scenario, options, out, progress)
+    except CalibrationFailed as exc:
+        print(f"hil: {exc}; nothing else flown", file=sys.stderr)
+        return 1
     if progress is not None:
         progress.done()
     print(summary_table(result.metrics))

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["FmuInterfaceError", "PlantStopped"]
+__all__ = ["CalibrationFailed", "FmuInterfaceError", "PlantStopped"]
+
+
+class CalibrationFailed(RuntimeError):
+    """A calibration hover that gave no calibration (too short, lost, a file missing)."""
 
 
 class PlantStopped(RuntimeError):

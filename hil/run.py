@@ -17,6 +17,7 @@ from hil.calibration import (
     node_calibrations,
     save_calibrations,
 )
+from hil.errors import CalibrationFailed
 from hil.lockstep import Lockstep
 from hil.plant_side import PlantSide, RunOptions
 from hil.recorder import RECORD_PERIOD_NS, Recorder
@@ -315,7 +316,7 @@ def run_realtime(
         try:
             cals = list(load_calibrations(work, bench.setup.n_vehicles))
         except ConfigError as exc:
-            raise RuntimeError(f"calibration hover: {exc} ({result.outcome})") from None
+            raise CalibrationFailed(f"calibration hover: {exc} ({result.outcome})") from None
         offsets = [b.current_offset_a.tolist() for b in bench.side.bridges]
         m["calibration"] = calibration_fields(cals, bench.setup, bench.side.draws, offsets)
         save_calibrations(cals, out_dir)

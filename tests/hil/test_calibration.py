@@ -99,3 +99,14 @@ def test_a_bad_calibration_directory_or_file_is_refused_with_its_reason(
     assert main([*run, "--calibration", str(cal)]) == 2
     assert "vehicle2.toml: file not found" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # nothing flown
+
+
+def test_too_short_a_calibration_hover_says_so_and_writes_no_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hil.cli import main
+
+    args = ["run", "--scenario", "calibrate-paper-i-rod-lab-short", "--duration", "3"]
+    assert main([*args, "--no-log", "--quiet", "--out", str(tmp_path)]) == 1
+    assert "vehicle 1 has 0 samples, too few" in capsys.readouterr().err
+    assert not (tmp_path / "calibration").exists()
