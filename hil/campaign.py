@@ -319,9 +319,9 @@ def run_campaign(
         client = Client(scheduler)
         cluster = None
     else:
-        cluster = LocalCluster(
+        cluster = LocalCluster(  # on loopback, no dashboard
             n_workers=workers, threads_per_worker=1, processes=True, memory_limit=0,
-            dashboard_address=None,
+            host="127.0.0.1", dashboard_address=None,
         )  # fmt: skip
         client = Client(cluster)
     bar = tqdm(total=len(runs), initial=len(runs) - len(todo), unit="run", disable=not progress)

@@ -599,6 +599,15 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / "campaign" / Path(args.sweep).stem
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: {out} exists and is not a directory")
+    import signal
+
+    def interrupted(signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    # Ctrl-C, and SIGTERM (a job scheduler's, `kill`), stop it to be resumed; also when
+    # started in the background, where a shell leaves SIGINT ignored
+    signal.signal(signal.SIGINT, interrupted)
+    signal.signal(signal.SIGTERM, interrupted)
     try:
         done, total = run_campaign(
             sweep, out, args.workers, args.scheduler, not args.quiet, args.max_runs

@@ -86,7 +86,7 @@ def test_an_interrupted_campaign_resumes_without_repeating_a_finished_run(
     while len(done_ids(out)) < 2 and first.poll() is None:  # interrupt it once 2 are done
         assert time.monotonic() < deadline, "no run finished in 240 s"
         time.sleep(0.2)
-    first.send_signal(signal.SIGINT)
+    first.send_signal(signal.SIGTERM)  # as a job scheduler stops it (Ctrl-C: SIGINT, the same)
     _, err = first.communicate(timeout=120)
     finished_before = done_ids(out)
     assert first.returncode == 130, err.decode()
