@@ -64,6 +64,7 @@ FACTORS = {
     "radio_loss": "the radio's packet loss, 0..0.5 (both ways)",
     "fault": "a --fault spec (hil faults), or '' for none",
     "consensus": "true | false",
+    "plant": "mujoco | fmu",
 }
 THRESHOLDS = {  # the paper's, as tests/hil/test_scenarios.py holds them
     "mass_error_pct": 5.0,
@@ -134,6 +135,7 @@ def _check_value(path: Path, name: str, value: Any) -> None:
         "radio_loss": lambda v: _number(v) and 0.0 <= v <= 0.5,
         "fault": lambda v: isinstance(v, str),
         "consensus": lambda v: isinstance(v, bool),
+        "plant": lambda v: v in ("mujoco", "fmu"),
     }
     if not allowed[name](value):
         raise _problem(path, field, f"{value!r} is not allowed: {FACTORS[name]}")
@@ -245,6 +247,7 @@ def run_one(run: dict[str, Any], sweep: Sweep, out_dir: Path) -> dict[str, Any]:
     options = RunOptions(
         seed=run.get("seed", 0),
         consensus=run.get("consensus", True),
+        plant=run.get("plant", "mujoco"),
         duration_s=sweep.duration_s,
         faults=(parse_fault(run["fault"]),) if run.get("fault") else (),
         mismatch=tol,

@@ -55,6 +55,7 @@ def test_factors_cross_into_runs_with_stable_ids(tmp_path: Path) -> None:
         ('[campaign]\nscenario = "nope"\n[factors]\nseed = [0]\n', r"campaign.scenario"),
         ("[campaign]\nduration_s = 0.1\n[factors]\nseed = [0]\n", r"campaign.duration_s.*1, 3600"),
         ("[factors]\n", r"field 'factors': a table of at least one"),
+        ('[factors]\nplant = ["gazebo"]\n', r"field 'factors.plant': 'gazebo'.*mujoco \| fmu"),
     ],
 )
 def test_a_bad_sweep_names_the_file_the_field_and_what_is_allowed(
