@@ -48,7 +48,8 @@ class Tolerances:
     # every vehicle's k_f off by this much besides its band (a propeller batch's data
     # off, a battery's voltage): relative, -0.05 is 5 % low
     thrust_coefficient_bias: Annotated[float, In(-0.5, 0.5)] = 0.0
-    # where each servo settles off its goal, U(-d, d) deg each (gear play under load)
+    # where each servo settles off its goal, U(-d, d) deg each: twice the X-series
+    # e-Manual's backlash (15 arcmin), for the gear play under load and the horn's fit
     servo_offset_deg: Annotated[float, In(0.0, 20.0)] = 0.5
 
 
