@@ -310,6 +310,7 @@ def run_campaign(
     from tqdm import tqdm
 
     out_dir.mkdir(parents=True, exist_ok=True)
+    lock = _lock(out_dir)  # one campaign a directory: two would both fly a run
     runs = sweep.runs()
     done = done_ids(out_dir)
     todo = [r for r in runs if run_id(r, sweep) not in done]
@@ -317,6 +318,7 @@ def run_campaign(
         todo = todo[:max_runs]
     if not todo:
         summarise(out_dir, list(sweep.factors))
+        lock.close()
         return 0, len(runs)
     if scheduler:
         client = Client(scheduler)
@@ -341,8 +343,25 @@ def run_campaign(
         client.close()
         if cluster is not None:
             cluster.close()
+        lock.close()
     summarise(out_dir, list(sweep.factors))
     return finished, len(runs)
+
+
+def _lock(out_dir: Path) -> Any:
+    """DIR/.lock, held exclusively while a campaign runs (ConfigError: another holds it)."""
+    import fcntl
+
+    f = (out_dir / ".lock").open("w")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        raise ConfigError(
+            f"{out_dir}: another campaign is running in this directory (wait for it, "
+            "or stop it: Ctrl-C or SIGTERM, then run again to resume)"
+        ) from None
+    return f
 
 
 def _groups(
