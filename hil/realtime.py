@@ -282,6 +282,7 @@ class RealtimeBench:
         self.plant_warnings: list[str] = []  # what the bench could not do (the priorities)
         self.plant_fifo = False
         self._signalled: set[tuple[str, int]] = set()  # (fault, vehicle index) done
+        self._stall_until_ns: dict[int, int] = {}  # a stalled vehicle's SIGCONT is due
         self.link_ids = tuple(range(self.setup.n_vehicles + 1))  # 0: the groundstation
         self.process_faults: list[dict[str, Any]] = []  # what was signalled, when
 
@@ -419,21 +420,28 @@ class RealtimeBench:
             self.supervisor.terminate_all()
 
     def _process_faults(self, now_ns: int) -> None:
-        """kill-onboard (SIGKILL) and stall-onboard (SIGSTOP for D, then SIGCONT), timed
-        on the wall clock's mission time (the processes run on it; the plant may lag)."""
+        """kill-onboard (SIGKILL) and stall-onboard (SIGSTOP, then SIGCONT D after it was
+        sent), started on the wall clock's mission time (the processes run on it; the
+        plant may lag)."""
         faults, tap = self.side.faults, self.tap
         mission_s = -1.0 if tap.mission_start_ns is None else mission_time_s(tap, now_ns)
         for i in range(self.setup.n_vehicles):
             name = f"vehicle{i + 1}"
             for kind, sig in (("kill-onboard", signal.SIGKILL), ("stall-onboard", signal.SIGSTOP)):
-                if (kind, i) in self._signalled or faults.active_at(kind, i, mission_s) is None:
+                fault = (
+                    None if (kind, i) in self._signalled else faults.active_at(kind, i, mission_s)
+                )
+                if fault is None:
                     continue
                 self._signalled.add((kind, i))
                 if self.supervisor.signal(name, sig):
                     what = {"t_s": now_ns * 1e-9, "vehicle": i + 1, "signal": sig.name}
                     self.process_faults.append(what)
+                    if kind == "stall-onboard":  # the stall lasts D from its SIGSTOP
+                        d = fault.duration_s
+                        self._stall_until_ns[i] = 2**62 if d is None else now_ns + round(d * 1e9)
             stalled = ("stall-onboard", i) in self._signalled
-            if stalled and faults.active_at("stall-onboard", i, mission_s) is None:
+            if stalled and now_ns >= self._stall_until_ns.get(i, 0):
                 self._signalled.discard(("stall-onboard", i))
                 self._signalled.add(("stall-onboard-over", i))
                 if self.supervisor.signal(name, signal.SIGCONT):

@@ -294,7 +294,7 @@ def test_stall_onboard_the_fleet_holds_and_the_stalled_vehicle_knows_it_stalled(
     m, _ = _valid_run(tmp_path, RunOptions(faults=(parse_fault("stall-onboard:vehicle=1@17+2"),)))
     stop, cont = (f["t_s"] for f in m["process_faults"])
     assert [f["signal"] for f in m["process_faults"]] == ["SIGSTOP", "SIGCONT"]
-    assert cont - stop == pytest.approx(2.0, abs=0.01)
+    assert 2.0 <= cont - stop <= 2.0 + 0.05  # 2 s from its SIGSTOP, and one bench loop
     events = m["failsafe_events"]
     fc = [e for e in events if e.get("by") == "flight controller"]
     assert [(e["vehicle"], e["action"]) for e in fc] == [(1, "fc-land")]
