@@ -194,7 +194,7 @@ def run_scenario(
     )
     if sc.stage == "calibrate":
         cals = node_calibrations(bench.nodes, result.outcome)
-        m["calibration"] = _calibration_fields(bench, cals)
+        m["calibration"] = _calibration_fields(bench.side, cals)
         if out_dir is not None:
             save_calibrations(cals, out_dir)
     elif options.calibrations is not None:
@@ -235,12 +235,12 @@ def calibrated(
     stage = Lockstep(calibration_stage(scenario), stage_options, programs_setup)
     outcome = stage.run(progress).outcome
     cals = node_calibrations(stage.nodes, outcome)
-    fields = {"stage": "flown first", **_calibration_fields(stage, cals)}
+    fields = {"stage": "flown first", **_calibration_fields(stage.side, cals)}
     return replace(options, calibrations=tuple(cals)), fields
 
 
-def _calibration_fields(bench: Lockstep, cals: list[Calibration]) -> dict[str, Any]:
-    side = bench.side
+def _calibration_fields(side: PlantSide, cals: list[Calibration]) -> dict[str, Any]:
+    """metrics.json `calibration`, against the side's plant (its draws, its bridges)."""
     offsets = [b.current_offset_a.tolist() for b in side.bridges]
     return calibration_fields(cals, side.setup, side.draws, offsets)
 
@@ -317,8 +317,7 @@ def run_realtime(
             cals = list(load_calibrations(work, bench.setup.n_vehicles))
         except ConfigError as exc:
             raise CalibrationFailed(f"calibration hover: {exc} ({result.outcome})") from None
-        offsets = [b.current_offset_a.tolist() for b in bench.side.bridges]
-        m["calibration"] = calibration_fields(cals, bench.setup, bench.side.draws, offsets)
+        m["calibration"] = _calibration_fields(bench.side, cals)
         save_calibrations(cals, out_dir)
     from hil.loop_plot import plot_loops
 
