@@ -156,9 +156,8 @@ def _trajectory(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
     return sp if ok else Refused(msg.get_type())
 
 
-def _mass(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
-    if msg.vehicle_id == sid:
-        return None
+def _mass(msg: Any, _t_ns: int, _sid: int) -> RadioEvent | None:
+    """A neighbour's estimate, or this vehicle's own as relayed with them (its echo)."""
     m = float(msg.mass_kg)
     ok = math.isfinite(m) and abs(m) <= MAX_MASS_KG
     return NeighbourMass(int(msg.vehicle_id), m) if ok else Refused(msg.get_type())

@@ -303,6 +303,8 @@ class VehicleNode:
                 c.last_setpoint_ns = t_ns
                 self._stream_phase = ev.phase
                 self.mode.stream_phase(ev.phase)
+            elif isinstance(ev, NeighbourMass) and ev.vehicle_id == sid:
+                c.own_echo = (ev.mass_kg, t_ns)
             elif isinstance(ev, NeighbourMass):
                 c.neighbour_estimates[ev.vehicle_id] = (ev.mass_kg, t_ns)
             elif isinstance(ev, GcsCommand):
@@ -460,6 +462,11 @@ class VehicleNode:
             for m, t_rx in self.counters.neighbour_estimates.values()
         ]
 
+    def _echo(self, t_ns: int) -> NeighbourEstimate | None:
+        """Its own estimate as the groundstation relayed it with the neighbours' (eq. 18)."""
+        echo = self.counters.own_echo
+        return None if echo is None else NeighbourEstimate(echo[0], t_ns - echo[1])
+
     def _start_core(self) -> bool:
         if self.core is not None:
             return True
@@ -503,7 +510,7 @@ class VehicleNode:
         measurements, self._pending = self._pending, []
         self._check_failsafes(t_ns, core)
         setpoint = self._current_setpoint(t_ns, core.filter.X[:, 0])
-        out = core.step(t_ns, measurements, setpoint, self._neighbours(t_ns))
+        out = core.step(t_ns, measurements, setpoint, self._neighbours(t_ns), self._echo(t_ns))
         self.output = out
         self._send_fc(self._attitude(t_ns, out) + self._fc_requests(t_ns))
         self._command_arm(t_ns, out)

@@ -49,14 +49,38 @@ def fresh_neighbours(gains: EstimatorGains, neighbours: Sequence[NeighbourEstima
     return [n.mass_kg for n in neighbours if 0 <= n.age_ns <= max_age_ns]
 
 
+def disagreement_kg(
+    gains: EstimatorGains,
+    neighbours: Sequence[NeighbourEstimate],
+    mass_kg: float,
+    echo: NeighbourEstimate | None = None,
+) -> float:
+    """Sum over the fresh neighbours of m_hat_j - m_ref (kg): (18)'s consensus term.
+
+    m_ref is this vehicle's own estimate as the groundstation relayed it with theirs (the
+    echo) when that is fresh, else its current m_hat. The neighbours' estimates reach it
+    40 to 80 ms old; compared with the echo, which is as old, every pair of vehicles
+    compares the same two samples with opposite signs, so the consensus moves the
+    fleet's mean by nothing at any delay (Olfati-Saber and Murray 2004, delayed
+    consensus). Compared with the current m_hat it drags the mean by about
+    Gamma_2 * delay.
+    """
+    fresh = fresh_neighbours(gains, neighbours)
+    if not fresh:
+        return 0.0
+    ref = mass_kg
+    if echo is not None and 0 <= echo.age_ns <= int(gains.neighbour_max_age_s * 1e9):
+        ref = echo.mass_kg
+    return float(sum(fresh)) - len(fresh) * ref
+
+
 @jit
 def estimator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     e: Array,
     m: float,
     Y: Array,
     U: Array,
-    neighbour_sum_kg: float,
-    n_neighbours: int,
+    disagreement_kg: float,
     dt_s: float,
     c: float,
     k: float,
@@ -64,7 +88,7 @@ def estimator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     g2: float,
 ) -> tuple[Array, float, Array]:
     """(e+, m+, xi) of one step; see estimator_step."""
-    m = m + dt_s * g2 * (neighbour_sum_kg - n_neighbours * m)
+    m = m + dt_s * g2 * disagreement_kg
     d = c / dt_s + 0.5 * k
     f = ((c / dt_s - 0.5 * k) * e + U - 0.5 * m * Y) / d  # e+ = f - g m+
     g = Y / (2.0 * d)
@@ -80,18 +104,20 @@ def estimator_step(
     U: Array,
     neighbour_masses_kg: Sequence[float],
     dt_s: float,
+    reference_kg: float | None = None,
 ) -> tuple[EstimatorState, Array]:
     """One step of (17)-(18). Returns the new state and xi = C* e-dot + K* e (for (22)).
 
-    Y and U as above (8,), neighbour_masses_kg the fresh neighbours' m_hat_j.
+    Y and U as above (8,), neighbour_masses_kg the fresh neighbours' m_hat_j, compared
+    with reference_kg (default: the current m_hat; see disagreement_kg).
     """
+    ref = state.mass_kg if reference_kg is None else reference_kg
     e, m, xi = estimator_kernel(
         state.e,
         state.mass_kg,
         Y,
         U,
-        float(sum(neighbour_masses_kg)),
-        len(neighbour_masses_kg),
+        float(sum(neighbour_masses_kg)) - len(neighbour_masses_kg) * ref,
         dt_s,
         gains.c_star,
         gains.k_star,

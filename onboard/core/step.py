@@ -23,8 +23,8 @@ from onboard.core.controller import (
 from onboard.core.estimator import (
     EstimatorState,
     NeighbourEstimate,
+    disagreement_kg,
     estimator_kernel,
-    fresh_neighbours,
 )
 from onboard.core.state_filter import JointSample, Measurement, MocapGate, StateFilter
 from onboard.jit import jit, mv
@@ -66,8 +66,7 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     tau_applied: Array,
     e: Array,
     m: float,
-    neighbour_sum_kg: float,
-    n_neighbours: int,
+    disagreement_kg: float,
     c_star: float,
     k_star: float,
     gamma1: float,
@@ -106,7 +105,7 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     Y = (gen[:, 0] + gen[:, 2] + gen[:, 4]) * row_mask  # columns: H1 acc | H2 vel | H3 | delta s
     U = (tau_applied - mv(M, qdd) - mv(Q, qd) - W) * row_mask
     e_new, m_new, xi = estimator_kernel(
-        e, m, Y, U, neighbour_sum_kg, n_neighbours, dt, c_star, k_star, gamma1, gamma2
+        e, m, Y, U, disagreement_kg, dt, c_star, k_star, gamma1, gamma2
     )
     model_force = mv(M, qr_ddot) + mv(Q, qr_dot) + W + m_new * (gen[:, 1] + gen[:, 3] + gen[:, 4])
     tau, xi_f_new, delta_new = torque_kernel(
@@ -173,8 +172,10 @@ class OnboardCore:
         measurements: Sequence[Measurement],
         setpoint: Setpoint,
         neighbours: Sequence[NeighbourEstimate] = (),
+        echo: NeighbourEstimate | None = None,
     ) -> OnboardOutput:
-        """Advance to t_ns; setpoint roll and pitch are ignored (they come from (7))."""
+        """Advance to t_ns; setpoint roll and pitch are ignored (they come from (7)).
+        neighbours: their estimates as received; echo: its own as relayed with them."""
         dt_ns = NOMINAL_DT_NS if self._last_t_ns is None else t_ns - self._last_t_ns
         if dt_ns <= 0:
             raise ValueError(f"time must increase: t_ns={t_ns}, last {self._last_t_ns}")
@@ -187,7 +188,7 @@ class OnboardCore:
         q, qd, qdd = self.filter.state()
         if self.realised_forces:
             self._realised(q)
-        return self.control(t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours)
+        return self.control(t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours, echo)
 
     def _realised(self, q: Array) -> None:
         """tau_applied from what the hardware did: thrust along body z, servo torques."""
@@ -220,11 +221,11 @@ class OnboardCore:
         qdd: Array,
         setpoint: Setpoint,
         neighbours: Sequence[NeighbourEstimate] = (),
+        echo: NeighbourEstimate | None = None,
     ) -> OnboardOutput:
         """Estimator, controller and attitude mapping at a given state, dt in s (step() calls
         it with the filter's state; analysis may call it with a known one)."""
         est = self.vehicle.estimator
-        fresh = fresh_neighbours(est, neighbours)
         sp_q = setpoint.q.copy()
         sp_q[ROLL:YAW] = self._attitude_d
         vt = self.dynamics.terms(q, qd)
@@ -245,8 +246,7 @@ class OnboardCore:
             self.tau_applied,
             es.e,
             es.mass_kg,
-            float(sum(fresh)),
-            len(fresh),
+            disagreement_kg(est, neighbours, es.mass_kg, echo),
             est.c_star,
             est.k_star,
             est.learning_rate,

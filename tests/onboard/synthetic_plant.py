@@ -25,12 +25,24 @@ def q_start(setup: Setup, i: int) -> np.ndarray:
 
 
 def simulate(
-    setup: Setup, duration_s: float, dt_s: float, consensus: bool, initial_mass_kg: list[float]
+    setup: Setup,
+    duration_s: float,
+    dt_s: float,
+    consensus: bool,
+    initial_mass_kg: list[float],
+    delay_s: float = 0.0,
+    echo: bool = False,
+    consensus_rate: float | None = None,
 ) -> Run:
+    """delay_s: how old the neighbours' estimates are when used; echo: compare them with
+    the vehicle's own estimate as old (else its current one)."""
     v = setup.vehicle
     gains = v.estimator
+    if consensus_rate is not None:
+        gains = type(gains)(**{**gains.__dict__, "consensus_rate": consensus_rate})
     if not consensus:
         gains = type(gains)(**{**gains.__dict__, "consensus_rate": 0.0})
+    lag = round(delay_s / dt_s)
     n = setup.n_vehicles
     dyn = [VehicleDynamics(v) for _ in range(n)]
     grasps = [GraspModel.for_vehicle(setup, i) for i in range(n)]
@@ -48,6 +60,7 @@ def simulate(
         masses = [e.mass_kg for e in est]
         run.t_s.append(t)
         run.mass_kg.append(masses)
+        sent = run.mass_kg[max(0, k - lag)]  # what the radio delivers now
         run.lyapunov.append(lyapunov(gains, est, m_true))
         for i in range(n):
             w = 0.6 + 0.25 * i  # a different excitation per vehicle
@@ -60,8 +73,9 @@ def simulate(
             qdd = np.linalg.solve(D, rhs)
             Y = pt.H1 @ qdd + pt.H2 @ qd[i] + pt.H3
             U = tau - vt.M @ qdd - vt.Q @ qd[i] - vt.W
-            others = [masses[j] for j in range(n) if j != i]
-            est[i], _ = estimator_step(gains, est[i], Y, U, others, dt_s)
+            others = [sent[j] for j in range(n) if j != i]
+            ref = sent[i] if echo else None
+            est[i], _ = estimator_step(gains, est[i], Y, U, others, dt_s, ref)
             qd[i] = qd[i] + dt_s * qdd
             q[i] = q[i] + dt_s * qd[i]
     return run

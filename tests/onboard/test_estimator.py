@@ -95,3 +95,37 @@ def test_stale_neighbours_are_ignored() -> None:
         g, [NeighbourEstimate(0.2, 100_000_000), NeighbourEstimate(0.9, 600_000_000)]
     )
     assert got == [0.2]
+
+
+def test_delayed_consensus_compared_with_the_echo_leaves_the_fleet_mean_alone(
+    i_rod: Setup,
+) -> None:
+    """Neighbours' estimates 80 ms old at Gamma_2 = 3: compared with the vehicle's own
+    current estimate they drag the fleet's mean (it converges slower); compared with its
+    own estimate as old (the echo) the mean follows the undelayed consensus."""
+    m_true = i_rod.payload.mass_kg
+
+    def mean_error(delay_s: float = 0.0, echo: bool = False) -> np.ndarray:
+        run = simulate(i_rod, 10.5, DT_S, True, [0.0, 0.6], delay_s, echo, consensus_rate=3.0)
+        m = np.array(run.mass_kg).mean(axis=1)
+        return np.abs(m[[int(t / DT_S) for t in (5.0, 10.0)]] - m_true)
+
+    undelayed = mean_error()
+    dragged = mean_error(delay_s=0.08)
+    echoed = mean_error(delay_s=0.08, echo=True)
+    assert np.all(dragged > 1.25 * undelayed), (dragged, undelayed)
+    assert np.allclose(echoed, undelayed, rtol=0.1), (echoed, undelayed)
+
+
+def test_disagreement_uses_the_echo_while_it_is_fresh() -> None:
+    from onboard.core.estimator import disagreement_kg
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.05, 0.05, 10.0, 20.0, 0.1, 0.5)  # neighbours fresh to 0.5 s
+    nb = [NeighbourEstimate(0.30, 60_000_000)]
+    assert disagreement_kg(g, nb, 0.20) == pytest.approx(0.10)  # no echo: the current one
+    fresh = NeighbourEstimate(0.26, 60_000_000)
+    assert disagreement_kg(g, nb, 0.20, fresh) == pytest.approx(0.04)
+    stale = NeighbourEstimate(0.26, 600_000_000)
+    assert disagreement_kg(g, nb, 0.20, stale) == pytest.approx(0.10)
+    assert disagreement_kg(g, [NeighbourEstimate(0.3, 600_000_000)], 0.2, fresh) == 0.0

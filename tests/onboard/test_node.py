@@ -204,11 +204,14 @@ def test_neighbour_estimates_reach_the_estimator_only_with_consensus(
         other = mavproto.new_link(2, 191)
         h.radio.inbox += mavproto.pack(other, d.MAVLink_aerocarry_mass_estimate_message(0, 2, 0.3))
         h.radio.inbox += mavproto.pack(
-            other, d.MAVLink_aerocarry_mass_estimate_message(0, 1, 9.9)
-        )  # own
+            other, d.MAVLink_aerocarry_mass_estimate_message(0, 1, 0.25)
+        )  # its own, relayed back with the other's: the echo, not a neighbour
         h.feed_sensors(0)
         h.step(0)
         nb = h.node._neighbours(10 * MS)
+        echo = h.node._echo(10 * MS)
+        assert echo is not None and echo.mass_kg == pytest.approx(0.25)
+        assert echo.age_ns == 10 * MS
         if consensus:
             assert len(nb) == 1 and nb[0].age_ns == 10 * MS
             assert nb[0].mass_kg == pytest.approx(0.3)
