@@ -45,6 +45,7 @@ class PlannerOutput:
     h_x: float  # activation of task 2
     h_z: float  # activation of task 3
     arm_torque_nm: float
+    measured: bool = False  # x_e, z_e from the reported joints (else the planned ones)
 
 
 def nu_from_target(dynamics: VehicleDynamics, target: EndEffectorTarget, eta_rad: Array) -> Array:
@@ -148,4 +149,5 @@ class VehiclePlanner:
             h_x=h_x,
             h_z=h_z,
             arm_torque_nm=tau_arm,
+            measured=eta_measured_rad is not None,
         )

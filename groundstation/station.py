@@ -359,8 +359,10 @@ class GroundStation:
         flying = st.stage in (Stage.HOVER, Stage.TRANSPORT) and not self._resuming
         if flying and v.phase in (Phase.HOLD, Phase.LANDING):
             reported = max(reported, Action.HOLD)  # a hold or landing not asked for
-        excess = -math.inf
-        if plan is not None and v.eta_rad is not None and np.all(np.isfinite(v.eta_rad)):
+        excess = -math.inf  # beyond the envelope, on the reported joints
+        if plan is not None and plan.measured:  # the planner's x_e, z_e are those
+            excess = max(plan.x_e_m - plan.x_bar_m, plan.z_e_m - plan.z_bar_m)
+        elif plan is not None and v.eta_rad is not None and np.all(np.isfinite(v.eta_rad)):
             p_BE, _ = self._dynamics.end_effector_in_body(v.eta_rad)
             excess = max(float(p_BE[0]) - plan.x_bar_m, float(p_BE[2]) - plan.z_bar_m)
         since = st.mission_start_ns if v.last_rx_ns is None else v.last_rx_ns

@@ -73,6 +73,7 @@ class TrajectorySetpoint(NamedTuple):
 class NeighbourMass(NamedTuple):
     vehicle_id: int
     mass_kg: float
+    made_ns: int  # when its vehicle made it, on that vehicle's clock
 
 
 class GcsCommand(NamedTuple):
@@ -160,7 +161,8 @@ def _mass(msg: Any, _t_ns: int, _sid: int) -> RadioEvent | None:
     """A neighbour's estimate, or this vehicle's own as relayed with them (its echo)."""
     m = float(msg.mass_kg)
     ok = math.isfinite(m) and abs(m) <= MAX_MASS_KG
-    return NeighbourMass(int(msg.vehicle_id), m) if ok else Refused(msg.get_type())
+    made_ns = int(msg.time_usec) * 1000
+    return NeighbourMass(int(msg.vehicle_id), m, made_ns) if ok else Refused(msg.get_type())
 
 
 def _command(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:

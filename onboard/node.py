@@ -304,7 +304,7 @@ class VehicleNode:
                 self._stream_phase = ev.phase
                 self.mode.stream_phase(ev.phase)
             elif isinstance(ev, NeighbourMass) and ev.vehicle_id == sid:
-                c.own_echo = (ev.mass_kg, t_ns)
+                c.own_echo = (ev.mass_kg, ev.made_ns)  # its own clock: the round trip
             elif isinstance(ev, NeighbourMass):
                 c.neighbour_estimates[ev.vehicle_id] = (ev.mass_kg, t_ns)
             elif isinstance(ev, GcsCommand):
@@ -463,7 +463,8 @@ class VehicleNode:
         ]
 
     def _echo(self, t_ns: int) -> NeighbourEstimate | None:
-        """Its own estimate as the groundstation relayed it with the neighbours' (eq. 18)."""
+        """Its own estimate as the groundstation relayed it with the neighbours' (eq. 18);
+        its age is since the node made it (the radio's round trip, the relay's wait)."""
         echo = self.counters.own_echo
         return None if echo is None else NeighbourEstimate(echo[0], t_ns - echo[1])
 

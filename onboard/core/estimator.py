@@ -11,6 +11,7 @@ non-increasing for any step size, as the continuous law does.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -68,10 +69,23 @@ def disagreement_kg(
     fresh = fresh_neighbours(gains, neighbours)
     if not fresh:
         return 0.0
-    ref = mass_kg
-    if echo is not None and 0 <= echo.age_ns <= int(gains.neighbour_max_age_s * 1e9):
-        ref = echo.mass_kg
+    ref = echo.mass_kg if echo is not None and _fresh(gains, echo) else mass_kg
     return float(sum(fresh)) - len(fresh) * ref
+
+
+def consensus_rate(gains: EstimatorGains, echo: NeighbourEstimate | None) -> float:
+    """Gamma_2 (1/s), held to half delayed consensus's bound: for two vehicles the
+    disagreement decays iff 2 Gamma_2 tau < pi / 2 (Olfati-Saber and Murray 2004), so
+    at most pi / (8 tau) (a gain margin of 2), with tau the echo's age: its round trip
+    through the radio and the relay on the vehicle's own clock (the neighbours' came in
+    the same burst). Without a fresh echo, Gamma_2 as configured."""
+    if echo is None or not _fresh(gains, echo) or echo.age_ns <= 0:
+        return gains.consensus_rate
+    return min(gains.consensus_rate, math.pi / (8.0 * echo.age_ns * 1e-9))
+
+
+def _fresh(gains: EstimatorGains, echo: NeighbourEstimate | None) -> bool:
+    return echo is not None and 0 <= echo.age_ns <= int(gains.neighbour_max_age_s * 1e9)
 
 
 @jit

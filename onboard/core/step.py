@@ -23,6 +23,7 @@ from onboard.core.controller import (
 from onboard.core.estimator import (
     EstimatorState,
     NeighbourEstimate,
+    consensus_rate,
     disagreement_kg,
     estimator_kernel,
 )
@@ -250,7 +251,7 @@ class OnboardCore:
             est.c_star,
             est.k_star,
             est.learning_rate,
-            est.consensus_rate,
+            consensus_rate(est, echo),
             cs.xi_f,
             cs.started,
             cs.delta_hat,

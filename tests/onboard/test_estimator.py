@@ -129,3 +129,38 @@ def test_disagreement_uses_the_echo_while_it_is_fresh() -> None:
     stale = NeighbourEstimate(0.26, 600_000_000)
     assert disagreement_kg(g, nb, 0.20, stale) == pytest.approx(0.10)
     assert disagreement_kg(g, [NeighbourEstimate(0.3, 600_000_000)], 0.2, fresh) == 0.0
+
+
+def test_consensus_rate_is_held_within_the_delay_bound() -> None:
+    """Gamma_2 = 3 /s as configured while the echo's round trip is short; pi / (8 tau)
+    beyond 0.13 s (half the rate at which two vehicles' delayed consensus stops settling)."""
+    import math
+
+    from onboard.core.estimator import consensus_rate
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.2, 3.0, 10.0, 20.0, 0.0, 0.5)
+    assert consensus_rate(g, None) == 3.0
+    assert consensus_rate(g, NeighbourEstimate(0.3, 80_000_000)) == 3.0
+    assert consensus_rate(g, NeighbourEstimate(0.3, 400_000_000)) == pytest.approx(
+        math.pi / 3.2
+    )
+    assert consensus_rate(g, NeighbourEstimate(0.3, 700_000_000)) == 3.0  # stale: no echo
+
+
+def test_a_delay_beyond_the_bound_sets_the_estimates_swinging_and_the_held_rate_does_not(
+    i_rod: Setup,
+) -> None:
+    """Why the rate is held: at Gamma_2 = 3 and 0.35 s of delay two estimates that start
+    apart swing ever wider (at pi / (4 x 0.35), the bound itself, they swing on); at
+    pi / (8 x 0.35) they settle."""
+    import math
+
+    def spread_late(rate: float) -> float:
+        run = simulate(i_rod, 12.0, DT_S, True, [0.0, 0.6], 0.35, True, consensus_rate=rate)
+        m = np.array(run.mass_kg[int(8.0 / DT_S) :])
+        return float(np.max(np.abs(m[:, 0] - m[:, 1])))
+
+    assert spread_late(3.0) > 0.3
+    assert spread_late(math.pi / (4 * 0.35)) > 0.3
+    assert spread_late(math.pi / (8 * 0.35)) < 0.01
