@@ -10,8 +10,9 @@ the trajectory's hover time estimating the payload, check the consensus mass
 against what the fleet can carry, fly the object trajectory, descend and land.
 A failure before arming refuses with its reasons, nothing armed; abort() holds
 every vehicle where it is, then lands. Each vehicle's mass estimate is relayed
-to every vehicle, its own back to it (consensus, eq. 18); each vehicle's envelope
-comes from its own estimate (eq. 43); the fleet's mean is the transport's
+to the others (consensus, eq. 18), and each vehicle's AEROCARRY_ENVELOPE in the same
+burst carries its own estimate back (the echo it compares theirs with); each vehicle's
+envelope comes from its own estimate (eq. 43); the fleet's mean is the transport's
 pre-flight check and the status's.
 """
 
@@ -286,9 +287,9 @@ class GroundStation:
         self._resuming = True
         return ""
 
-    def _read_radio(self) -> list[bytes]:
-        relays: list[bytes] = []
-        for v in self.vehicles:
+    def _read_radio(self) -> list[tuple[int, bytes]]:
+        relays: list[tuple[int, bytes]] = []
+        for i, v in enumerate(self.vehicles):
             for msg in mavproto.parse(v.mav, v.radio.receive()):
                 v.frames_in += 1
                 if msg.get_srcSystem() == v.system_id:  # its own frames, not relayed ones
@@ -298,7 +299,7 @@ class GroundStation:
                     v._last_seq = seq
                     v.last_rx_ns = self._t_ns
                 if self._take(v, msg):
-                    relays.append(msg.get_msgbuf())
+                    relays.append((i, msg.get_msgbuf()))
         return relays
 
     def _take(self, v: VehicleLink, msg: Any) -> bool:
@@ -681,8 +682,9 @@ class GroundStation:
             ]
             for f in frames:
                 v.radio.send(mavproto.pack(v.mav, f))
-            for buf in relays:  # every estimate as it was sent, the vehicle's own too:
-                v.radio.send(buf)  # it compares theirs with its own as old (eq. 18)
+            for j, buf in relays:  # relay every other vehicle's estimate as it was sent
+                if j != i:
+                    v.radio.send(buf)
         self._fs_out.clear()
 
     # -- for the operator -------------------------------------------------------

@@ -21,6 +21,7 @@ __all__ = [
     "ArmHeartbeat",
     "ArmStatus",
     "CanErrorFrame",
+    "EstimateEcho",
     "FcAck",
     "FcHeartbeat",
     "GcsCommand",
@@ -73,7 +74,13 @@ class TrajectorySetpoint(NamedTuple):
 class NeighbourMass(NamedTuple):
     vehicle_id: int
     mass_kg: float
-    made_ns: int  # when its vehicle made it, on that vehicle's clock
+
+
+class EstimateEcho(NamedTuple):
+    """This vehicle's own estimate as the groundstation last had it (AEROCARRY_ENVELOPE
+    mass_kg), sent in the burst that relays its neighbours'."""
+
+    mass_kg: float
 
 
 class GcsCommand(NamedTuple):
@@ -110,7 +117,7 @@ def unit_quat(q: Array) -> Array | None:
 
 FcEvent = ImuSample | AttitudeSample | FcHeartbeat | FcAck | Refused
 ArmEvent = JointSample | ArmHeartbeat | ArmStatus | UnknownCan | CanErrorFrame | None
-RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMass | GcsCommand | Refused
+RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMass | EstimateEcho | GcsCommand | Refused
 
 
 def decode_fc(dialect: Any, msg: Any, t_ns: int) -> FcEvent | None:
@@ -157,12 +164,20 @@ def _trajectory(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
     return sp if ok else Refused(msg.get_type())
 
 
-def _mass(msg: Any, _t_ns: int, _sid: int) -> RadioEvent | None:
-    """A neighbour's estimate, or this vehicle's own as relayed with them (its echo)."""
+def _mass(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
+    if msg.vehicle_id == sid:
+        return None
     m = float(msg.mass_kg)
     ok = math.isfinite(m) and abs(m) <= MAX_MASS_KG
-    made_ns = int(msg.time_usec) * 1000
-    return NeighbourMass(int(msg.vehicle_id), m, made_ns) if ok else Refused(msg.get_type())
+    return NeighbourMass(int(msg.vehicle_id), m) if ok else Refused(msg.get_type())
+
+
+def _envelope(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
+    if msg.target_system != sid:
+        return None
+    m = float(msg.mass_kg)
+    ok = math.isfinite(m) and abs(m) <= MAX_MASS_KG
+    return EstimateEcho(m) if ok else Refused(msg.get_type())
 
 
 def _command(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
@@ -180,6 +195,7 @@ _RADIO = {
     "ATT_POS_MOCAP": _mocap,
     "AEROCARRY_TRAJECTORY": _trajectory,
     "AEROCARRY_MASS_ESTIMATE": _mass,
+    "AEROCARRY_ENVELOPE": _envelope,
     "COMMAND_LONG": _command,
     "SETUP_SIGNING": _setup_signing,
 }

@@ -21,6 +21,7 @@ control; LAND (NAV_LAND) hands the vehicle to the flight controller's landing.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -45,6 +46,7 @@ from onboard.decode import (
     ArmHeartbeat,
     ArmStatus,
     CanErrorFrame,
+    EstimateEcho,
     FcAck,
     FcHeartbeat,
     GcsCommand,
@@ -107,6 +109,10 @@ class NodeConfig:
     calibration: Calibration | None = None  # this vehicle's (onboard.calibration)
 
 
+CONSENSUS_PHASES = (Phase.PREFLIGHT, Phase.HOVER, Phase.TRANSPORT)  # not in a hold or landing
+ECHO_HISTORY = 32  # the reports (25 Hz) an echo is looked for among: 1.28 s
+
+
 class VehicleNode:
     """The estimator and controller of one vehicle behind its three links."""
 
@@ -140,6 +146,7 @@ class VehicleNode:
         self.core: OnboardCore | None = None
         self.output: OnboardOutput | None = None
         self.counters = LinkCounters()
+        self._sent_masses: deque[tuple[int, float]] = deque(maxlen=ECHO_HISTORY)  # (ns, kg)
         self.window = PeriodWindow(config.control_period_ns)
         self.schedule = Schedule(config)
         self._pending: list[Measurement] = []
@@ -303,8 +310,8 @@ class VehicleNode:
                 c.last_setpoint_ns = t_ns
                 self._stream_phase = ev.phase
                 self.mode.stream_phase(ev.phase)
-            elif isinstance(ev, NeighbourMass) and ev.vehicle_id == sid:
-                c.own_echo = (ev.mass_kg, ev.made_ns)  # its own clock: the round trip
+            elif isinstance(ev, EstimateEcho):
+                self._take_echo(ev.mass_kg)
             elif isinstance(ev, NeighbourMass):
                 c.neighbour_estimates[ev.vehicle_id] = (ev.mass_kg, t_ns)
             elif isinstance(ev, GcsCommand):
@@ -455,16 +462,28 @@ class VehicleNode:
             self._fs_resend.restart(t_ns + FAILSAFE_RESEND_NS)
 
     def _neighbours(self, t_ns: int) -> list[NeighbourEstimate]:
-        if not self.config.consensus:
+        """The neighbours' estimates for (18), none in a hold or a landing: a fault may
+        have parted what the vehicles carry there (a limp servo, a lost arm), and their
+        estimates no longer estimate one payload."""
+        if not self.config.consensus or self.mode.phase not in CONSENSUS_PHASES:
             return []
         return [
             NeighbourEstimate(m, t_ns - t_rx)
             for m, t_rx in self.counters.neighbour_estimates.values()
         ]
 
+    def _take_echo(self, mass_kg: float) -> None:
+        """Which of its own reports the groundstation echoed: the latest sent with that
+        value (float32 both ways, so equal bit for bit); none matches when it stood in
+        the fleet's mean for a vehicle with no estimate."""
+        for sent_ns, m in reversed(self._sent_masses):
+            if m == mass_kg:
+                self.counters.own_echo = (mass_kg, sent_ns)
+                return
+
     def _echo(self, t_ns: int) -> NeighbourEstimate | None:
-        """Its own estimate as the groundstation relayed it with the neighbours' (eq. 18);
-        its age is since the node made it (the radio's round trip, the relay's wait)."""
+        """Its own estimate as the groundstation echoed it with the neighbours' (eq. 18);
+        its age is since the node sent it (the radio's round trip, the relay's wait)."""
         echo = self.counters.own_echo
         return None if echo is None else NeighbourEstimate(echo[0], t_ns - echo[1])
 
@@ -651,6 +670,7 @@ class VehicleNode:
         frames: list[Any] = []
         if sch.report.due(t_ns) and self.output is not None:
             frames += state_frames(d, t_ns, phase, self.config.system_id, self.output)
+            self._sent_masses.append((t_ns, float(np.float32(self.output.mass_estimate_kg))))
         if sch.status.due(t_ns):
             rejected = self.signing.rejected if self.signing else 0
             frames.append(

@@ -72,7 +72,7 @@ class LinkCounters:
     last_joint_state_ns: int | None = None
     arm_hardware_error: int = 0
     neighbour_estimates: dict[int, tuple[float, int]] = field(default_factory=dict)
-    own_echo: tuple[float, int] | None = None  # its own estimate relayed back (kg, made ns)
+    own_echo: tuple[float, int] | None = None  # its own estimate echoed (kg, sent at ns)
 
 
 class Schedule:

@@ -142,9 +142,7 @@ def test_consensus_rate_is_held_within_the_delay_bound() -> None:
     g = EstimatorGains(0.2, 3.0, 10.0, 20.0, 0.0, 0.5)
     assert consensus_rate(g, None) == 3.0
     assert consensus_rate(g, NeighbourEstimate(0.3, 80_000_000)) == 3.0
-    assert consensus_rate(g, NeighbourEstimate(0.3, 400_000_000)) == pytest.approx(
-        math.pi / 3.2
-    )
+    assert consensus_rate(g, NeighbourEstimate(0.3, 400_000_000)) == pytest.approx(math.pi / 3.2)
     assert consensus_rate(g, NeighbourEstimate(0.3, 700_000_000)) == 3.0  # stale: no echo
 
 

@@ -204,14 +204,11 @@ def test_neighbour_estimates_reach_the_estimator_only_with_consensus(
         other = mavproto.new_link(2, 191)
         h.radio.inbox += mavproto.pack(other, d.MAVLink_aerocarry_mass_estimate_message(0, 2, 0.3))
         h.radio.inbox += mavproto.pack(
-            other, d.MAVLink_aerocarry_mass_estimate_message(0, 1, 0.25)
-        )  # its own, relayed back with the other's: the echo, not a neighbour
+            other, d.MAVLink_aerocarry_mass_estimate_message(0, 1, 9.9)
+        )  # own
         h.feed_sensors(0)
         h.step(0)
         nb = h.node._neighbours(10 * MS)
-        echo = h.node._echo(10 * MS)
-        assert echo is not None and echo.mass_kg == pytest.approx(0.25)
-        assert echo.age_ns == 10 * MS
         if consensus:
             assert len(nb) == 1 and nb[0].age_ns == 10 * MS
             assert nb[0].mass_kg == pytest.approx(0.3)
@@ -381,3 +378,32 @@ def test_the_overrun_row_counts_the_periods_an_overrun_lost() -> None:
         t += round(period)
         w.step(t)
     assert w.overruns == 2 and w.lost_periods == 1 + 49
+
+
+def test_the_envelopes_mass_is_the_echo_of_the_report_it_came_from(harness: Harness) -> None:
+    """AEROCARRY_ENVELOPE's mass_kg (its own estimate, eq. 43) is matched to the report
+    that sent it, so the echo's age is the round trip; a value it never sent is none."""
+    h = harness
+    t = 0
+    for _ in range(120):
+        t += MS
+        h.step(t)
+    sent = [
+        m
+        for data in h.radio.sent
+        for m in mavproto.parse(h.rx, data)
+        if m.get_type() == "AEROCARRY_MASS_ESTIMATE"
+    ]
+    assert len(sent) >= 2
+    gs = mavproto.new_link(255, 190)
+    for mass in (0.123, sent[0].mass_kg):
+        env = h.d.MAVLink_aerocarry_envelope_message(0, 1, 0.3, mass, 0.2, 0.1, 0.1, 0.0, 0, 0)
+        h.radio.inbox += mavproto.pack(gs, env)
+        t += MS
+        h.step(t)
+        echo = h.node._echo(t)
+        if mass == 0.123:
+            assert echo is None
+    assert echo is not None and echo.mass_kg == sent[0].mass_kg
+    # the latest report with that value: no later than the last one sent
+    assert MS <= echo.age_ns <= t - sent[0].time_usec * 1000
