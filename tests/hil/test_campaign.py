@@ -124,11 +124,6 @@ def test_one_campaign_a_directory(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 62/100: every run completes and meets the mass target, but the "
-    "consensus spread is beyond 1 % in 38 (README, 'Monte Carlo campaigns')",
-)
 def test_a_100_run_lab_campaign_succeeds_at_least_95_percent(tmp_path: Path) -> None:
     out = tmp_path / "lab-100"
     proc = _campaign(ROOT / "hil" / "campaigns" / "lab-100.toml", out)
