@@ -43,14 +43,16 @@ class FleetFailsafeParams:
 class PeerObservation(NamedTuple):
     """One vehicle as the groundstation sees it at t_ns: the age of its newest frame
     (ns), the failsafe action it reports (its AEROCARRY_FAILSAFE, or a hold or landing
-    it was not asked for), its mass estimate (kg, None: none yet) and how far its
-    measured end effector is beyond its envelope (m, <= 0 inside)."""
+    it was not asked for), its mass estimate (kg, None: none yet), how far its
+    measured end effector is beyond its envelope (m, <= 0 inside) and its
+    consensus-free estimate (kg, Gamma_2 = 0; None: none yet)."""
 
     system_id: int
     radio_age_ns: int
     reported: Action
     mass_kg: float | None
     envelope_excess_m: float
+    local_mass_kg: float | None = None
 
 
 class FleetRow(NamedTuple):
@@ -74,7 +76,16 @@ def _diverged(o: PeerObservation, p: FleetFailsafeParams, capacity_kg: float) ->
 
 
 def _disagree(peers: Sequence[PeerObservation], p: FleetFailsafeParams) -> bool:
-    masses = [o.mass_kg for o in peers if o.mass_kg is not None and math.isfinite(o.mass_kg)]
+    """Whether the shared estimates disagree (the consensus is not holding them) or the
+    vehicles' own views of the payload do (their consensus-free estimates): a strong
+    consensus holds the shared ones together even when one vehicle is pushed."""
+    return _spread_beyond([o.mass_kg for o in peers], p) or _spread_beyond(
+        [o.local_mass_kg for o in peers], p
+    )
+
+
+def _spread_beyond(estimates_kg: Sequence[float | None], p: FleetFailsafeParams) -> bool:
+    masses = [m for m in estimates_kg if m is not None and math.isfinite(m)]
     if len(masses) < 2:
         return False
     spread = max(masses) - min(masses)
@@ -89,7 +100,8 @@ FLEET_ROWS: tuple[FleetRow, ...] = (
              "", "peer_failsafe_action", "", lambda o, _p, _c: o.reported >= Action.HOLD),
     FleetRow(Trigger.ESTIMATE_DIVERGED, "m-hat not finite or outside [0, fleet capacity]",
              "mass_margin_kg", "estimate_action", "estimate_timeout_s", _diverged),
-    FleetRow(Trigger.ESTIMATES_DISAGREE, "estimates' spread beyond spread_max of their mean",
+    FleetRow(Trigger.ESTIMATES_DISAGREE, "spread of the estimates, or of the consensus-free "
+             "ones (AEROCARRY_STATE's local_mass_kg), beyond spread_max of their mean",
              "spread_max", "disagree_action", "disagree_s", None, _disagree),
     FleetRow(Trigger.ENVELOPE_BREACH, "measured end effector (reported joints) beyond x-bar_e "
              "or z-bar_e", "envelope_margin_m", "envelope_action", "envelope_s",

@@ -89,6 +89,7 @@ class VehicleLink:
     mav: Any
     phase: int = Phase.PREFLIGHT
     mass_estimate_kg: float | None = None
+    local_mass_kg: float | None = None  # AEROCARRY_STATE's consensus-free estimate
     frames_in: int = 0
     frames_lost: int = 0  # from gaps in the vehicle's MAVLink sequence numbers
     _last_seq: int | None = None
@@ -311,6 +312,7 @@ class GroundStation:
             if np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.abs(q[3:]) < 7.0):
                 v.eta_rad = q[6:8]
                 v.state_rx_ns = self._t_ns
+                v.local_mass_kg = float(msg.local_mass_kg)
             else:
                 self.refused += 1
         elif kind == "AEROCARRY_VEHICLE_STATUS":
@@ -368,8 +370,9 @@ class GroundStation:
             excess = max(float(p_BE[0]) - plan.x_bar_m, float(p_BE[2]) - plan.z_bar_m)
         since = st.mission_start_ns if v.last_rx_ns is None else v.last_rx_ns
         return PeerObservation(
-            v.system_id, t_ns - (since or t_ns), reported, v.mass_estimate_kg, excess
-        )
+            v.system_id, t_ns - (since or t_ns), reported, v.mass_estimate_kg, excess,
+            v.local_mass_kg,
+        )  # fmt: skip
 
     def _check_failsafes(self, t_ns: int) -> None:
         """The fleet's rows in flight; a latched hold holds every vehicle where it is,

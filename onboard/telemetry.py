@@ -126,11 +126,16 @@ def age_ms(t_ns: int, then_ns: int | None) -> int:
 
 
 def state_frames(d: Any, t_ns: int, phase: int, system_id: int, out: OnboardOutput) -> list[Any]:
-    """AEROCARRY_STATE and AEROCARRY_MASS_ESTIMATE (25 Hz)."""
+    """AEROCARRY_STATE (with the consensus-free estimate) and AEROCARRY_MASS_ESTIMATE (25 Hz)."""
     t_us = t_ns // 1000
     return [
         d.MAVLink_aerocarry_state_message(
-            t_us, phase, out.q.tolist(), out.qdot.tolist(), out.mass_estimate_kg
+            t_us,
+            phase,
+            out.q.tolist(),
+            out.qdot.tolist(),
+            out.mass_estimate_kg,
+            out.local_mass_kg,
         ),
         d.MAVLink_aerocarry_mass_estimate_message(t_us, system_id, out.mass_estimate_kg),
     ]

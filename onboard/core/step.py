@@ -46,6 +46,7 @@ class OnboardOutput(NamedTuple):
     arm_goal_rate_rad_s: Array  # (2,) Dynamixel profile velocity; 0 = no limit
     tau: Array  # (8,) generalised force of (21)
     mass_estimate_kg: float
+    local_mass_kg: float  # m_hat of (17) without (18)'s consensus: its own view
     q: Array  # (8,) filtered state
     qdot: Array  # (8,)
     s: Array  # (8,) sliding variable
@@ -67,6 +68,8 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     tau_applied: Array,
     e: Array,
     m: float,
+    e_local: Array,
+    m_local: float,
     disagreement_kg: float,
     c_star: float,
     k_star: float,
@@ -87,12 +90,13 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     cpinv_O: Array,
     K1_O: Array,
     gravity: float,
-) -> tuple[Array, Array, float, Array, Array, Array]:
-    """Estimator (17)-(18) then controller (20)-(26) at the filtered state.
+) -> tuple[Array, Array, float, Array, float, Array, Array, Array]:
+    """Estimator (17)-(18) then controller (20)-(26) at the filtered state, and beside
+    them (17) alone on its own state (e_local, m_local): the consensus-free estimate.
 
     Rows where row_mask is 0 have no realised force to compare with (the flight
     controller's attitude loop makes them): they are left out of (15)-(18) and xi.
-    Returns tau, e, m_hat, xi_f, Delta_hat and s.
+    Returns tau, e, m_hat, e_local, m_local, xi_f, Delta_hat and s.
     """
     qr_dot, qr_ddot, s = sliding_kernel(q, qd, q_d, qd_d, qdd_d, lam)
     X = np.empty((q.size, 6))  # [qdot | qddot, q_r-ddot | qdot, q_r-dot | s]
@@ -107,6 +111,9 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     U = (tau_applied - mv(M, qdd) - mv(Q, qd) - W) * row_mask
     e_new, m_new, xi = estimator_kernel(
         e, m, Y, U, disagreement_kg, dt, c_star, k_star, gamma1, gamma2
+    )
+    e_local_new, m_local_new, _ = estimator_kernel(
+        e_local, m_local, Y, U, 0.0, dt, c_star, k_star, gamma1, 0.0
     )
     model_force = mv(M, qr_ddot) + mv(Q, qr_dot) + W + m_new * (gen[:, 1] + gen[:, 3] + gen[:, 4])
     tau, xi_f_new, delta_new = torque_kernel(
@@ -123,7 +130,7 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
         blend,
         dt,
     )
-    return tau, e_new, m_new, xi_f_new, delta_new, s
+    return tau, e_new, m_new, e_local_new, m_local_new, xi_f_new, delta_new, s
 
 
 class OnboardCore:
@@ -149,6 +156,7 @@ class OnboardCore:
         self.controller = SlidingModeController(v.controller)
         self.max_tilt_rad = math.radians(v.controller.max_tilt_deg)
         self.estimator_state = EstimatorState.initial(v.estimator)
+        self.local_estimator_state = EstimatorState.initial(v.estimator)  # Gamma_2 = 0
         self.controller_state = ControllerState.initial()
         self.tau_applied = np.zeros(8)
         self.tau_applied[2] = v.total_mass_kg * GRAVITY_M_S2
@@ -231,8 +239,8 @@ class OnboardCore:
         sp_q[ROLL:YAW] = self._attitude_d
         vt = self.dynamics.terms(q, qd)
         cs, es, g = self.controller_state, self.estimator_state, self.grasp
-        ctrl = self.controller
-        tau, e, m_hat, xi_f, delta_hat, s = control_kernel(
+        local, ctrl = self.local_estimator_state, self.controller
+        tau, e, m_hat, e_local, m_local, xi_f, delta_hat, s = control_kernel(
             q,
             qd,
             qdd,
@@ -247,6 +255,8 @@ class OnboardCore:
             self.tau_applied,
             es.e,
             es.mass_kg,
+            local.e,
+            local.mass_kg,
             disagreement_kg(est, neighbours, es.mass_kg, echo),
             est.c_star,
             est.k_star,
@@ -269,6 +279,7 @@ class OnboardCore:
             GRAVITY_M_S2,
         )
         self.estimator_state = EstimatorState(e, m_hat)
+        self.local_estimator_state = EstimatorState(e_local, m_local)
         self.controller_state = ControllerState(xi_f, True, delta_hat)
         att = attitude_from_force(tau, float(q[YAW]), float(setpoint.q[YAW]), self.max_tilt_rad)
         self._attitude_d[0] = att.roll_rad
@@ -282,6 +293,7 @@ class OnboardCore:
             arm_goal_rate_rad_s=np.zeros(2),  # profile velocity 0: the goals stream at 200 Hz
             tau=tau,
             mass_estimate_kg=m_hat,
+            local_mass_kg=m_local,
             q=q,
             qdot=qd,
             s=s,

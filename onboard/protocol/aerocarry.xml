@@ -75,6 +75,8 @@
       <field type="float[8]" name="q">Filtered q (m, rad).</field>
       <field type="float[8]" name="qdot">Filtered q-dot (m/s, rad/s).</field>
       <field type="float" name="mass_estimate_kg" units="kg">m-hat of eq. (17).</field>
+      <extensions/>
+      <field type="float" name="local_mass_kg" units="kg">m-hat of eq. (17) without the consensus term (Gamma_2 = 0): the vehicle's own view of the payload, which the groundstation's estimates-disagree row watches.</field>
     </message>
     <message id="43002" name="AEROCARRY_MASS_ESTIMATE">
       <description>A vehicle's mass estimate relayed to its neighbours for consensus (eq. 18).</description>

@@ -23,7 +23,7 @@ CAPACITY_KG = 6.1
 
 
 def _fleet(s: float, fault: Callable[[PeerObservation, float], PeerObservation] | None):
-    peers = [PeerObservation(sid, 40 * MS, Action.NONE, 0.28, -0.05) for sid in (1, 2)]
+    peers = [PeerObservation(sid, 40 * MS, Action.NONE, 0.28, -0.05, 0.28) for sid in (1, 2)]
     if fault is not None:
         peers[1] = fault(peers[1], s)
     return peers
@@ -78,6 +78,21 @@ def test_estimates_disagreeing_in_the_hover_are_not_a_failsafe() -> None:
     fault, timeout_s, _ = FAULTS[Trigger.ESTIMATES_DISAGREE]
     events, _ = _run(fault, timeout_s + 1.0, transport=False)
     assert events == []
+
+
+@pytest.mark.parametrize(
+    ("shared_kg", "own_kg", "set_off"),
+    [(0.28, 0.5, True), (0.5, 0.28, True), (0.30, 0.31, False), (0.28, None, False)],
+    ids=["own-views-apart", "shared-apart", "both-within-bound", "no-own-view"],
+)
+def test_the_disagree_row_watches_the_shared_and_the_consensus_free_estimates(
+    shared_kg: float, own_kg: float | None, set_off: bool
+) -> None:
+    """A strong consensus holds the shared estimates together when one vehicle is pushed:
+    its own (Gamma_2 = 0) estimate still shows it."""
+    fault = lambda o, _s: o._replace(mass_kg=shared_kg, local_mass_kg=own_kg)  # noqa: E731
+    events, _ = _run(fault, P.disagree_s + 0.2)
+    assert any(e.trigger == Trigger.ESTIMATES_DISAGREE for _t, e in events) == set_off
 
 
 def test_a_non_finite_estimate_diverges() -> None:

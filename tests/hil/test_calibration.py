@@ -69,8 +69,12 @@ def test_the_lab_scenario_meets_every_threshold_with_calibration(name: str) -> N
 
 
 def test_without_calibration_the_lab_i_rod_misses_the_mass_target() -> None:
+    """Each vehicle's own estimate follows its own thrust-scale draw: their
+    consensus-free views disagree beyond spread_max and the groundstation's
+    estimates-disagree row lands the fleet in the transport (the shared estimates,
+    held together by the consensus, would have flown the wrong payload on)."""
     m = _lab("paper-i-rod-lab-short", "none")
-    assert m["outcome"] == "completed" and "calibration" not in m
+    assert m["outcome"] == "failsafe: estimates-disagree -> land" and "calibration" not in m
     assert m["mass_error_pct"] > 5.0  # the thrust-scale draws read as payload
     assert m["mass_error_pct"] > 5 * _lab("paper-i-rod-lab-short", "stage")["mass_error_pct"]
 

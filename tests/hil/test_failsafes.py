@@ -241,16 +241,10 @@ def test_an_upward_force_the_model_does_not_know_diverges_every_estimate() -> No
     assert diverged == {0, 1, 2}, m["failsafe_events"]  # 0: the groundstation's row
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="at Gamma_2 3 the consensus holds the two estimates together under a 4 N "
-    "force on one vehicle: the flight completes and the estimates-disagree row is not "
-    "set off (it needs each vehicle's consensus-free view; README, 'Consensus on "
-    "delayed estimates')",
-)
 def test_a_force_on_one_vehicle_sets_the_estimates_apart() -> None:
-    """4 N up on vehicle 1 only: its estimate falls, vehicle 2's does not, consensus
-    notwithstanding; the groundstation's estimates-disagree row holds the fleet."""
+    """4 N up on vehicle 1 only: its consensus-free estimate falls, vehicle 2's does not
+    (the shared estimates stay together, Gamma_2 3); the groundstation's
+    estimates-disagree row watches the former and holds the fleet."""
     m = _run(SHORT, f"gust:vehicle=1,force=4,up=90@{T_FAULT}+4")
     _held_then_landed(m, "estimates-disagree")
     first = m["failsafe_events"][0]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from onboard.core.controller import ControllerState, Setpoint, SlidingModeController
-from onboard.core.estimator import EstimatorState, estimator_step
+from onboard.core.estimator import EstimatorState, NeighbourEstimate, estimator_step
 from onboard.core.state_filter import AttitudeSample, JointSample, MocapPose
 from onboard.core.step import OnboardCore
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces, payload_terms
@@ -135,6 +135,29 @@ def test_onboard_core_is_deterministic_and_holds_hover(i_rod: Setup) -> None:
         core = OnboardCore(i_rod, 0, q_start(i_rod, 0))
         core.step(5, [], Setpoint.hold(q_start(i_rod, 0)))
         core.step(5, [], Setpoint.hold(q_start(i_rod, 0)))
+
+
+def test_the_consensus_free_estimate_is_the_vehicles_own_view(i_rod: Setup) -> None:
+    """Without neighbours local_mass_kg is m-hat, bit for bit; a neighbour far off pulls
+    m-hat and leaves the consensus-free estimate near the lone vehicle's."""
+    i_rod = _folded(i_rod)
+
+    def run(neighbour_kg: float | None) -> list[tuple[float, float]]:
+        q = q_start(i_rod, 0)
+        core, sp = OnboardCore(i_rod, 0, q), Setpoint.hold(q)
+        n = [] if neighbour_kg is None else [NeighbourEstimate(neighbour_kg, 40_000_000)]
+        out = []
+        for k in range(1, 1001):
+            o = core.step(k * 1_000_000, _measurements(k * 1_000_000, q, np.zeros(8)), sp, n)
+            out.append((o.mass_estimate_kg, o.local_mass_kg))
+        return out
+
+    alone, pulled = run(None), run(i_rod.payload.mass_kg * 3.0)
+    assert all(shared == own for shared, own in alone)
+    shared, own = pulled[-1]
+    lone = alone[-1][0]
+    assert shared - lone > 0.05 * i_rod.payload.mass_kg  # the consensus moved m-hat
+    assert abs(own - lone) < 0.2 * abs(shared - lone)  # and not the vehicle's own view
 
 
 def test_arm_goal_trim_takes_out_servo_droop(i_rod: Setup) -> None:

@@ -27,7 +27,7 @@ def test_every_aerocarry_message_round_trips_as_mavlink2() -> None:
     q = [0.1 * k for k in range(8)]
     msgs = [
         d.MAVLink_aerocarry_trajectory_message(123, 7, 1, q, q, q),
-        d.MAVLink_aerocarry_state_message(456, 2, q, q, 0.28),
+        d.MAVLink_aerocarry_state_message(456, 2, q, q, 0.28, 0.31),
         d.MAVLink_aerocarry_mass_estimate_message(789, 7, 0.14),
         d.MAVLink_aerocarry_envelope_message(1, 7, 0.28, 0.27, 0.21, -0.06, 0.2, -0.1, 0.5, 0.0),
         d.MAVLink_aerocarry_loop_health_message(2, 1000, 3, 1000.0, 1010.0, 1100.0, 12, 40),
@@ -38,6 +38,7 @@ def test_every_aerocarry_message_round_trips_as_mavlink2() -> None:
     assert [m.get_type() for m in got] == [m.get_type() for m in msgs]
     assert got[0].q == pytest.approx(q, abs=1e-6) and got[0].target_system == 7
     assert got[1].mass_estimate_kg == pytest.approx(0.28)
+    assert got[1].local_mass_kg == pytest.approx(0.31)  # the extension field
     assert all(m.get_srcSystem() == 7 for m in got)
 
 
