@@ -35,7 +35,9 @@ def compute(
     over the hover's last SPREAD_WINDOW_S (one sample is noisy); _end_pct at its end,
     _hover_rms_pct over the hover after its first second. track_*: the object's
     position error norm and attitude error angle over the whole mission; *_transport_*
-    over the transport only.
+    over the transport only. consensus_free_spread_max_pct: the largest spread of the
+    consensus-free estimates over the transport, % of their mean (the figure the
+    estimates-disagree row holds the fleet on beyond its spread_max).
     """
     t_m = np.array(series.mission_t_s)
     flying = np.isfinite(t_m)
@@ -56,6 +58,13 @@ def compute(
     out["consensus_spread_hover_rms_pct"] = (
         float(np.sqrt(np.mean(spread[hover] ** 2))) if hover.any() else float("nan")
     )
+
+    own = np.array([v.local_mass_kg for v in series.vehicles]).T[idx]
+    in_transport = t_m[idx] > hover_s
+    if in_transport.any() and np.isfinite(own[in_transport]).all():
+        o = own[in_transport]
+        gap = (o.max(axis=1) - o.min(axis=1)) / np.abs(o.mean(axis=1))
+        out["consensus_free_spread_max_pct"] = float(gap.max() * 100.0)
 
     p = np.array(series.p_WO_m)[idx]
     p_des = np.array(series.p_WO_des_m)[idx]

@@ -37,11 +37,13 @@ class PlanView(NamedTuple):
 
 
 class VehicleView(NamedTuple):
-    """One vehicle's filtered state q (paper order), mass estimate (kg), thrust (N)."""
+    """One vehicle's filtered state q (paper order), mass estimate (kg), thrust (N) and
+    consensus-free mass estimate (kg)."""
 
     q: Array
     mass_estimate_kg: float
     thrust_n: float
+    local_mass_kg: float
 
 
 class ProgramsView(Protocol):
@@ -162,7 +164,7 @@ class InProcessPrograms:
         out = self.nodes[i].output
         if out is None:
             return None
-        return VehicleView(out.q, out.mass_estimate_kg, out.attitude.thrust_n)
+        return VehicleView(out.q, out.mass_estimate_kg, out.attitude.thrust_n, out.local_mass_kg)
 
 
 class RadioTap:
@@ -230,7 +232,8 @@ class RadioTap:
         for msg in mavproto.parse(self._up[i], data):
             if msg.get_type() == "AEROCARRY_STATE" and msg.get_srcSystem() == i + 1:
                 q = np.array(msg.q, dtype=np.float64)
-                self._vehicles[i] = VehicleView(q, float(msg.mass_estimate_kg), math.nan)
+                m, own = float(msg.mass_estimate_kg), float(msg.local_mass_kg)
+                self._vehicles[i] = VehicleView(q, m, math.nan, own)
             elif msg.get_type() == "AEROCARRY_FAILSAFE":
                 self._failsafe(msg, t_ns)
 
