@@ -480,9 +480,11 @@ def parser() -> argparse.ArgumentParser:
         choices=sorted(SENSOR_PROFILES),
         help="what the emulators sense with: ideal (exact servo registers, an ideal serial "
         "link, no mocap occlusion), lab (Dynamixel register units with current noise and "
-        "offsets, 1 ms serial latency, mocap occlusions) or lab-imu (lab, and the flight "
-        "controller on its own IMU and attitude estimator: the stack does not fly on it "
-        "yet); default: the scenario's",
+        "offsets, 1 ms serial latency, mocap occlusions), lab-imu (lab, and the flight "
+        "controller on its own IMU and attitude estimator, biases as they come: the stack "
+        "does not fly on it yet) or lab-imu-calibrated (lab-imu after the IMU's "
+        "calibrations: it flies, the spread is beyond 1 %% on some draws); default: the "
+        "scenario's",
     )
     r.add_argument(
         "--calibration",

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Annotated
 
 import numpy as np
@@ -82,7 +82,18 @@ LAB_IMU_SENSORS = SensorModels(
     fc_serial=LAB_SENSORS.fc_serial,
     mocap_occlusion=LAB_SENSORS.mocap_occlusion,
 )
-SENSOR_PROFILES = {"ideal": IDEAL, "lab": LAB_SENSORS, "lab-imu": LAB_IMU_SENSORS}
+# lab-imu after the flight controller's own calibrations: the gyro's turn-on bias taken
+# out at rest before arming, the accelerometer's left at 0.02 m/s^2 (ours: a six-sided
+# calibration by hand); the consensus spread is beyond 1 % on some draws on it (README)
+LAB_IMU_CALIBRATED_SENSORS = replace(
+    LAB_IMU_SENSORS, fc_imu=ImuModel(gyro_turn_on_bias=0.0, accel_turn_on_bias=0.02)
+)
+SENSOR_PROFILES = {
+    "ideal": IDEAL,
+    "lab": LAB_SENSORS,
+    "lab-imu": LAB_IMU_SENSORS,
+    "lab-imu-calibrated": LAB_IMU_CALIBRATED_SENSORS,
+}
 
 
 class MocapSimulator:
