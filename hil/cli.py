@@ -48,6 +48,7 @@ PLANT_MODULES = (
 TARGETS: tuple[tuple[str, str, str, Any], ...] = (
     ("mass_error_pct", "%", "<= 5", lambda v: v <= 5.0),
     ("consensus_spread_pct", "%", "<= 1", lambda v: v <= 1.0),
+    ("consensus_free_spread_max_pct", "%", "", None),  # the disagree row's (25 %)
     ("track_rms_pos_m", "m", "<= 0.05", lambda v: v <= 0.05),
     ("track_max_pos_m", "m", "", None),
     ("track_rms_att_deg", "deg", "<= 3", lambda v: v <= 3.0),
@@ -204,14 +205,14 @@ def _fmt(v: Any) -> str:
 def summary_table(m: dict[str, Any]) -> str:
     """The run's figures against the issue's targets."""
     rows = [("mass_estimate_kg", "kg", "", None), *TARGETS]
-    lines = [f"{'metric':24s} {'value':>18s}  {'unit':5s} {'target':9s} ok"]
+    lines = [f"{'metric':29s} {'value':>18s}  {'unit':5s} {'target':9s} ok"]
     for key, unit, target, check in rows:
         v = m.get(key)
         ok = ""
         if check is not None and isinstance(v, int | float):
             ok = "yes" if check(v) else "NO"
-        lines.append(f"{key:24s} {_fmt(v):>18s}  {unit:5s} {target:9s} {ok}")
-    lines.append(f"{'outcome':24s} {m.get('outcome', '-'):>18s}")
+        lines.append(f"{key:29s} {_fmt(v):>18s}  {unit:5s} {target:9s} {ok}")
+    lines.append(f"{'outcome':29s} {m.get('outcome', '-'):>18s}")
     return "\n".join(lines)
 
 
