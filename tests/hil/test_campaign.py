@@ -73,6 +73,29 @@ def _campaign(sweep: Path, out: Path) -> subprocess.Popen[bytes]:
     )  # fmt: skip
 
 
+def _interrupted_then_resumed(sweep: Path, out: Path, after: int, total: int) -> None:
+    """Run a campaign, SIGTERM it once `after` runs are done, run it again to the end;
+    assert that no run finished before the interruption was flown again."""
+    first = _campaign(sweep, out)
+    deadline = time.monotonic() + 240.0 * after
+    while len(done_ids(out)) < after and first.poll() is None:  # interrupt it once
+        assert time.monotonic() < deadline, f"{after} runs not finished in time"
+        time.sleep(0.2)
+    first.send_signal(signal.SIGTERM)  # as a job scheduler stops it (Ctrl-C: SIGINT, the same)
+    _, err = first.communicate(timeout=300)
+    finished_before = done_ids(out)
+    assert first.returncode == 130, err.decode()
+    assert after <= len(finished_before) < total, "the interruption came too late to test"
+    assert b"run the same command again to resume" in err
+    second = _campaign(sweep, out)
+    _, err = second.communicate(timeout=3 * 3600)
+    assert second.returncode == 0, err.decode()
+    assert len(done_ids(out)) == total
+    started = Counter(line.split()[0] for line in (out / "started.log").read_text().splitlines())
+    for rid in finished_before:  # finished before the interruption: never flown again
+        assert started[rid] == 1
+
+
 def test_an_interrupted_campaign_resumes_without_repeating_a_finished_run(
     tmp_path: Path,
 ) -> None:
@@ -82,24 +105,7 @@ def test_an_interrupted_campaign_resumes_without_repeating_a_finished_run(
         "[factors]\nseed = { range = [0, 6] }\n",
     )
     out = tmp_path / "camp"
-    first = _campaign(sweep, out)
-    deadline = time.monotonic() + 240.0
-    while len(done_ids(out)) < 2 and first.poll() is None:  # interrupt it once 2 are done
-        assert time.monotonic() < deadline, "no run finished in 240 s"
-        time.sleep(0.2)
-    first.send_signal(signal.SIGTERM)  # as a job scheduler stops it (Ctrl-C: SIGINT, the same)
-    _, err = first.communicate(timeout=120)
-    finished_before = done_ids(out)
-    assert first.returncode == 130, err.decode()
-    assert 2 <= len(finished_before) < 6, "the interruption came too late to test a resume"
-    assert b"run the same command again to resume" in err
-    second = _campaign(sweep, out)
-    _, err = second.communicate(timeout=600)
-    assert second.returncode == 0, err.decode()
-    assert len(done_ids(out)) == 6
-    started = Counter(line.split()[0] for line in (out / "started.log").read_text().splitlines())
-    for rid in finished_before:  # finished before the interruption: never flown again
-        assert started[rid] == 1
+    _interrupted_then_resumed(sweep, out, 2, 6)
     rows = campaign_rows(out)
     assert sorted(r["factor_seed"] for r in rows) == list(range(6))
     assert all(r["outcome"] == "completed" for r in rows)
@@ -125,10 +131,10 @@ def test_one_campaign_a_directory(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_a_100_run_lab_campaign_succeeds_at_least_95_percent(tmp_path: Path) -> None:
+    """The issue's campaign: interrupted once (after 20 runs), resumed, no finished run
+    flown again, and at least 95 of the 100 lab draws within every paper threshold."""
     out = tmp_path / "lab-100"
-    proc = _campaign(ROOT / "hil" / "campaigns" / "lab-100.toml", out)
-    _, err = proc.communicate(timeout=3 * 3600)
-    assert proc.returncode == 0, err.decode()
+    _interrupted_then_resumed(ROOT / "hil" / "campaigns" / "lab-100.toml", out, 20, 100)
     rows = campaign_rows(out)
     assert len(rows) == 100
     assert sum(r["success"] for r in rows) >= 95
