@@ -33,6 +33,9 @@ class FleetFailsafeParams:
     # spread_min_kg, for disagree_s, in transport (after the hover has converged them)
     spread_max: Annotated[float, In(0.0, 10.0)] = 0.25
     spread_min_kg: Annotated[float, In(0.0, 100.0)] = 0.05
+    # the consensus-free estimates' (each vehicle's own view) bound: wider, as they are
+    # not held together (calibrated lab draws reach 19 %, a one-sided 4 N force 1,600 %)
+    own_spread_max: Annotated[float, In(0.0, 10.0)] = 0.5
     disagree_s: Seconds = 1.0
     disagree_action: ActionName = "hold"
     envelope_margin_m: Annotated[float, In(0.0, 1.0)] = 0.02  # measured beyond the limit
@@ -76,20 +79,23 @@ def _diverged(o: PeerObservation, p: FleetFailsafeParams, capacity_kg: float) ->
 
 
 def _disagree(peers: Sequence[PeerObservation], p: FleetFailsafeParams) -> bool:
-    """Whether the shared estimates disagree (the consensus is not holding them) or the
-    vehicles' own views of the payload do (their consensus-free estimates): a strong
-    consensus holds the shared ones together even when one vehicle is pushed."""
-    return _spread_beyond([o.mass_kg for o in peers], p) or _spread_beyond(
-        [o.local_mass_kg for o in peers], p
+    """Whether the shared estimates disagree beyond spread_max (the consensus is not
+    holding them) or the vehicles' own views of the payload (their consensus-free
+    estimates) beyond own_spread_max: a strong consensus holds the shared ones
+    together even when one vehicle is pushed."""
+    return _spread_beyond([o.mass_kg for o in peers], p.spread_max, p) or _spread_beyond(
+        [o.local_mass_kg for o in peers], p.own_spread_max, p
     )
 
 
-def _spread_beyond(estimates_kg: Sequence[float | None], p: FleetFailsafeParams) -> bool:
+def _spread_beyond(
+    estimates_kg: Sequence[float | None], fraction: float, p: FleetFailsafeParams
+) -> bool:
     masses = [m for m in estimates_kg if m is not None and math.isfinite(m)]
     if len(masses) < 2:
         return False
     spread = max(masses) - min(masses)
-    return spread > max(p.spread_min_kg, p.spread_max * abs(sum(masses) / len(masses)))
+    return spread > max(p.spread_min_kg, fraction * abs(sum(masses) / len(masses)))
 
 
 FLEET_ROWS: tuple[FleetRow, ...] = (
@@ -100,8 +106,9 @@ FLEET_ROWS: tuple[FleetRow, ...] = (
              "", "peer_failsafe_action", "", lambda o, _p, _c: o.reported >= Action.HOLD),
     FleetRow(Trigger.ESTIMATE_DIVERGED, "m-hat not finite or outside [0, fleet capacity]",
              "mass_margin_kg", "estimate_action", "estimate_timeout_s", _diverged),
-    FleetRow(Trigger.ESTIMATES_DISAGREE, "spread of the estimates, or of the consensus-free "
-             "ones (AEROCARRY_STATE's local_mass_kg), beyond spread_max of their mean",
+    FleetRow(Trigger.ESTIMATES_DISAGREE, "spread of the estimates beyond spread_max of their "
+             "mean, or of the consensus-free ones (AEROCARRY_STATE's local_mass_kg) beyond "
+             "own_spread_max",
              "spread_max", "disagree_action", "disagree_s", None, _disagree),
     FleetRow(Trigger.ENVELOPE_BREACH, "measured end effector (reported joints) beyond x-bar_e "
              "or z-bar_e", "envelope_margin_m", "envelope_action", "envelope_s",

@@ -82,14 +82,27 @@ def test_estimates_disagreeing_in_the_hover_are_not_a_failsafe() -> None:
 
 @pytest.mark.parametrize(
     ("shared_kg", "own_kg", "set_off"),
-    [(0.28, 0.5, True), (0.5, 0.28, True), (0.30, 0.31, False), (0.28, None, False)],
-    ids=["own-views-apart", "shared-apart", "both-within-bound", "no-own-view"],
+    [
+        (0.28, 0.6, True),
+        (0.28, 0.4, False),
+        (0.4, 0.28, True),
+        (0.30, 0.31, False),
+        (0.28, None, False),
+    ],
+    ids=[
+        "own-views-apart",
+        "own-views-within-their-wider-bound",
+        "shared-apart",
+        "both-within-bound",
+        "no-own-view",
+    ],
 )
 def test_the_disagree_row_watches_the_shared_and_the_consensus_free_estimates(
     shared_kg: float, own_kg: float | None, set_off: bool
 ) -> None:
     """A strong consensus holds the shared estimates together when one vehicle is pushed:
-    its own (Gamma_2 = 0) estimate still shows it."""
+    its own (Gamma_2 = 0) estimate still shows it, judged on own_spread_max (50 %): 0.28
+    and 0.4 kg are 35 % apart, beyond spread_max (25 %) but within it."""
     fault = lambda o, _s: o._replace(mass_kg=shared_kg, local_mass_kg=own_kg)  # noqa: E731
     events, _ = _run(fault, P.disagree_s + 0.2)
     assert any(e.trigger == Trigger.ESTIMATES_DISAGREE for _t, e in events) == set_off

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from groundstation.failsafe import FleetFailsafeParams
 from hil.calibration import load_calibrations
 from hil.lockstep import Lockstep
 from hil.plant_side import RunOptions
@@ -70,11 +71,12 @@ def test_the_lab_scenario_meets_every_threshold_with_calibration(name: str) -> N
 
 def test_without_calibration_the_lab_i_rod_misses_the_mass_target() -> None:
     """Each vehicle's own estimate follows its own thrust-scale draw: their
-    consensus-free views disagree beyond spread_max and the groundstation's
-    estimates-disagree row lands the fleet in the transport (the shared estimates,
-    held together by the consensus, would have flown the wrong payload on)."""
+    consensus-free views are far apart (beyond spread_max, within own_spread_max, so
+    the flight completes), while the consensus holds the shared ones together."""
     m = _lab("paper-i-rod-lab-short", "none")
-    assert m["outcome"] == "failsafe: estimates-disagree -> land" and "calibration" not in m
+    assert m["outcome"] == "completed" and "calibration" not in m
+    assert m["consensus_free_spread_max_pct"] > 100 * FleetFailsafeParams().spread_max
+    assert m["consensus_spread_pct"] < 2.0
     assert m["mass_error_pct"] > 5.0  # the thrust-scale draws read as payload
     assert m["mass_error_pct"] > 5 * _lab("paper-i-rod-lab-short", "stage")["mass_error_pct"]
 

@@ -248,7 +248,7 @@ def test_a_force_on_one_vehicle_sets_the_estimates_apart() -> None:
     estimates-disagree row watches the former and holds the fleet."""
     m = _run(SHORT, f"gust:vehicle=1,force=4,up=90@{T_FAULT}+4")
     _held_then_landed(m, "estimates-disagree")
-    assert m["consensus_free_spread_max_pct"] > 100 * FleetFailsafeParams().spread_max
+    assert m["consensus_free_spread_max_pct"] > 100 * FleetFailsafeParams().own_spread_max
     first = m["failsafe_events"][0]
     assert (first["vehicle"], first["trigger"]) == (0, "estimates-disagree"), first
 
