@@ -34,7 +34,7 @@ class FleetFailsafeParams:
     spread_max: Annotated[float, In(0.0, 10.0)] = 0.25
     spread_min_kg: Annotated[float, In(0.0, 100.0)] = 0.05
     # the consensus-free estimates' (each vehicle's own view) bound: wider, as they are
-    # not held together (calibrated lab draws reach 19 %, a one-sided 4 N force 1,600 %)
+    # not held together (calibrated lab draws reach 19 %, a one-sided 4 N force 1,660 %)
     own_spread_max: Annotated[float, In(0.0, 10.0)] = 0.5
     disagree_s: Seconds = 1.0
     disagree_action: ActionName = "hold"

@@ -37,7 +37,7 @@ def compute(
     position error norm and attitude error angle over the whole mission; *_transport_*
     over the transport only. consensus_free_spread_max_pct: the largest spread of the
     consensus-free estimates over the transport, % of their mean (the figure the
-    estimates-disagree row holds the fleet on beyond its spread_max).
+    estimates-disagree row holds the fleet on beyond its own_spread_max).
     """
     t_m = np.array(series.mission_t_s)
     flying = np.isfinite(t_m)
@@ -59,10 +59,10 @@ def compute(
         float(np.sqrt(np.mean(spread[hover] ** 2))) if hover.any() else float("nan")
     )
 
+    transport = t_m[idx] > hover_s
     own = np.array([v.local_mass_kg for v in series.vehicles]).T[idx]
-    in_transport = t_m[idx] > hover_s
-    if in_transport.any() and np.isfinite(own[in_transport]).all():
-        o = own[in_transport]
+    if transport.any() and np.isfinite(own[transport]).all():
+        o = own[transport]
         gap = (o.max(axis=1) - o.min(axis=1)) / np.abs(o.mean(axis=1))
         out["consensus_free_spread_max_pct"] = float(gap.max() * 100.0)
 
@@ -70,7 +70,6 @@ def compute(
     p_des = np.array(series.p_WO_des_m)[idx]
     err = np.linalg.norm(p - p_des, axis=1)
     att = np.array([_angle_deg(series.R_WO_des[k], series.R_WO[k]) for k in idx])
-    transport = t_m[idx] > hover_s
     out["track_rms_pos_m"] = float(np.sqrt(np.mean(err**2)))
     out["track_max_pos_m"] = float(err.max())
     out["track_rms_att_deg"] = float(np.sqrt(np.mean(att**2)))
