@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.errors import ConfigError
+from onboard.file_writer import FileWriter
 from onboard.protocol import rosmsg
 
 
@@ -58,24 +59,33 @@ ROWS_FORMAT = "aerocarry daemon rows 1"
 class RowLog:
     """The daemon's rows as they are recorded, one JSON line each, flushed once a
     second: what a killed daemon leaves behind (`onboard recover-log DIR` turns it into
-    the rosbag2 log)."""
+    the rosbag2 log). The writes and flushes run on a FileWriter's thread: the loop
+    only formats the line."""
 
     def __init__(self, path: Path, system_id: int) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self._f = path.open("w", encoding="utf-8")
         self._f.write(json.dumps({"format": ROWS_FORMAT, "system_id": system_id}) + "\n")
-        self.flush()
+        self._f.flush()
+        self._writer = FileWriter("row-log")
 
     def append(self, row: dict[str, Any]) -> None:
-        self._f.write(json.dumps(row) + "\n")
+        line = json.dumps(row) + "\n"
+        self._writer.submit(lambda: self._f.write(line))
 
     def flush(self) -> None:
-        """To the kernel: what a SIGKILL of the process cannot take back."""
-        self._f.flush()
+        """To the kernel (soon after, on the writer's thread): what a SIGKILL of the
+        process cannot take back."""
+        self._writer.submit(self._f.flush)
+
+    def wait(self) -> None:
+        """Block until every row and flush handed over so far is done."""
+        self._writer.wait()
 
     def close(self) -> None:
         if not self._f.closed:
+            self._writer.close()
             self._f.close()
 
 

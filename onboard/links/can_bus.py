@@ -2,13 +2,15 @@
 socketcan on a vehicle; slcan, virtual and python-can's others by name.
 
 python-can 4.6's slcan reader takes one byte per pyserial read, each behind a
-select(): about 0.5 ms a poll with a frame in flight, half the 1 kHz budget.
-`BulkSlcanBus` reads whatever has arrived in one call and does not drain the
-port after each frame; the protocol and the rest of the interface are
-python-can's."""
+select(): about 0.5 ms a poll with a frame in flight, half the 1 kHz budget; its
+writer blocks until the port has taken and drained each frame (in the bench,
+13 ms at times: a pty's reader starved of CPU). `BulkSlcanBus` reads whatever
+has arrived in one call and writes without blocking; the protocol and the rest
+of the interface are python-can's."""
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import can
@@ -17,16 +19,34 @@ from can.interfaces.slcan import slcanBus
 from onboard.errors import ConfigError
 from onboard.links.uri import LinkError
 
+MAX_PENDING_BYTES = 1024  # about 45 frames, 0.2 s of servo goals: beyond, frames are dropped
+
 
 class BulkSlcanBus(slcanBus):
-    """python-can's slcan bus, reading every waiting byte at once, and writing without
-    waiting for the port to drain (python-can flushes after every frame: a tcdrain each).
-    A line it cannot parse (noise on the serial line) is counted in bad_lines and
-    skipped: python-can would raise, and the daemon would die on one bad byte."""
+    """python-can's slcan bus that never blocks the loop: it reads every waiting byte
+    in one call, and writes without waiting (python-can waits for the port to take
+    each frame and to drain; a pseudo-terminal's reader or a USB adapter that falls
+    behind would stall the 1 kHz step for milliseconds). What the port does not take
+    at once waits in `pending` and goes out with the next send or receive; beyond
+    MAX_PENDING_BYTES a new frame is dropped and counted in `dropped`. A line it cannot
+    parse (noise on the serial line) is counted in bad_lines and skipped: python-can
+    would raise, and the daemon would die on one bad byte."""
 
     bad_lines = 0
+    dropped = 0
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.pending = bytearray()
+        super().__init__(*args, **kwargs)
+
+    def _port_fd(self) -> int | None:
+        """pyserial's POSIX port opens its device non-blocking: its descriptor."""
+        fd = getattr(self.serialPortOrig, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self.pending:
+            self._drain()
         try:
             return super()._recv_internal(timeout)
         except (ValueError, IndexError):
@@ -34,13 +54,46 @@ class BulkSlcanBus(slcanBus):
             return None, False
 
     def _write(self, string: str) -> None:
+        line = string.encode() + self.LINE_TERMINATOR
+        if len(self.pending) + len(line) > MAX_PENDING_BYTES:
+            self.dropped += 1
+        else:
+            self.pending += line
+        self._drain()
+
+    def _drain(self) -> None:
+        """Hand the port what it takes now; whole lines stay in order."""
+        fd = self._port_fd()
         try:
-            self.serialPortOrig.write(string.encode() + self.LINE_TERMINATOR)
+            if fd is None:  # another pyserial transport (loop://, a test's port)
+                n = self.serialPortOrig.write(bytes(self.pending))
+            else:
+                n = os.write(fd, self.pending)
+        except BlockingIOError:
+            n = 0
         except (OSError, ValueError) as exc:
             raise can.CanOperationError(f"could not write to the serial device: {exc}") from exc
+        del self.pending[: n or 0]
+
+    def _take_waiting(self) -> bool:
+        """Every byte that has arrived into the buffer; whether there were any."""
+        fd = self._port_fd()
+        if fd is None:
+            port = self.serialPortOrig
+            waiting = port.in_waiting
+            if waiting:
+                self._buffer.extend(port.read(waiting))
+            return bool(waiting)
+        try:  # one system call, not pyserial's three
+            chunk = os.read(fd, 4096)
+        except BlockingIOError:
+            return False
+        except OSError as exc:
+            raise can.CanOperationError(f"could not read the serial device: {exc}") from exc
+        self._buffer.extend(chunk)
+        return bool(chunk)
 
     def _read(self, timeout: float | None) -> str | None:
-        port = self.serialPortOrig
         while True:
             end = max(self._buffer.find(self._OK), -1)
             err = self._buffer.find(self._ERROR)
@@ -50,13 +103,11 @@ class BulkSlcanBus(slcanBus):
                 line = self._buffer[: end + 1].decode()
                 del self._buffer[: end + 1]
                 return line
-            waiting = port.in_waiting
-            if waiting:
-                self._buffer.extend(port.read(waiting))
+            if self._take_waiting():
                 continue
             if not timeout:
                 return None
-            chunk = port.read(1)  # blocks up to the port's timeout
+            chunk = self.serialPortOrig.read(1)  # blocks up to the port's timeout
             if not chunk:
                 return None
             self._buffer.extend(chunk)

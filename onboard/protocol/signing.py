@@ -29,6 +29,7 @@ from pydantic import Strict
 
 from onboard.config import TABLE, In
 from onboard.errors import ConfigError
+from onboard.file_writer import FileWriter, write_atomic
 from onboard.periodic import Periodic
 
 KEY_BYTES = 32
@@ -144,6 +145,7 @@ class Signing:
         self._base_timestamp = self.state.tx_timestamp
         self._mavs: list[Any] = []
         self._save = Periodic(round(PERSIST_PERIOD_S * 1e9))
+        self._writer = FileWriter("signing-state")  # the periodic saves, off the loop
         self._t0_ns: int | None = None
         # every frame refused (unsigned, badly signed, replayed, from an unknown link); the
         # counters below are the kinds of the signed ones among them
@@ -180,27 +182,29 @@ class Signing:
         if self._t0_ns is None:
             self._t0_ns = t_ns
         now = self._base_timestamp + (t_ns - self._t0_ns) // 10_000
-        tx = max([now, *(m.signing.timestamp for m in self._mavs)])
+        mavs = self._mavs
+        tx = now
+        for m in mavs:
+            tx = max(tx, m.signing.timestamp)
         self.state.tx_timestamp = tx
-        for m in self._mavs:
+        for m in mavs:
             m.signing.timestamp = tx
-        if self.state_path is None:
-            return
-        if self._save.due(t_ns):
-            self.save()
+        path = self.state_path
+        if path is not None and self._save.due(t_ns):
+            text = self._snapshot()
+            self._writer.submit(lambda: write_atomic(path, text))
 
-    def save(self) -> None:
-        """Write the state atomically (call on exit too)."""
-        if self.state_path is None:
-            return
+    def _snapshot(self) -> str:
         for m in self._mavs:
             self.state.tx_timestamp = max(self.state.tx_timestamp, m.signing.timestamp)
-        self.state_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.state_path.with_suffix(".tmp")
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as f:
-            f.write(self.state.dump())
-        tmp.replace(self.state_path)
+        return self.state.dump()
+
+    def save(self) -> None:
+        """Write the state atomically, after any periodic save still under way (call on
+        exit too)."""
+        self._writer.close()
+        if self.state_path is not None:
+            write_atomic(self.state_path, self._snapshot())
 
 
 _SIG_UNPACK = struct.Struct("<IH")

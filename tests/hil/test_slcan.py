@@ -102,3 +102,38 @@ def test_a_line_the_bus_cannot_parse_is_skipped_not_fatal(pair: tuple[SlcanDevic
     dev.flush()
     got = _recv_all(bus, 1)
     assert [m.arbitration_id for m in got] == [0x103] and bus.bad_lines == 1
+
+
+def test_the_daemons_bus_never_waits_for_a_port_that_takes_nothing(
+    pair: tuple[SlcanDevice, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A pty whose reader has stopped: send returns at once, the frames wait (up to
+    MAX_PENDING_BYTES, beyond it new ones are dropped and counted) and go out in order,
+    whole, once the port takes bytes again, with the next receive."""
+    from onboard.links import can_bus
+
+    dev, bus = pair
+
+    def full(_fd: int, _data: bytes) -> int:
+        raise BlockingIOError
+
+    monkeypatch.setattr(os, "write", full)
+    line = len("t1008" + "00" * 8 + "\r")
+    n = can_bus.MAX_PENDING_BYTES // line + 10
+    t0 = time.perf_counter()
+    for i in range(n):
+        bus.send(_frame(i))
+    assert time.perf_counter() - t0 < 0.5  # each send returned at once: nothing waited
+    kept = can_bus.MAX_PENDING_BYTES // line
+    assert bus.dropped == n - kept and len(bus.pending) == kept * line
+    monkeypatch.undo()
+    assert bus.recv(timeout=0.0) is None  # the receive drains what waits
+    assert not bus.pending
+    got: list[can.Message] = []
+    for _ in range(200):
+        while (m := dev.recv(timeout=0.0)) is not None:
+            got.append(m)
+        if len(got) >= kept:
+            break
+        time.sleep(0.005)
+    assert [m.arbitration_id for m in got] == [0x100 + i for i in range(kept)]

@@ -249,6 +249,7 @@ def test_a_killed_daemons_rows_become_its_log_up_to_the_last_whole_row(tmp_path:
                      "mass_estimate_kg": 0.01 * k, "q": None, "loops": 40 * k, "misses": 0,
                      "period_error_p99_us": 5.0})  # fmt: skip
     rows.flush()
+    rows.wait()  # the flush is done on the writer's thread
     with (log_dir / ROWS_FILE).open("a") as f:
         f.write('{"t_ns": 2000000000, "pha')  # the line the kill cut
     assert not (log_dir / "bag").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import struct
 from pathlib import Path
 
@@ -186,3 +187,38 @@ def test_setup_signing_over_the_radio_changes_no_key_and_is_counted():
     h.radio.inbox += _heartbeat(attacker)
     h.step(MS)
     assert signing.rejected_bad_signature == 1
+
+
+def test_the_periodic_save_runs_off_the_loop_and_save_waits_for_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A state write that blocks (a slow disk) does not hold the 1 kHz tick: the tick
+    hands it to the writer's thread; save() at exit waits for it, then writes the last
+    timestamp."""
+    import threading
+    import time
+
+    from onboard import file_writer
+
+    release = threading.Event()
+    real = file_writer.write_atomic
+    writes: list[str] = []
+
+    def slow(path: Path, text: str, mode: int = 0o600) -> None:
+        release.wait(5.0)
+        writes.append(threading.current_thread().name)
+        real(path, text, mode)
+
+    monkeypatch.setattr(sg, "write_atomic", slow)
+    tx, tx_mav, _, _ = _pair(tmp_path)
+    t0 = time.perf_counter()
+    for k in range(3):  # the first tick persists (the period starts at 0)
+        tx.tick(k * 1_000_000)
+    assert time.perf_counter() - t0 < 1.0  # 5 s of blocked write did not hold the tick
+    assert not (tmp_path / "tx.json").exists()
+    tx.tick(2_000_000_000)
+    release.set()
+    tx.save()
+    assert writes[0] == "signing-state" and writes[-1] == threading.current_thread().name
+    saved = json.loads((tmp_path / "tx.json").read_text())["tx_timestamp"]
+    assert saved == tx_mav.signing.timestamp > 0
