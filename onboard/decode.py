@@ -107,6 +107,16 @@ def sane(x: Array, limit: float) -> bool:
     return bool(np.all(np.isfinite(x)) and np.all(np.abs(x) <= limit))
 
 
+def _within3(x: float, y: float, z: float, limit: float) -> bool:
+    """Each of x, y, z finite and within +-limit (NaN fails every comparison)."""
+    return abs(x) <= limit and abs(y) <= limit and abs(z) <= limit
+
+
+def _flip3(x: float, y: float, z: float) -> Array:
+    """mavproto.vec_to_ned of (x, y, z), written out: FRD <-> FLU."""
+    return np.array((x, -y, -z)) + 0.0  # + 0.0: zeros as the matrix product gives them
+
+
 def unit_quat(q: Array) -> Array | None:
     """q normalised, or None when it is not near a unit quaternion (or not finite)."""
     if not np.all(np.isfinite(q)):
@@ -123,12 +133,12 @@ RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMass | EstimateEcho | Gcs
 def decode_fc(dialect: Any, msg: Any, t_ns: int) -> FcEvent | None:
     """One flight-controller frame (None: not one the node uses)."""
     kind = msg.get_type()
-    if kind == "HIGHRES_IMU":
-        acc = mavproto.vec_to_ned(np.array([msg.xacc, msg.yacc, msg.zacc]))
-        gyro = mavproto.vec_to_ned(np.array([msg.xgyro, msg.ygyro, msg.zgyro]))
-        if not (sane(acc, MAX_ACCEL) and sane(gyro, MAX_RATE)):
+    if kind == "HIGHRES_IMU":  # at 250 Hz: floats checked before any array is made
+        ax, ay, az = msg.xacc, msg.yacc, msg.zacc
+        gx, gy, gz = msg.xgyro, msg.ygyro, msg.zgyro
+        if not (_within3(ax, ay, az, MAX_ACCEL) and _within3(gx, gy, gz, MAX_RATE)):
             return Refused(kind)
-        return ImuSample(t_ns, acc, gyro)
+        return ImuSample(t_ns, _flip3(ax, ay, az), _flip3(gx, gy, gz))
     if kind == "ATTITUDE_QUATERNION":
         q = unit_quat(np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=np.float64))
         return Refused(kind) if q is None else AttitudeSample(t_ns, mavproto.quat_from_ned(q))

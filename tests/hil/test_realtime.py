@@ -6,6 +6,8 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,22 +27,58 @@ pytestmark = pytest.mark.realtime  # make test runs these alone (they need the m
 THRESHOLDS = {name: check for name, _, _, check in TARGETS if check and name != "realtime_factor"}
 
 
-ATTEMPTS = 3  # a run the machine stalled (bench_fault) is not a real-time run: run again
+ATTEMPTS = 4  # a run the machine stalled (bench_fault) is not a real-time run: run again
+QUIET_IDLE = 0.85  # a quiet machine: this share of its CPU time idle, over a second
+QUIET_WAIT_S = 60.0
+
+
+def _idle_share(interval_s: float = 1.0) -> float:
+    """The machine's idle share of CPU time over interval_s (1.0 where /proc/stat is not)."""
+    stat = Path("/proc/stat")
+    if not stat.exists():
+        return 1.0
+
+    def sample() -> list[int]:
+        return [int(x) for x in stat.read_text().split("\n", 1)[0].split()[1:]]
+
+    a = sample()
+    time.sleep(interval_s)
+    d = [y - x for x, y in zip(a, sample(), strict=True)]
+    return (d[3] + d[4]) / max(sum(d), 1)  # idle + iowait
+
+
+def _wait_for_a_quiet_machine() -> float:
+    """Before an attempt: until the machine is quiet (the last run's processes gone,
+    nothing else busy), QUIET_WAIT_S at most; the idle share last seen."""
+    deadline = time.monotonic() + QUIET_WAIT_S
+    while (idle := _idle_share()) < QUIET_IDLE and time.monotonic() < deadline:
+        pass
+    return idle
+
+
+def _attempts(fly: Callable[[Path], dict[str, Any]], tmp_path: Path) -> tuple[dict[str, Any], Path]:
+    """fly(out) -> metrics until a run is valid (ATTEMPTS at most), each on a quiet
+    machine: the valid run's metrics and output directory."""
+    faults = []
+    for attempt in range(ATTEMPTS):
+        idle = _wait_for_a_quiet_machine()
+        out = tmp_path / f"rt{attempt}"
+        m = fly(out)
+        if m["bench_valid"]:
+            return m, out
+        faults.append(f"{m['bench_fault']} (idle before it: {100 * idle:.0f} %)")
+    raise AssertionError(f"{ATTEMPTS} runs, each stalled by the machine: {faults}")
 
 
 def _valid_run(
     tmp_path: Path, options: RunOptions, scenario: str = "paper-i-rod-short"
 ) -> tuple[dict[str, Any], Path]:
-    """A scenario in real time until a run is valid (ATTEMPTS at most): its metrics and
-    its output directory."""
-    faults = []
-    for attempt in range(ATTEMPTS):
-        out = tmp_path / f"rt{attempt}"
-        m = run_realtime(get_scenario(scenario), options, out, write_log=False).metrics
-        if m["bench_valid"]:
-            return m, out
-        faults.append(m["bench_fault"])
-    raise AssertionError(f"{ATTEMPTS} runs, each stalled by the machine: {faults}")
+    """A scenario in real time until a run is valid: its metrics and output directory."""
+
+    def fly(out: Path) -> dict[str, Any]:
+        return run_realtime(get_scenario(scenario), options, out, write_log=False).metrics
+
+    return _attempts(fly, tmp_path)
 
 
 def _peer_lost_delay_bounds_s(m: dict[str, Any]) -> tuple[float, float]:
@@ -60,15 +98,16 @@ def _peer_lost_delay_bounds_s(m: dict[str, Any]) -> tuple[float, float]:
 
 
 def test_realtime_short_scenario_meets_the_lockstep_thresholds(tmp_path: Path) -> None:
-    faults = []
-    for attempt in range(ATTEMPTS):
-        out = tmp_path / f"rt{attempt}"
-        code = main(["run", "--realtime", "--scenario", "paper-i-rod-short", "--out", str(out)])
-        m = json.loads((out / "metrics.json").read_text())
-        if m["bench_valid"]:
-            break
-        faults.append(m["bench_fault"])
-    assert m["bench_valid"], f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
+    codes = []
+
+    def fly(out: Path) -> dict[str, Any]:  # the CLI, as a user runs it
+        args = ["run", "--realtime", "--scenario", "paper-i-rod-short", "--out", str(out)]
+        codes.append(main(args))
+        metrics: dict[str, Any] = json.loads((out / "metrics.json").read_text())
+        return metrics
+
+    m, out = _attempts(fly, tmp_path)
+    code = codes[-1]
     assert m["outcome"] == "completed", m["outcome"]
     assert code == 0
     assert m["mode"] == "realtime" and m["groundstation"]["stage"] == "landed"
