@@ -10,7 +10,10 @@ standard frame each way. Every command is answered CR (ok) or BEL (error).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
+import struct
+import termios
 import tty
 from collections import deque
 from typing import Any
@@ -19,6 +22,14 @@ import can
 
 OK, ERROR = b"\r", b"\x07"
 MAX_PENDING_BYTES = 8192  # frames waiting for a full pty beyond this are dropped, whole
+
+
+def _bytes_waiting(fd: int) -> int:
+    """Bytes ready to read on a tty (0 when it is closed)."""
+    try:
+        return int(struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0])
+    except OSError:
+        return 0
 
 
 class SlcanDevice(can.BusABC):
@@ -44,9 +55,12 @@ class SlcanDevice(can.BusABC):
         self.flush()
 
     def _poll(self) -> None:
-        while True:
+        """Take what the pty holds. The count comes first (an ioctl): a read with nothing
+        there waits for the kernel's buffer-flush work, a kworker the SCHED_FIFO
+        processes starve (ms; see onboard/links/can_bus.py)."""
+        while waiting := _bytes_waiting(self._master):
             try:
-                chunk = os.read(self._master, 65536)
+                chunk = os.read(self._master, max(waiting, 4096))
             except (BlockingIOError, OSError):
                 break
             if not chunk:

@@ -5,7 +5,7 @@ python-can 4.6's slcan reader takes one byte per pyserial read, each behind a
 select(): about 0.5 ms a poll with a frame in flight, half the 1 kHz budget; its
 writer blocks until the port has taken and drained each frame (in the bench,
 13 ms at times: a pty's reader starved of CPU). `BulkSlcanBus` reads whatever
-has arrived in one call and writes without blocking; the protocol and the rest
+has arrived at once and writes without blocking; the protocol and the rest
 of the interface are python-can's."""
 
 from __future__ import annotations
@@ -76,16 +76,19 @@ class BulkSlcanBus(slcanBus):
         del self.pending[: n or 0]
 
     def _take_waiting(self) -> bool:
-        """Every byte that has arrived into the buffer; whether there were any."""
+        """Every byte that has arrived into the buffer; whether there were any. The
+        count comes first (an ioctl): a read of a pty with nothing in its line
+        discipline waits for the kernel's buffer-flush work, a kworker that a
+        SCHED_FIFO loop starves (1.5 ms at the 99th percentile in the bench, 8 ms at
+        worst); with bytes waiting, one read takes them all (pyserial's would first
+        select())."""
+        port = self.serialPortOrig
+        waiting = port.in_waiting
+        if not waiting:
+            return False
         fd = self._port_fd()
-        if fd is None:
-            port = self.serialPortOrig
-            waiting = port.in_waiting
-            if waiting:
-                self._buffer.extend(port.read(waiting))
-            return bool(waiting)
-        try:  # one system call, not pyserial's three
-            chunk = os.read(fd, 4096)
+        try:
+            chunk = port.read(waiting) if fd is None else os.read(fd, max(waiting, 4096))
         except BlockingIOError:
             return False
         except OSError as exc:
