@@ -309,7 +309,8 @@ def run_realtime(
         write_bag(bag_path, series, options.consensus, links, bench.setup.payload.mass_kg)
         if rows is not None:
             rows.close(remove=True)
-    if sc.stage == "calibrate":  # what each daemon wrote at its exit
+    if sc.stage == "calibrate" and not result.bench_fault:  # what each daemon wrote at exit
+        # (a run the machine stalled says nothing, of the calibration too: it is not read)
         from hil.calibration import load_calibrations
 
         work = out_dir / REALTIME_WORK_DIR
