@@ -6,13 +6,26 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out
 
-.PHONY: test test-slow fuzz lint demo bench campaign-demo clean
+.PHONY: test test-slow fuzz lint lock demo bench campaign-demo clean
 
-$(STAMP): pyproject.toml
+# the versions in constraints.txt (make lock rewrites it), so that a fresh machine
+# installs what the baselines were written with
+$(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[test]'
 	touch $(STAMP)
+
+# constraints.txt from a fresh install of pyproject.toml's ranges (the newest releases)
+lock:
+	rm -rf .venv-lock
+	$(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install --quiet --upgrade pip
+	.venv-lock/bin/python -m pip install --quiet -e '.[test]'
+	{ sed -n '/^#/p' constraints.txt; .venv-lock/bin/python -m pip freeze --exclude-editable \
+	  | grep -v '^aerocarry'; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
+	rm -rf .venv-lock
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
