@@ -39,7 +39,6 @@ class FileWriter:
         self._jobs: queue.SimpleQueue[Job | None] = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
-        self.jobs_done = 0
 
     def submit(self, job: Job) -> None:
         """Run job on the writer's thread (never blocks the caller)."""
@@ -54,7 +53,6 @@ class FileWriter:
                 job()
             except BaseException as exc:  # kept for wait / close
                 self._error = self._error or exc
-            self.jobs_done += 1
 
     def wait(self, timeout_s: float = 10.0) -> None:
         """Block until every job submitted so far is done; raise a job's error."""

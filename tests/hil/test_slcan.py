@@ -33,6 +33,7 @@ def pair() -> Iterator[tuple[SlcanDevice, Any]]:
 
 
 def _recv_all(bus: Any, n: int) -> list[can.Message]:
+    """What bus (either end) receives until n frames have come, 1 s at most."""
     got: list[can.Message] = []
     for _ in range(200):
         while (m := bus.recv(timeout=0.0)) is not None:
@@ -54,12 +55,7 @@ def test_frames_cross_both_ways(pair: tuple[SlcanDevice, Any]) -> None:
     got = _recv_all(bus, 1)
     assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(0x101, bytes([1] * 8))]
     bus.send(_frame(2))
-    for _ in range(100):
-        m = dev.recv(timeout=0.0)
-        if m is not None:
-            break
-        time.sleep(0.005)
-    assert m is not None and m.arbitration_id == 0x102
+    assert [m.arbitration_id for m in _recv_all(dev, 1)] == [0x102]
 
 
 def test_a_write_the_pty_takes_in_part_never_cuts_a_line(
@@ -129,11 +125,5 @@ def test_the_daemons_bus_never_waits_for_a_port_that_takes_nothing(
     monkeypatch.undo()
     assert bus.recv(timeout=0.0) is None  # the receive drains what waits
     assert not bus.pending
-    got: list[can.Message] = []
-    for _ in range(200):
-        while (m := dev.recv(timeout=0.0)) is not None:
-            got.append(m)
-        if len(got) >= kept:
-            break
-        time.sleep(0.005)
+    got = _recv_all(dev, kept)
     assert [m.arbitration_id for m in got] == [0x100 + i for i in range(kept)]
