@@ -59,7 +59,7 @@ FACTORS = {
     "scenario": "the scenario's name (`hil scenarios`)",
     "calibration": "none | stage: fly uncalibrated, or an unloaded calibration hover first",
     "mismatch": "none | lab: the plants' tolerances",
-    "sensors": "ideal | lab | lab-imu: the emulators' sensing",
+    "sensors": "ideal | lab | lab-fc-truth | lab-imu: the emulators' sensing",
     "thrust_coefficient_bias_pct": "every vehicle's k_f off by this many % (-50..50)",
     "radio_loss": "the radio's packet loss, 0..0.5 (both ways)",
     "fault": "a --fault spec (hil faults), or '' for none",

@@ -479,12 +479,13 @@ def parser() -> argparse.ArgumentParser:
         "--sensors",
         default=None,
         choices=sorted(SENSOR_PROFILES),
-        help="what the emulators sense with: ideal (exact servo registers, an ideal serial "
-        "link, no mocap occlusion), lab (Dynamixel register units with current noise and "
-        "offsets, 1 ms serial latency, mocap occlusions), lab-imu (lab, and the flight "
-        "controller on its own IMU and attitude estimator, biases as they come: the stack "
-        "does not fly on it yet) or lab-imu-calibrated (lab-imu after the IMU's "
-        "calibrations: it flies, the spread is beyond 1 %% on some draws); default: the "
+        help="what the emulators sense with: ideal (the flight controller's loops on truth, "
+        "exact servo registers, an ideal serial link, no mocap occlusion), lab (the flight "
+        "controller on its own IMU and attitude estimator after its calibrations, "
+        "Dynamixel register units with current noise and offsets, 1 ms serial latency, "
+        "mocap occlusions), lab-fc-truth (lab with the flight controller's loops on "
+        "truth) or lab-imu (lab with the IMU's biases as they come: the stack does not "
+        "fly on it); default: the "
         "scenario's",
     )
     r.add_argument(

@@ -69,30 +69,27 @@ class SensorModels:
 
 
 IDEAL = SensorModels()
-LAB_SENSORS = SensorModels(
+# a lab's servos, serial link and mocap; the flight controller's loops on truth
+LAB_FC_TRUTH_SENSORS = SensorModels(
     servos=ServoSensing(),
     fc_serial=Impairment(latency_s=0.001, jitter_s=0.0005),  # 921,600 baud, a USB hop
     mocap_occlusion=Occlusion(),
 )
-# the lab's, and the flight controller on its own IMU and estimator: the stack does not
-# fly on it yet (README, "Sensors as a lab has them")
-LAB_IMU_SENSORS = SensorModels(
-    fc_imu=ImuModel(),
-    servos=LAB_SENSORS.servos,
-    fc_serial=LAB_SENSORS.fc_serial,
-    mocap_occlusion=LAB_SENSORS.mocap_occlusion,
-)
-# lab-imu after the flight controller's own calibrations: the gyro's turn-on bias taken
-# out at rest before arming, the accelerometer's left at 0.02 m/s^2 (ours: a six-sided
-# calibration by hand); the consensus spread is beyond 1 % on some draws on it (README)
-LAB_IMU_CALIBRATED_SENSORS = replace(
+# those, and the flight controller on its own IMU and estimator, biases as they come:
+# the stack does not fly on it (README, "Sensors as a lab has them")
+LAB_IMU_SENSORS = replace(LAB_FC_TRUTH_SENSORS, fc_imu=ImuModel())
+# the lab's (the default of the lab scenarios): the flight controller on its IMU after
+# its own calibrations, the gyro's turn-on bias taken out at rest before arming (as PX4
+# does while disarmed), the accelerometer's left at 0.02 m/s^2 (ours: a six-sided
+# calibration by hand); the node's state filter learns what is left
+LAB_SENSORS = replace(
     LAB_IMU_SENSORS, fc_imu=ImuModel(gyro_turn_on_bias=0.0, accel_turn_on_bias=0.02)
 )
 SENSOR_PROFILES = {
     "ideal": IDEAL,
     "lab": LAB_SENSORS,
+    "lab-fc-truth": LAB_FC_TRUTH_SENSORS,
     "lab-imu": LAB_IMU_SENSORS,
-    "lab-imu-calibrated": LAB_IMU_CALIBRATED_SENSORS,
 }
 
 

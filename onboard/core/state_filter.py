@@ -1,17 +1,21 @@
 """State filter: mocap poses, flight-controller IMU and attitude, and arm joint
 readings -> q, q-dot, q-ddot (paper order).
 
-A constant-acceleration Kalman filter over [q, q-dot, q-ddot]: mocap and the
-flight controller's attitude observe p_WB and Phi, the IMU the acceleration
-and (through the Euler-rate map) Phi-dot, the arm bridge eta and eta-dot.
-predict() runs every control tick with the tick's dt.
+A constant-acceleration Kalman filter over [q, q-dot, q-ddot, b] per coordinate:
+mocap and the flight controller's attitude observe p_WB and Phi, the IMU the
+acceleration and (through the Euler-rate map) Phi-dot, the arm bridge eta and
+eta-dot. b is the bias of a sensor on that coordinate, a random walk observed
+through mocap: on the translations the accelerometer's (W frame: it measures
+p-ddot + b), on the rotations the flight controller's attitude offset (off by
+default). predict() runs every control tick with the tick's dt.
 
 F and Q are uncoupled between coordinates and every measurement noise is
-diagonal, so the 24-state filter is exactly eight 3-state filters (pos, rate,
-acceleration) and a vector measurement is a sequence of scalar updates. That
-is what the compiled kernels do: about 1 us per update where filterpy's
-24-state KalmanFilter took 30 to 75 us in the bench's loop. tests/onboard/
-test_state_filter.py holds them to filterpy's KalmanFilter on the same data.
+diagonal, so the 32-state filter is exactly eight 4-state filters and a vector
+measurement is a sequence of scalar updates. That is what the compiled kernels do:
+about 1 us per update where filterpy's KalmanFilter took 30 to 75 us in the bench's
+loop. tests/onboard/test_state_filter.py holds them to filterpy's KalmanFilter on the
+same data. A coordinate whose bias has no prior and no walk is the 3-state filter
+(its bias row of P stays 0).
 """
 
 from __future__ import annotations
@@ -31,6 +35,9 @@ from onboard.model.frames import (
     rotation_zyx,
 )
 from onboard.model.params import GRAVITY_M_S2, N_DOF
+
+N_STATES = 4  # per coordinate: value, rate, acceleration, sensor bias
+BIAS = 3  # the bias's index in a coordinate's state
 
 
 class MocapPose(NamedTuple):
@@ -71,7 +78,8 @@ Measurement = MocapPose | ImuSample | AttitudeSample | JointSample
 
 @dataclass(frozen=True)
 class FilterNoise:
-    """Measurement standard deviations and jerk spectral densities (SI)."""
+    """Measurement standard deviations, jerk spectral densities and the sensor biases'
+    priors (standard deviations) and random walks (variance per second), SI."""
 
     mocap_pos_m: float = 1e-3
     mocap_att_rad: float = 3.5e-3
@@ -83,6 +91,13 @@ class FilterNoise:
     jerk_pos: float = 50.0
     jerk_att: float = 200.0
     jerk_joint: float = 200.0
+    # the accelerometer's bias (W frame): a calibrated Pixhawk-class IMU's residual is a
+    # few hundredths of m/s^2, its turn-on bias up to 0.2 (the ADIS16448's datasheet)
+    accel_bias_m_s2: float = 0.1
+    accel_bias_walk: float = 1e-4
+    # the flight controller's attitude offset against mocap: off (it did not help)
+    attitude_bias_rad: float = 0.0
+    attitude_bias_walk: float = 0.0
 
 
 def ca_matrices(dt: float, jerk: float) -> tuple[Array, Array]:
@@ -99,57 +114,89 @@ def ca_matrices(dt: float, jerk: float) -> tuple[Array, Array]:
 
 
 @jit
-def predict_kernel(X: Array, P: Array, dt: float, jerk: Array) -> None:
-    """x = F x, P = F P F^T + Q for every coordinate, in place, with F and Q of
-    ca_matrices(dt, jerk[j]) built here (dt varies step to step on a real clock).
-    X (n, 3), P (n, 3, 3), jerk (n,)."""
-    F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+def predict_kernel(X: Array, P: Array, dt: float, jerk: Array, walk: Array) -> None:
+    """x = F x, P = F P F^T + Q for every coordinate, in place: F and Q of
+    ca_matrices(dt, jerk[j]) on value, rate and acceleration (built here: dt varies
+    step to step on a real clock), the bias a random walk of walk[j] per second.
+    X (n, 4), P (n, 4, 4), jerk and walk (n,). Written out, not matrix products: the
+    same arithmetic on every machine (BLAS picks its kernels by CPU)."""
+    h = 0.5 * dt * dt
     d2, d3 = dt * dt, dt * dt * dt
-    Q1 = np.array(
-        [
-            [d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
-            [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
-            [d3 / 6.0, d2 / 2.0, dt],
-        ]
-    )
+    q00, q01, q02 = d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0
+    q11, q12, q22 = d3 / 3.0, d2 / 2.0, dt
     for j in range(X.shape[0]):
-        x0, x1, x2 = X[j, 0], X[j, 1], X[j, 2]
-        X[j, 0] = F[0, 0] * x0 + F[0, 1] * x1 + F[0, 2] * x2
-        X[j, 1] = F[1, 1] * x1 + F[1, 2] * x2
-        X[j, 2] = F[2, 2] * x2
-        FP = F @ P[j]
-        P[j] = FP @ F.T + jerk[j] * Q1
+        X[j, 0] = X[j, 0] + dt * X[j, 1] + h * X[j, 2]
+        X[j, 1] = X[j, 1] + dt * X[j, 2]
+        Pj = P[j]
+        # FP = F P: rows 0 and 1 of F mix the rows of P; rows 2 and 3 are P's
+        for c in range(4):
+            p0, p1, p2 = Pj[0, c], Pj[1, c], Pj[2, c]
+            Pj[0, c] = p0 + dt * p1 + h * p2
+            Pj[1, c] = p1 + dt * p2
+        # (F P) F^T: the same on the columns
+        for r in range(4):
+            p0, p1, p2 = Pj[r, 0], Pj[r, 1], Pj[r, 2]
+            Pj[r, 0] = p0 + dt * p1 + h * p2
+            Pj[r, 1] = p1 + dt * p2
+        w = jerk[j]
+        Pj[0, 0] += w * q00
+        Pj[0, 1] += w * q01
+        Pj[1, 0] += w * q01
+        Pj[0, 2] += w * q02
+        Pj[2, 0] += w * q02
+        Pj[1, 1] += w * q11
+        Pj[1, 2] += w * q12
+        Pj[2, 1] += w * q12
+        Pj[2, 2] += w * q22
+        Pj[3, 3] += walk[j] * dt
 
 
 @jit
-def update_kernel(X: Array, P: Array, coord: int, order: int, z: float, r: float) -> None:
-    """Scalar update of coordinate `coord`'s derivative `order` (0 pos, 1 rate, 2 acc)."""
+def _update(X: Array, P: Array, coord: int, order: int, biased: bool, z: float, r: float) -> None:
+    """Scalar update of coordinate `coord` with h = e_order (+ e_BIAS when biased)."""
     Pj = P[coord]
-    s = Pj[order, order] + r
-    k0 = Pj[0, order] / s
-    k1 = Pj[1, order] / s
-    k2 = Pj[2, order] / s
-    y = z - X[coord, order]
-    X[coord, 0] += k0 * y
-    X[coord, 1] += k1 * y
-    X[coord, 2] += k2 * y
-    row = Pj[order].copy()
-    for a in range(3):
-        ka = k0 if a == 0 else (k1 if a == 1 else k2)
-        for b in range(3):
-            Pj[a, b] -= ka * row[b]
-    for a in range(3):  # keep P symmetric
-        for b in range(a + 1, 3):
+    pht = np.empty(N_STATES)  # P h^T
+    for a in range(N_STATES):
+        pht[a] = Pj[a, order] + (Pj[a, BIAS] if biased else 0.0)
+    s = pht[order] + (pht[BIAS] if biased else 0.0) + r
+    y = z - X[coord, order] - (X[coord, BIAS] if biased else 0.0)
+    for a in range(N_STATES):
+        X[coord, a] += pht[a] / s * y
+    for a in range(N_STATES):
+        ka = pht[a] / s
+        for b in range(N_STATES):
+            Pj[a, b] -= ka * pht[b]
+    for a in range(N_STATES):  # keep P symmetric
+        for b in range(a + 1, N_STATES):
             m = 0.5 * (Pj[a, b] + Pj[b, a])
             Pj[a, b] = m
             Pj[b, a] = m
 
 
 @jit
+def update_kernel(X: Array, P: Array, coord: int, order: int, z: float, r: float) -> None:
+    """Scalar update of coordinate `coord`'s derivative `order` (0 pos, 1 rate, 2 acc)."""
+    _update(X, P, coord, order, False, z, r)
+
+
+@jit
+def update_biased_kernel(X: Array, P: Array, coord: int, order: int, z: float, r: float) -> None:
+    """Scalar update of a biased sensor on `coord`: it reads derivative `order` + b."""
+    _update(X, P, coord, order, True, z, r)
+
+
+@jit
 def update_block(X: Array, P: Array, first: int, order: int, z: Array, r: float) -> None:
     """Scalar updates of coordinates first .. first + len(z) - 1, derivative `order`."""
     for i in range(z.size):
-        update_kernel(X, P, first + i, order, z[i], r)
+        _update(X, P, first + i, order, False, z[i], r)
+
+
+@jit
+def update_biased_block(X: Array, P: Array, first: int, order: int, z: Array, r: float) -> None:
+    """update_block for a biased sensor (it reads derivative `order` + b)."""
+    for i in range(z.size):
+        _update(X, P, first + i, order, True, z[i], r)
 
 
 @dataclass(frozen=True)
@@ -198,14 +245,17 @@ class StateFilter:
         self.rejected = 0  # mocap poses the gate refused, so far
         self._rejected_in_row = 0
         n = self.noise
-        self.X = np.zeros((N_DOF, 3))
+        self.X = np.zeros((N_DOF, N_STATES))
         self.X[:, 0] = q0
-        self.P = np.tile(np.eye(3), (N_DOF, 1, 1))  # filterpy's default P = I
+        self.P = np.tile(np.eye(N_STATES), (N_DOF, 1, 1))  # filterpy's default P = I
+        bias_sd = [n.accel_bias_m_s2] * 3 + [n.attitude_bias_rad] * 3 + [0.0] * 2
+        self.P[:, BIAS, BIAS] = np.square(bias_sd)
         self.jerk = np.array([n.jerk_pos] * 3 + [n.jerk_att] * 3 + [n.jerk_joint] * 2)
+        self.walk = np.array([n.accel_bias_walk] * 3 + [n.attitude_bias_walk] * 3 + [0.0] * 2)
 
     def predict(self, dt_ns: int) -> None:
         """Advance the filter by dt_ns (any value: a real-time loop's periods vary)."""
-        predict_kernel(self.X, self.P, dt_ns * 1e-9, self.jerk)
+        predict_kernel(self.X, self.P, dt_ns * 1e-9, self.jerk, self.walk)
 
     def _euler_near(self, R: Array) -> Array:
         """Euler angles of R with yaw unwrapped next to the current estimate."""
@@ -225,13 +275,13 @@ class StateFilter:
             update_block(X, P, 3, 0, Phi, n.mocap_att_rad**2)
         elif isinstance(m, AttitudeSample):
             Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
-            update_block(X, P, 3, 0, Phi, n.attitude_rad**2)
+            update_biased_block(X, P, 3, 0, Phi, n.attitude_rad**2)
         elif isinstance(m, ImuSample):
             Phi = X[3:6, 0]
             R_WB = rotation_zyx(float(Phi[0]), float(Phi[1]), float(Phi[2]))
             a_W = R_WB @ m.accel_B_m_s2
             a_W[2] -= GRAVITY_M_S2
-            update_block(X, P, 0, 2, a_W, n.accel_m_s2**2)
+            update_biased_block(X, P, 0, 2, a_W, n.accel_m_s2**2)
             Phi_dot = np.asarray(
                 np.linalg.solve(euler_rate_matrix(Phi), m.gyro_B_rad_s), np.float64
             )
@@ -256,6 +306,11 @@ class StateFilter:
         self._rejected_in_row += 1
         self.rejected += 1
         return False
+
+    @property
+    def accel_bias_W_m_s2(self) -> Array:
+        """The accelerometer's bias as learnt, W frame (3,) (a copy)."""
+        return self.X[0:3, BIAS].copy()
 
     def state(self) -> tuple[Array, Array, Array]:
         """q, q-dot, q-ddot (8,) each, paper order (copies)."""

@@ -7,13 +7,17 @@ import math
 import numpy as np
 
 from onboard.core.state_filter import (
+    BIAS,
+    N_STATES,
     AttitudeSample,
+    FilterNoise,
     ImuSample,
     JointSample,
     MocapGate,
     MocapPose,
     StateFilter,
     ca_matrices,
+    update_biased_block,
 )
 from onboard.model.frames import euler_rate_matrix, quat_wxyz_from_rotation, rotation_zyx
 
@@ -28,9 +32,15 @@ def truth(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return Q0 + AMP * np.sin(W * t), AMP * W * np.cos(W * t), -AMP * W * W * np.sin(W * t)
 
 
-def _run(duration_s: float = 6.0, seed: int = 0):
+def _run(
+    duration_s: float = 6.0,
+    seed: int = 0,
+    accel_bias_W: np.ndarray | None = None,
+    noise: FilterNoise | None = None,
+):
     rng = np.random.default_rng(seed)
-    f = StateFilter(truth(0.0)[0])
+    f = StateFilter(truth(0.0)[0], noise)
+    bias_W = np.zeros(3) if accel_bias_W is None else accel_bias_W
     errs = []
     for k in range(1, int(duration_s * 1000) + 1):
         t_ns = k * 1_000_000
@@ -48,12 +58,13 @@ def _run(duration_s: float = 6.0, seed: int = 0):
             )
         if k % 4 == 0:  # flight controller 250 Hz
             f.update(AttitudeSample(t_ns, quat_wxyz_from_rotation(R)))
-            f_B = R.T @ (qdd[:3] + np.array([0, 0, 9.81])) + rng.normal(0, 0.05, 3)
+            f_B = R.T @ (qdd[:3] + bias_W + np.array([0, 0, 9.81])) + rng.normal(0, 0.05, 3)
             gyro = euler_rate_matrix(q[3:6]) @ qd[3:6] + rng.normal(0, 5e-3, 3)
             f.update(ImuSample(t_ns, f_B, gyro))
         if k > 1000:
             eq, eqd, eqdd = f.state()
             errs.append((eq - q, eqd - qd, eqdd - qdd))
+    _run.last = f  # type: ignore[attr-defined]
     return np.array(errs)
 
 
@@ -74,27 +85,38 @@ def test_yaw_stays_continuous_across_pi() -> None:
 
 
 def _filterpy_reference(q0: np.ndarray, f: StateFilter):
-    """The same filter as one 24-state filterpy KalmanFilter, state [q, q-dot, q-ddot]."""
+    """The same filter as one 32-state filterpy KalmanFilter, state [q, q-dot, q-ddot, b]."""
     from filterpy.kalman import KalmanFilter
 
-    kf = KalmanFilter(dim_x=24, dim_z=3)
+    kf = KalmanFilter(dim_x=32, dim_z=3)
     kf.x[:8, 0] = q0
+    kf.P[24:, 24:] = np.diag(f.P[:, BIAS, BIAS])
     dt = 1e-3
     F1, _ = ca_matrices(dt, 1.0)
-    F = np.kron(F1, np.eye(8))
-    Q = np.zeros((24, 24))
+    F = np.eye(32)
+    F[:24, :24] = np.kron(F1, np.eye(8))
+    Q = np.zeros((32, 32))
     for j, jerk in enumerate(f.jerk):
         Qj = ca_matrices(dt, float(jerk))[1]
         for a in range(3):
             for b in range(3):
                 Q[8 * a + j, 8 * b + j] = Qj[a, b]
+        Q[24 + j, 24 + j] = f.walk[j] * dt
     return kf, F, Q
 
 
-def test_compiled_filter_equals_filterpy_on_the_same_data() -> None:
+def _rows(n: int, columns: list[range]) -> np.ndarray:
+    """H (n, 32) with a 1 in each row's column of every range given."""
+    H = np.zeros((n, 32))
+    for cols in columns:
+        H[range(n), cols] = 1.0
+    return H
+
+
+def _compare_with_filterpy(noise: FilterNoise) -> None:
     rng = np.random.default_rng(3)
     q0 = rng.normal(0, 0.3, 8)
-    f = StateFilter(q0, gate=OPEN_GATE)  # random poses: the Kalman update alone
+    f = StateFilter(q0, noise, gate=OPEN_GATE)  # random poses: the Kalman update alone
     kf, F, Q = _filterpy_reference(q0, f)
     n = f.noise
     for k in range(300):
@@ -103,44 +125,74 @@ def test_compiled_filter_equals_filterpy_on_the_same_data() -> None:
         # positions of coordinates 0..2 and the joints' rates, then accelerations 0..2
         z_p = rng.normal(0, 0.1, 3)
         f.update(MocapPose(k, z_p, np.array([1.0, 0.0, 0.0, 0.0])))
-        H = np.zeros((3, 24))
-        H[range(3), range(3)] = 1.0
-        kf.update(z_p[:, None], R=np.eye(3) * n.mocap_pos_m**2, H=H)
-        H = np.zeros((3, 24))
-        H[range(3), range(3, 6)] = 1.0
-        kf.update(np.zeros((3, 1)), R=np.eye(3) * n.mocap_att_rad**2, H=H)
+        kf.update(z_p[:, None], R=np.eye(3) * n.mocap_pos_m**2, H=_rows(3, [range(3)]))
+        kf.update(np.zeros((3, 1)), R=np.eye(3) * n.mocap_att_rad**2, H=_rows(3, [range(3, 6)]))
+        if k % 2 == 0:  # an accelerometer that reads p-ddot + b
+            z_a = rng.normal(0, 0.5, 3)
+            update_biased_block(f.X, f.P, 0, 2, z_a, n.accel_m_s2**2)
+            H = _rows(3, [range(16, 19), range(24, 27)])
+            kf.update(z_a[:, None], R=np.eye(3) * n.accel_m_s2**2, H=H)
         if k % 3 == 0:
             eta, eta_dot = rng.normal(0, 0.2, 2), rng.normal(0, 0.5, 2)
             f.update(JointSample(k, eta, eta_dot))
-            H = np.zeros((2, 24))
-            H[range(2), range(6, 8)] = 1.0
-            kf.update(eta[:, None], R=np.eye(2) * n.joint_rad**2, H=H)
-            H = np.zeros((2, 24))
-            H[range(2), range(14, 16)] = 1.0
+            kf.update(eta[:, None], R=np.eye(2) * n.joint_rad**2, H=_rows(2, [range(6, 8)]))
+            H = _rows(2, [range(14, 16)])
             kf.update(eta_dot[:, None], R=np.eye(2) * n.joint_rate_rad_s**2, H=H)
-    q, qd, qdd = f.state()
     x = kf.x[:, 0]
-    np.testing.assert_allclose(np.concatenate((q, qd, qdd)), x, rtol=1e-7, atol=1e-9)
-    P = np.zeros((24, 24))
+    np.testing.assert_allclose(f.X.T.reshape(-1), x, rtol=1e-7, atol=1e-9)
+    P = np.zeros((32, 32))
     for j in range(8):
-        for a in range(3):
-            for b in range(3):
+        for a in range(N_STATES):
+            for b in range(N_STATES):
                 P[8 * a + j, 8 * b + j] = f.P[j, a, b]
     np.testing.assert_allclose(P, kf.P, rtol=1e-6, atol=1e-12)
+
+
+def test_compiled_filter_equals_filterpy_on_the_same_data() -> None:
+    """With the accelerometer's bias state (the default) and without it."""
+    _compare_with_filterpy(FilterNoise())
+    _compare_with_filterpy(FilterNoise(accel_bias_m_s2=0.0, accel_bias_walk=0.0))
+
+
+def test_without_prior_and_walk_a_bias_stays_out() -> None:
+    """A coordinate whose bias has neither is the 3-state filter: its bias row of P
+    stays 0, so the bias never moves and takes no part in any update."""
+    _run(duration_s=1.0)
+    f = _run.last  # type: ignore[attr-defined]
+    assert np.all(f.P[3:, BIAS, :] == 0.0) and np.all(f.X[3:, BIAS] == 0.0)
+    assert np.all(f.P[:3, BIAS, BIAS] > 0.0)  # the accelerometer's: on by default
+
+
+def test_an_accelerometer_bias_is_learnt_and_kept_out_of_q_ddot() -> None:
+    """A 0.2 m/s^2 bias (a Pixhawk-class IMU's turn-on bias) on the W frame's x: the
+    filter learns it through mocap; without the bias state it leaks into q-ddot."""
+    bias = np.array([0.2, -0.1, 0.05])
+    errs = _run(duration_s=20.0, accel_bias_W=bias)
+    learnt = _run.last.accel_bias_W_m_s2  # type: ignore[attr-defined]
+    np.testing.assert_allclose(learnt, bias, atol=0.03)
+    off = FilterNoise(accel_bias_m_s2=0.0, accel_bias_walk=0.0)
+    errs_off = _run(duration_s=20.0, accel_bias_W=bias, noise=off)
+    late = slice(len(errs) // 2, None)
+    mean_on = np.abs(errs[late, 2, :3].mean(axis=0))
+    mean_off = np.abs(errs_off[late, 2, :3].mean(axis=0))
+    assert mean_off[0] > 0.1 and mean_on.max() < 0.03  # m/s^2
 
 
 def test_predict_takes_any_period_and_keeps_no_cache() -> None:
     """A real-time loop's periods vary: each dt gives ca_matrices' F and Q."""
     rng = np.random.default_rng(5)
     f = StateFilter(rng.normal(0, 0.3, 8))
-    f.X[:, 1:] = rng.normal(0, 0.5, (8, 2))
+    f.X[:, 1:] = rng.normal(0, 0.5, (8, 3))
     for dt_ns in (987_000, 1_013_000, 1_000_000, 2_000_000):
         X0, P0 = f.X.copy(), f.P.copy()
         f.predict(dt_ns)
         dt = dt_ns * 1e-9
-        F, _ = ca_matrices(dt, 1.0)
+        F = np.eye(N_STATES)
+        F[:3, :3] = ca_matrices(dt, 1.0)[0]
         for j, jerk in enumerate(f.jerk):
-            Q = ca_matrices(dt, float(jerk))[1]
+            Q = np.zeros((N_STATES, N_STATES))
+            Q[:3, :3] = ca_matrices(dt, float(jerk))[1]
+            Q[BIAS, BIAS] = f.walk[j] * dt
             np.testing.assert_allclose(f.X[j], F @ X0[j], rtol=1e-12, atol=1e-15)
             np.testing.assert_allclose(f.P[j], F @ P0[j] @ F.T + Q, rtol=1e-12, atol=1e-18)
     assert not hasattr(f, "_cache")
