@@ -128,7 +128,10 @@ def test_run_mismatch_lab_records_its_draws_and_the_sensors(tmp_path: Path) -> N
     assert m["sensors"]["servos"]["counts_per_turn"] == 4096
     assert LAB_SENSORS.fc_serial is not None
     assert m["sensors"]["fc_serial"]["latency_s"] == LAB_SENSORS.fc_serial.latency_s
-    assert "fc_imu" not in m["sensors"]  # the lab profile flies the FC on truth (README)
+    # the lab profile flies the flight controller on its own IMU, after its calibrations
+    assert LAB_SENSORS.fc_imu is not None
+    assert m["sensors"]["fc_imu"]["gyro_turn_on_bias"] == 0.0
+    assert m["sensors"]["fc_imu"]["accel_turn_on_bias"] == LAB_SENSORS.fc_imu.accel_turn_on_bias
     setup = get_scenario("paper-i-rod-short").setup()
     expected = draw(LAB, setup, SeedStreams.from_seed(0, setup.n_vehicles).mismatch)
     assert m["mismatch"]["vehicles"] == expected.report(setup)["vehicles"]
