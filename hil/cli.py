@@ -243,6 +243,24 @@ def fmu_options(args: argparse.Namespace, uses_fmu: bool) -> FmuOptions | None:
     )
 
 
+def setup_option(text: str, scenario: Scenario) -> Scenario:
+    """--setup: the scenario flown with a built-in setup by name or a setup file (its path
+    made absolute, for the programs that name it); checked before anything starts."""
+    from dataclasses import replace
+
+    from onboard.model.params import builtin_setups, resolve_setup
+
+    if text in builtin_setups():
+        name = text
+    else:
+        path = Path(text).resolve()
+        if not path.is_file():
+            raise ConfigError(f"--setup: {text}: no such setup file")
+        name = str(path)
+    resolve_setup(name)  # a bad file is a ConfigError naming it and its field
+    return replace(scenario, setup_name=name)
+
+
 def mismatch_option(text: str | None) -> Tolerances | None:
     """--mismatch: none, lab, or a TOML file's [mismatch] table (None: the scenario's)."""
     from hil.mismatch import LAB, NOMINAL, load_tolerances
@@ -323,6 +341,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         0.0 < args.duration <= 3600.0 and math.isfinite(args.duration)
     ):
         raise ConfigError(f"--duration: must be in (0, 3600] s, got {args.duration:g}")
+    if args.setup is not None:
+        scenario = setup_option(args.setup, scenario)
     out = Path(args.out) if args.out else Path("out") / "hil" / scenario.name
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: {out} exists and is not a directory")
@@ -439,6 +459,14 @@ def parser() -> argparse.ArgumentParser:
         "--no-consensus",
         action="store_true",
         help="vehicles ignore their neighbours' mass estimates",
+    )
+    r.add_argument(
+        "--setup",
+        default=None,
+        metavar="NAME|FILE",
+        help="fly the scenario with this setup instead of its own: a built-in name "
+        "(paper-i-rod, paper-l-rod) or a setup TOML file of your own (the payload, the "
+        "grasps, the vehicle file it names); checked before anything starts",
     )
     r.add_argument(
         "--duration",

@@ -158,3 +158,58 @@ def test_faults_lists_every_kind_with_its_parameters(capsys: pytest.CaptureFixtu
         assert f"{kind.name}: {kind.help}" in out
         for prm in kind.params:
             assert f"    {prm.name}={prm.default:g}  {prm.help}" in out
+
+
+THIRD_GRASP = """
+[[grasp]]
+r_O_m = [0.0, 0.0, 0.0]
+weight = 0.5
+initial_arm_deg = [50.0, -75.0]
+"""
+
+
+def _own_setup(tmp_path: Path, mass_kg: str = "0.33", extra: str = "") -> Path:
+    """The paper's 'I' rod setup as a lab's own file: another payload mass."""
+    from onboard.model.params import CONFIG_DIR
+
+    text = (CONFIG_DIR / "paper_i_rod.toml").read_text()
+    text = text.replace("mass_kg = 0.28", f"mass_kg = {mass_kg}").replace(
+        'vehicle = "firefly_2dof.toml"', f'vehicle = "{CONFIG_DIR / "firefly_2dof.toml"}"'
+    )
+    path = tmp_path / "our_rod.toml"
+    path.write_text(text + extra)
+    return path
+
+
+def test_run_flies_a_setup_file_of_ones_own(tmp_path: Path) -> None:
+    """--setup FILE: the plant carries the file's payload (0.33 kg, not the paper's 0.28)."""
+    out = tmp_path / "own"
+    argv = ["run", "--scenario", "paper-i-rod-short", "--setup", str(_own_setup(tmp_path)),
+            "--duration", "2", "--no-log", "--quiet", "--out", str(out)]  # fmt: skip
+    assert hil_main(argv) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["payload_mass_kg"] == 0.33
+
+
+@pytest.mark.parametrize(
+    ("mass", "extra", "message"),
+    [
+        ("-1.0", "", "our_rod.toml: field 'payload.mass_kg'"),
+        ("0.33", THIRD_GRASP, "our_rod.toml: field 'grasp': weights must sum to 1"),
+    ],
+)  # fmt: skip
+def test_run_refuses_a_bad_setup_file_before_anything_starts(
+    tmp_path: Path, mass: str, extra: str, message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "bad"
+    argv = ["run", "--scenario", "paper-i-rod-short", "--setup",
+            str(_own_setup(tmp_path, mass, extra)), "--out", str(out)]  # fmt: skip
+    assert hil_main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists()  # nothing flown, nothing written
+
+
+def test_run_refuses_a_setup_that_is_no_file(capsys: pytest.CaptureFixture[str]) -> None:
+    assert hil_main(["run", "--setup", "no/such/rod.toml"]) == 2
+    assert "--setup: no/such/rod.toml: no such setup file" in capsys.readouterr().err
