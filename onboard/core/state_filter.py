@@ -95,7 +95,7 @@ class FilterNoise:
     # few hundredths of m/s^2, its turn-on bias up to 0.2 (the ADIS16448's datasheet)
     accel_bias_m_s2: float = 0.1
     accel_bias_walk: float = 1e-4
-    # the flight controller's attitude offset against mocap: off (it did not help)
+    # the flight controller's attitude offset against mocap: off by default
     attitude_bias_rad: float = 0.0
     attitude_bias_walk: float = 0.0
 
@@ -129,12 +129,12 @@ def predict_kernel(X: Array, P: Array, dt: float, jerk: Array, walk: Array) -> N
         X[j, 1] = X[j, 1] + dt * X[j, 2]
         Pj = P[j]
         # FP = F P: rows 0 and 1 of F mix the rows of P; rows 2 and 3 are P's
-        for c in range(4):
+        for c in range(N_STATES):
             p0, p1, p2 = Pj[0, c], Pj[1, c], Pj[2, c]
             Pj[0, c] = p0 + dt * p1 + h * p2
             Pj[1, c] = p1 + dt * p2
         # (F P) F^T: the same on the columns
-        for r in range(4):
+        for r in range(N_STATES):
             p0, p1, p2 = Pj[r, 0], Pj[r, 1], Pj[r, 2]
             Pj[r, 0] = p0 + dt * p1 + h * p2
             Pj[r, 1] = p1 + dt * p2
@@ -148,7 +148,7 @@ def predict_kernel(X: Array, P: Array, dt: float, jerk: Array, walk: Array) -> N
         Pj[1, 2] += w * q12
         Pj[2, 1] += w * q12
         Pj[2, 2] += w * q22
-        Pj[3, 3] += walk[j] * dt
+        Pj[BIAS, BIAS] += walk[j] * dt
 
 
 @jit
@@ -171,18 +171,6 @@ def _update(X: Array, P: Array, coord: int, order: int, biased: bool, z: float, 
             m = 0.5 * (Pj[a, b] + Pj[b, a])
             Pj[a, b] = m
             Pj[b, a] = m
-
-
-@jit
-def update_kernel(X: Array, P: Array, coord: int, order: int, z: float, r: float) -> None:
-    """Scalar update of coordinate `coord`'s derivative `order` (0 pos, 1 rate, 2 acc)."""
-    _update(X, P, coord, order, False, z, r)
-
-
-@jit
-def update_biased_kernel(X: Array, P: Array, coord: int, order: int, z: float, r: float) -> None:
-    """Scalar update of a biased sensor on `coord`: it reads derivative `order` + b."""
-    _update(X, P, coord, order, True, z, r)
 
 
 @jit
