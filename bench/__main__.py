@@ -46,7 +46,7 @@ def benchmarks() -> dict[str, Callable[[], object]]:
     setup = resolve_setup("paper-i-rod")
     g = setup.grasps[0]
     obj = PaperTrajectory().sample(30.0)
-    target = end_effector_target(obj, np.array(g.r_O_m))
+    target = end_effector_target(obj, np.array(g.r_O_m), g.yaw_rad)
     planner = VehiclePlanner.starting_at(setup.vehicle, target, np.radians(g.initial_arm_deg))
     nu0 = planner.nu
     q0 = np.concatenate((nu0[:3], [0.0, 0.0, 0.0], nu0[3:]))
@@ -73,7 +73,7 @@ def benchmarks() -> dict[str, Callable[[], object]]:
     def planner_step() -> object:
         tick["k"] += 1
         o = traj.sample(22.0 + (tick["k"] % 1000) * 0.04)
-        return planner.step(0.04, end_effector_target(o, np.array(g.r_O_m)), 0.14)
+        return planner.step(0.04, end_effector_target(o, np.array(g.r_O_m), g.yaw_rad), 0.14)
 
     dyn = VehicleDynamics(setup.vehicle)
     grasp = GraspModel.for_vehicle(setup, 0)

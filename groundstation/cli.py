@@ -115,7 +115,7 @@ def cmd_dryrun(args: argparse.Namespace) -> int:
     for name, value in (("--hover-s", args.hover_s), ("--transport-s", args.transport_s)):
         if not 0.0 <= value <= 3600.0:
             raise ConfigError(f"{name}: must be in [0, 3600] s, got {value:g}")
-    traj = PaperTrajectory(hover_s=args.hover_s, transport_s=args.transport_s)
+    traj = PaperTrajectory.for_setup(setup, args.hover_s, args.transport_s)
     traces, summary = dry_run(setup, mass, traj)
     result = {
         "setup": setup.name,

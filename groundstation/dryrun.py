@@ -71,7 +71,7 @@ def dry_run(
     planners, traces = [], []
     obj0 = traj.sample(0.0)
     for g in setup.grasps:
-        target = end_effector_target(obj0, np.array(g.r_O_m))
+        target = end_effector_target(obj0, np.array(g.r_O_m), g.yaw_rad)
         eta0 = np.radians(g.initial_arm_deg)
         planners.append(VehiclePlanner.starting_at(setup.vehicle, target, eta0))
         traces.append(VehicleTrace())
@@ -81,7 +81,7 @@ def dry_run(
         obj = traj.sample(t)
         m_hat = mass_estimate_at(t, mass_estimate_kg, estimate_time_constant_s)
         for g, planner, trace in zip(setup.grasps, planners, traces, strict=True):
-            target = end_effector_target(obj, np.array(g.r_O_m))
+            target = end_effector_target(obj, np.array(g.r_O_m), g.yaw_rad)
             out = planner.step(dt, target, g.weight * m_hat)
             trace.add(t, out, float(np.linalg.norm(out.p_WE_m - target.p_WE_m)))
     transport = [i for i, t in enumerate(traces[0].t_s) if t >= traj.hover_s]

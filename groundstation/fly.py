@@ -122,7 +122,7 @@ class Flight:
             [v.system_id for v in mission.vehicles],
             mission.trajectory
             if calibrate_s is None
-            else PaperTrajectory(hover_s=calibrate_s, transport_s=0.0),
+            else PaperTrajectory.for_setup(mission.setup, calibrate_s, 0.0),
             forward_mocap=mission.forward_mocap,
             rules=mission.rules,
             signing=self.signing,

@@ -80,7 +80,7 @@ class Mission:
     @property
     def trajectory(self) -> PaperTrajectory:
         m = self.file.mission
-        return PaperTrajectory(hover_s=m.hover_s, transport_s=m.transport_s)
+        return PaperTrajectory.for_setup(self.setup, m.hover_s, m.transport_s)
 
     @property
     def vehicles(self) -> tuple[VehicleEntry, ...]:

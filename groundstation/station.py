@@ -9,8 +9,9 @@ mocap, flight controller ready to arm, arm bridge online, estimate sane), arm
 the trajectory's hover time estimating the payload, check the consensus mass
 against what the fleet can carry, fly the object trajectory, descend and land.
 A failure before arming refuses with its reasons, nothing armed; abort() holds
-every vehicle where it is, then lands. Each vehicle's mass estimate is relayed
-to the others (consensus, eq. 18), and each vehicle's AEROCARRY_ENVELOPE in the same
+every vehicle where it is, then lands. The mass estimates that came in are passed
+on to each vehicle's consensus neighbours (eq. 18) in one AEROCARRY_FLEET_ESTIMATE a
+cycle, whatever the fleet's size, and each vehicle's AEROCARRY_ENVELOPE in the same
 burst carries its own estimate back (the echo it compares theirs with); each vehicle's
 envelope comes from its own estimate (eq. 43); the fleet's mean is the transport's
 pre-flight check and the status's.
@@ -33,7 +34,7 @@ from groundstation.planner import PlannerOutput, VehiclePlanner
 from groundstation.trajectory import LandingTrajectory, ObjectSample, PaperTrajectory
 from onboard.config import TABLE, In
 from onboard.core.allocation import fleet_capacity_kg
-from onboard.decode import MAX_POSITION_M, sane, unit_quat
+from onboard.decode import FLEET_ENTRIES, MAX_POSITION_M, sane, unit_quat
 from onboard.failsafe import Action, FailsafeEvent, Key, Monitor, Trigger
 from onboard.links.transport import Link
 from onboard.mode import Phase
@@ -209,10 +210,12 @@ class GroundStation:
             for v in self.vehicles:
                 signing.attach(v.mav)
         obj0 = trajectory.sample(0.0)
+        n = len(self.vehicles)  # consensus neighbours: every other vehicle
+        self.neighbours = [[j for j in range(n) if j != i] for i in range(n)]
         self.planners = [
             VehiclePlanner.starting_at(
                 setup.vehicle,
-                end_effector_target(obj0, np.array(g.r_O_m)),
+                end_effector_target(obj0, np.array(g.r_O_m), g.yaw_rad),
                 np.radians(g.initial_arm_deg),
             )
             for g in setup.grasps
@@ -288,8 +291,10 @@ class GroundStation:
         self._resuming = True
         return ""
 
-    def _read_radio(self) -> list[tuple[int, bytes]]:
-        relays: list[tuple[int, bytes]] = []
+    def _read_radio(self) -> dict[int, float]:
+        """Every vehicle's frames; the mass estimates that came in, by vehicle index
+        (kg, the float32 sent; the latest of each)."""
+        relays: dict[int, float] = {}
         for i, v in enumerate(self.vehicles):
             for msg in mavproto.parse(v.mav, v.radio.receive()):
                 v.frames_in += 1
@@ -300,7 +305,7 @@ class GroundStation:
                     v._last_seq = seq
                     v.last_rx_ns = self._t_ns
                 if self._take(v, msg):
-                    relays.append((i, msg.get_msgbuf()))
+                    relays[i] = float(msg.mass_kg)
         return relays
 
     def _take(self, v: VehicleLink, msg: Any) -> bool:
@@ -642,7 +647,7 @@ class GroundStation:
         for g, planner, m, v in zip(
             self.setup.grasps, self.planners, masses, self.vehicles, strict=True
         ):
-            target = end_effector_target(obj, np.array(g.r_O_m))
+            target = end_effector_target(obj, np.array(g.r_O_m), g.yaw_rad)
             share = g.weight * max(m, 0.0)
             fresh = v.state_rx_ns is not None and t_ns - v.state_rx_ns <= STATE_MAX_AGE_NS
             # supervision on what is measured: the envelope tasks on the reported joints;
@@ -683,12 +688,31 @@ class GroundStation:
                 )
                 for ev in self._fs_out
             ]
+            frames += self._fleet_frames(t_us, v.system_id, self.neighbours[i], relays)
             for f in frames:
                 v.radio.send(mavproto.pack(v.mav, f))
-            for j, buf in relays:  # relay every other vehicle's estimate as it was sent
-                if j != i:
-                    v.radio.send(buf)
         self._fs_out.clear()
+
+    def _fleet_frames(
+        self, t_us: int, target: int, neighbours: Sequence[int], relays: dict[int, float]
+    ) -> list[Any]:
+        """AEROCARRY_FLEET_ESTIMATE frames for one vehicle: its neighbours' estimates that
+        came in this cycle, eight to a frame (one frame up to nine vehicles)."""
+        got = [(self.vehicles[j].system_id, relays[j]) for j in neighbours if j in relays]
+        out = []
+        for k in range(0, len(got), FLEET_ENTRIES):
+            chunk = got[k : k + FLEET_ENTRIES]
+            pad = FLEET_ENTRIES - len(chunk)
+            out.append(
+                self.dialect.MAVLink_aerocarry_fleet_estimate_message(
+                    t_us,
+                    target,
+                    len(chunk),
+                    [m for _, m in chunk] + [0.0] * pad,
+                    [sid for sid, _ in chunk] + [0] * pad,
+                )
+            )
+        return out
 
     # -- for the operator -------------------------------------------------------
 

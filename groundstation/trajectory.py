@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from onboard.model.frames import Array, world_rate_matrix
+from onboard.model.params import Setup
 
 
 @dataclass(frozen=True)
@@ -24,11 +25,20 @@ class ObjectSample:
 
 @dataclass(frozen=True)
 class PaperTrajectory:
-    """Hover for hover_s holding eq. (45) at its t = 0, then eq. (45) for transport_s."""
+    """Hover for hover_s holding eq. (45) at its t = 0, then eq. (45) for transport_s.
+    pitch_amplitude_deg: the pitch's 25 deg in (45); 0 holds the object level (a payload
+    grasped from several headings, which 2-DoF pitch arms cannot pitch)."""
 
     hover_s: float = 22.0
     transport_s: float = 40.0
     origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pitch_amplitude_deg: float = 25.0
+
+    @classmethod
+    def for_setup(cls, setup: Setup, hover_s: float, transport_s: float) -> PaperTrajectory:
+        """Eq. (45) for a setup: level when any grasp is turned in yaw in O."""
+        level = any(g.yaw_deg != 0.0 for g in setup.grasps)
+        return cls(hover_s, transport_s, pitch_amplitude_deg=0.0 if level else 25.0)
 
     @property
     def duration_s(self) -> float:
@@ -42,13 +52,12 @@ class PaperTrajectory:
         p = np.array([0.3 * math.sin(w1 * tau), 0.3 * (math.cos(w1 * tau) - 1.0), 0.45]) + np.array(
             self.origin_m
         )
-        Phi = np.array(
-            [0.0, d * (25.0 * math.sin(w2 * tau) - 25.0), -d * 10.0 * math.sin(w3 * tau)]
-        )
+        a = self.pitch_amplitude_deg
+        Phi = np.array([0.0, d * (a * math.sin(w2 * tau) - a), -d * 10.0 * math.sin(w3 * tau)])
         if moving:
             v = np.array([0.3 * w1 * math.cos(w1 * tau), -0.3 * w1 * math.sin(w1 * tau), 0.0])
             Phi_dot = np.array(
-                [0.0, d * 25.0 * w2 * math.cos(w2 * tau), -d * 10.0 * w3 * math.cos(w3 * tau)]
+                [0.0, d * a * w2 * math.cos(w2 * tau), -d * 10.0 * w3 * math.cos(w3 * tau)]
             )
         else:
             v, Phi_dot = np.zeros(3), np.zeros(3)

@@ -58,6 +58,30 @@ def link_stats(bench: Lockstep) -> dict[str, dict[str, float]]:
     return out
 
 
+def link_use(
+    links: dict[str, dict[str, float]], budgets: dict[str, float], sim_s: float
+) -> dict[str, dict[str, float]]:
+    """metrics.json `links`: each channel's mean use (bytes/s offered, and against its
+    budget), what its budget dropped (overflow), and its mean latency (s)."""
+    out = {}
+    for name, st in links.items():
+        rate = st["bytes_sent"] / sim_s if sim_s > 0 else 0.0
+        budget = budgets.get(name, 0.0)
+        out[name] = {
+            "bytes_per_s": round(rate, 1),
+            "budget_bytes_per_s": budget,
+            "use_pct": round(100.0 * rate / budget, 2) if budget > 0 else 0.0,
+            "overflow": int(st["overflow"]),
+            "mean_latency_s": round(st["mean_latency_s"], 6),
+        }
+    return out
+
+
+def link_budgets(side: PlantSide) -> dict[str, float]:
+    """The radio channels' budgets (bytes/s), by name (the others have none)."""
+    return {ch.name: ch.imp.bytes_per_s for ch in (*side.radio_up, *side.radio_down)}
+
+
 def _lost(stats: dict[str, float]) -> float:
     """A channel's packets that never arrived: lost, over its budget, or to a fault."""
     return stats["lost"] + stats["overflow"] + stats["fault_lost"]
@@ -188,6 +212,8 @@ def run_scenario(
                 "groundstation": [v.frames_in for v in bench.gs.vehicles],
                 "arm_bridge": [b.frames_in for b in bench.side.bridges],
             },
+            "links": link_use(links, link_budgets(bench.side), result.sim_s),
+            "links_overflow": int(sum(v["overflow"] for v in links.values())),
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
         }
@@ -298,6 +324,8 @@ def run_realtime(
             "plant_loop": {**result.plant_loop, "cpu_s": time.process_time() - cpu0},
             "can_dropped": [dev.dropped for dev in bench.wiring.slcan],
             **({"calibration": cal_fields} if cal_fields is not None else {}),
+            "links": link_use(links, link_budgets(bench.side), result.sim_s),
+            "links_overflow": int(sum(v["overflow"] for v in links.values())),
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
         }

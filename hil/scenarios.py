@@ -64,7 +64,7 @@ class Scenario:
         return resolve_setup(self.setup_name)
 
     def trajectory(self) -> PaperTrajectory:
-        return PaperTrajectory(hover_s=self.hover_s, transport_s=self.transport_s)
+        return PaperTrajectory.for_setup(self.setup(), self.hover_s, self.transport_s)
 
     def with_duration(self, duration_s: float) -> Scenario:
         """The same scenario cut to duration_s: the hover first, then what is left."""
@@ -131,6 +131,27 @@ SCENARIOS: dict[str, Scenario] = {
 }
 
 
+FLEETS = {  # N vehicles on one payload: built-in setups of the same names
+    "rod-3": "three vehicles along a 2.7 m 'I' rod, eq. (45)",
+    "plate-4": "four vehicles round a 1.2 m square plate, carried level",
+    "ring-6": "six vehicles round a 0.8 m ring, carried level",
+    "ring-8": "eight vehicles round a 1.0 m ring, carried level",
+}
+SCENARIOS |= {
+    s.name: s
+    for name, what in FLEETS.items()
+    for s in (
+        Scenario(name, f"{what}: 22 s hover, 40 s of eq. (45)", name),
+        Scenario(
+            f"{name}-short",
+            f"CI's {name} run: {what}, 16 s hover, 8 s of eq. (45)",
+            name,
+            16.0,
+            8.0,
+        ),
+    )
+}
+
 SCENARIOS |= {
     lab.name: lab
     for lab in (
@@ -161,7 +182,7 @@ def initial_state(setup: Setup, trajectory: PaperTrajectory) -> InitialState:
     dyn = VehicleDynamics(setup.vehicle)
     qs = []
     for g in setup.grasps:
-        target = end_effector_target(obj, np.array(g.r_O_m))
+        target = end_effector_target(obj, np.array(g.r_O_m), g.yaw_rad)
         eta = np.radians(g.initial_arm_deg)
         nu = nu_from_target(dyn, target, eta)
         q = np.zeros(8)

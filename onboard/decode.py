@@ -25,7 +25,7 @@ __all__ = [
     "FcAck",
     "FcHeartbeat",
     "GcsCommand",
-    "NeighbourMass",
+    "NeighbourMasses",
     "Refused",
     "TrajectorySetpoint",
     "UnknownCan",
@@ -71,9 +71,10 @@ class TrajectorySetpoint(NamedTuple):
     phase: int
 
 
-class NeighbourMass(NamedTuple):
-    vehicle_id: int
-    mass_kg: float
+class NeighbourMasses(NamedTuple):
+    """The neighbours' estimates one AEROCARRY_FLEET_ESTIMATE carried: (system id, kg)."""
+
+    entries: tuple[tuple[int, float], ...]
 
 
 class EstimateEcho(NamedTuple):
@@ -127,7 +128,8 @@ def unit_quat(q: Array) -> Array | None:
 
 FcEvent = ImuSample | AttitudeSample | FcHeartbeat | FcAck | Refused
 ArmEvent = JointSample | ArmHeartbeat | ArmStatus | UnknownCan | CanErrorFrame | None
-RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMass | EstimateEcho | GcsCommand | Refused
+RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMasses | EstimateEcho | GcsCommand | Refused
+FLEET_ENTRIES = 8  # AEROCARRY_FLEET_ESTIMATE's arrays
 
 
 def decode_fc(dialect: Any, msg: Any, t_ns: int) -> FcEvent | None:
@@ -174,12 +176,14 @@ def _trajectory(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
     return sp if ok else Refused(msg.get_type())
 
 
-def _mass(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
-    if msg.vehicle_id == sid:
+def _fleet(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
+    if msg.target_system != sid:
         return None
-    m = float(msg.mass_kg)
-    ok = math.isfinite(m) and abs(m) <= MAX_MASS_KG
-    return NeighbourMass(int(msg.vehicle_id), m) if ok else Refused(msg.get_type())
+    n = int(msg.count)
+    ids, masses = msg.vehicle_id[:n], [float(m) for m in msg.mass_kg[:n]]
+    ok = 1 <= n <= FLEET_ENTRIES and sid not in ids and 0 not in ids
+    ok = ok and all(math.isfinite(m) and abs(m) <= MAX_MASS_KG for m in masses)
+    return NeighbourMasses(tuple(zip(ids, masses, strict=True))) if ok else Refused(msg.get_type())
 
 
 def _envelope(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
@@ -204,7 +208,7 @@ def _setup_signing(msg: Any, _t_ns: int, _sid: int) -> RadioEvent | None:
 _RADIO = {
     "ATT_POS_MOCAP": _mocap,
     "AEROCARRY_TRAJECTORY": _trajectory,
-    "AEROCARRY_MASS_ESTIMATE": _mass,
+    "AEROCARRY_FLEET_ESTIMATE": _fleet,
     "AEROCARRY_ENVELOPE": _envelope,
     "COMMAND_LONG": _command,
     "SETUP_SIGNING": _setup_signing,

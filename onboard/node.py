@@ -50,7 +50,7 @@ from onboard.decode import (
     FcAck,
     FcHeartbeat,
     GcsCommand,
-    NeighbourMass,
+    NeighbourMasses,
     Refused,
     TrajectorySetpoint,
     UnknownCan,
@@ -312,8 +312,8 @@ class VehicleNode:
                 self.mode.stream_phase(ev.phase)
             elif isinstance(ev, EstimateEcho):
                 self._take_echo(ev.mass_kg)
-            elif isinstance(ev, NeighbourMass):
-                c.neighbour_estimates[ev.vehicle_id] = (ev.mass_kg, t_ns)
+            elif isinstance(ev, NeighbourMasses):
+                c.neighbour_estimates.update((j, (m, t_ns)) for j, m in ev.entries)
             elif isinstance(ev, GcsCommand):
                 self._gcs_command(ev)
 

@@ -13,6 +13,7 @@ their relative poses from it. Contacts are off: nothing touches in flight.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -30,13 +31,17 @@ from hil.plants.base import (
 from onboard.core.allocation import RPM_PER_RAD_S
 from onboard.jit import jit
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
-from onboard.model.params import GRAVITY_M_S2, Payload, Setup, l_rod_corners_O
+from onboard.model.params import GRAVITY_M_S2, Setup
+from onboard.model.payload import Payload, l_rod_corners_O
 
 N_ROTORS = 6
 
 
 def _vec(v: Array | tuple[float, ...]) -> str:
     return " ".join(f"{float(x):.9g}" for x in v)
+
+
+RING_SEGMENTS = 24  # a ring payload's visual and contact geometry
 
 
 def _payload_xml(payload: Payload, state: InitialState) -> str:
@@ -46,8 +51,18 @@ def _payload_xml(payload: Payload, state: InitialState) -> str:
     if payload.shape in ("i_rod", "cylinder"):
         half = payload.length_m / 2.0
         geom = f'<geom type="cylinder" fromto="0 {-half} 0 0 {half} 0" size="{r}"/>'
-    elif payload.shape == "box":
+    elif payload.shape in ("box", "plate"):
         geom = f'<geom type="box" size="{_vec(np.array(payload.size_m) / 2.0)}"/>'
+    elif payload.shape == "ring":  # capsules round the centre line (the inertia is given)
+        R, k = payload.ring_radius_m, RING_SEGMENTS
+        ends = [
+            np.array([R * math.cos(a), R * math.sin(a), 0.0])
+            for a in np.linspace(0.0, 2.0 * math.pi, k + 1)
+        ]
+        geom = "".join(
+            f'<geom type="capsule" fromto="{_vec(a)} {_vec(b)}" size="{r}"/>'
+            for a, b in itertools.pairwise(ends)
+        )
     else:
         c, a, b = l_rod_corners_O(payload.length_m)
         geom = (

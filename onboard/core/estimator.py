@@ -7,6 +7,14 @@ neighbours' estimates that have arrived, then the trapezoidal (Crank-Nicolson)
 rule on (e, m_hat) with Y and U held over the step. That rule keeps the
 Lyapunov function of Appendix A, V = 1/2 e^T C* e + m_tilde^2 / (2 Gamma_1),
 non-increasing for any step size, as the continuous law does.
+
+Vehicle i's regressor Y is its c_i share of the payload's terms, so the adaptation
+Gamma_1 Y^T Y falls like c_i^2: with c_i = 1/N, like 1/N^2. Each vehicle therefore
+runs (17)-(18) on its share normalised to the reference share c_ref that Gamma_1 was
+tuned at (EstimatorGains.reference_share, the paper's two vehicles: 1/2): Y and U
+times sigma_i = c_ref / c_i, and so e times sigma_i. That is the paper's estimator on
+(sigma_i e, sigma_i Y, sigma_i U): Appendix A's V, with the same Gamma_1 and Gamma_2
+on every vehicle, covers it for any weights, and with two equal weights sigma = 1.
 """
 
 from __future__ import annotations
@@ -73,15 +81,22 @@ def disagreement_kg(
     return float(sum(fresh)) - len(fresh) * ref
 
 
-def consensus_rate(gains: EstimatorGains, echo: NeighbourEstimate | None) -> float:
-    """Gamma_2 (1/s), held to half delayed consensus's bound: for two vehicles the
-    disagreement decays iff 2 Gamma_2 tau < pi / 2 (Olfati-Saber and Murray 2004), so
-    at most pi / (8 tau) (a gain margin of 2), with tau the echo's age: its round trip
-    through the radio and the relay on the vehicle's own clock (the neighbours' came in
-    the same burst). Without a fresh echo, Gamma_2 as configured."""
-    if echo is None or not _fresh(gains, echo) or echo.age_ns <= 0:
-        return gains.consensus_rate
-    return min(gains.consensus_rate, math.pi / (8.0 * echo.age_ns * 1e-9))
+def consensus_rate(gains: EstimatorGains, echo: NeighbourEstimate | None, degree: int = 1) -> float:
+    """Gamma_2 (1/s) per neighbour: as configured, or half delayed consensus's bound,
+    and divided by the vehicle's degree in the consensus graph (its neighbours).
+
+    Delayed consensus x-dot = -Gamma_2 L x(t - tau) converges iff Gamma_2 tau
+    lambda_max(L) < pi / 2 (Olfati-Saber and Murray 2004). Divided by the degree d, the
+    law is Gamma_2 (mean of the neighbours - own), whose Laplacian D^-1 L has
+    lambda_max <= 2 on any graph: two vehicles (d = 1) are the paper's (18), and the
+    bound Gamma_2 <= pi / (4 tau), held to pi / (8 tau) (a gain margin of 2), holds
+    for any N. tau is the echo's age: its round trip through the radio and the relay
+    on the vehicle's own clock (the neighbours' came in the same burst). Without a
+    fresh echo, Gamma_2 as configured."""
+    rate = gains.consensus_rate
+    if echo is not None and _fresh(gains, echo) and echo.age_ns > 0:
+        rate = min(rate, math.pi / (8.0 * echo.age_ns * 1e-9))
+    return rate if degree <= 1 else rate / degree
 
 
 def _fresh(gains: EstimatorGains, echo: NeighbourEstimate | None) -> bool:
@@ -111,6 +126,11 @@ def estimator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     return f - g * m_new, m_new, U - 0.5 * (m + m_new) * Y
 
 
+def share_scale(gains: EstimatorGains, weight: float) -> float:
+    """sigma_i = c_ref / c_i: the factor on a vehicle's Y and U (see the module's note)."""
+    return gains.reference_share / weight
+
+
 def estimator_step(
     gains: EstimatorGains,
     state: EstimatorState,
@@ -119,18 +139,20 @@ def estimator_step(
     neighbour_masses_kg: Sequence[float],
     dt_s: float,
     reference_kg: float | None = None,
+    scale: float = 1.0,
 ) -> tuple[EstimatorState, Array]:
     """One step of (17)-(18). Returns the new state and xi = C* e-dot + K* e (for (22)).
 
     Y and U as above (8,), neighbour_masses_kg the fresh neighbours' m_hat_j, compared
-    with reference_kg (default: the current m_hat; see disagreement_kg).
+    with reference_kg (default: the current m_hat; see disagreement_kg); scale the
+    vehicle's sigma_i (share_scale). The state's e is sigma_i e; xi is unscaled.
     """
     ref = state.mass_kg if reference_kg is None else reference_kg
     e, m, xi = estimator_kernel(
         state.e,
         state.mass_kg,
-        Y,
-        U,
+        Y * scale,
+        U * scale,
         float(sum(neighbour_masses_kg)) - len(neighbour_masses_kg) * ref,
         dt_s,
         gains.c_star,
@@ -138,7 +160,7 @@ def estimator_step(
         gains.learning_rate,
         gains.consensus_rate,
     )
-    return EstimatorState(e, float(m)), xi
+    return EstimatorState(e, float(m)), xi / scale
 
 
 def lyapunov(gains: EstimatorGains, states: Sequence[EstimatorState], true_mass_kg: float) -> float:

@@ -26,6 +26,7 @@ from onboard.core.estimator import (
     consensus_rate,
     disagreement_kg,
     estimator_kernel,
+    share_scale,
 )
 from onboard.core.state_filter import JointSample, Measurement, MocapGate, StateFilter
 from onboard.jit import jit, mv
@@ -85,6 +86,7 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     blend: float,
     dt: float,
     row_mask: Array,
+    share_scale: float,
     r_O: Array,
     Ibar_O: Array,
     cpinv_O: Array,
@@ -96,6 +98,7 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
 
     Rows where row_mask is 0 have no realised force to compare with (the flight
     controller's attitude loop makes them): they are left out of (15)-(18) and xi.
+    share_scale is sigma_i of onboard.core.estimator: e and e_local are sigma_i e.
     Returns tau, e, m_hat, e_local, m_local, xi_f, Delta_hat and s.
     """
     qr_dot, qr_ddot, s = sliding_kernel(q, qd, q_d, qd_d, qdd_d, lam)
@@ -107,11 +110,13 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     X[:, 4] = qr_dot
     X[:, 5] = s
     gen = payload_kernel(R_OW, JJdot, X, 2, 2, r_O, Ibar_O, cpinv_O, K1_O, gravity)
-    Y = (gen[:, 0] + gen[:, 2] + gen[:, 4]) * row_mask  # columns: H1 acc | H2 vel | H3 | delta s
-    U = (tau_applied - mv(M, qdd) - mv(Q, qd) - W) * row_mask
-    e_new, m_new, xi = estimator_kernel(
+    # columns: H1 acc | H2 vel | H3 | delta s
+    Y = (gen[:, 0] + gen[:, 2] + gen[:, 4]) * (row_mask * share_scale)
+    U = (tau_applied - mv(M, qdd) - mv(Q, qd) - W) * (row_mask * share_scale)
+    e_new, m_new, xi_scaled = estimator_kernel(
         e, m, Y, U, disagreement_kg, dt, c_star, k_star, gamma1, gamma2
     )
+    xi = xi_scaled / share_scale
     e_local_new, m_local_new, _ = estimator_kernel(
         e_local, m_local, Y, U, 0.0, dt, c_star, k_star, gamma1, 0.0
     )
@@ -162,6 +167,8 @@ class OnboardCore:
         self.tau_applied[2] = v.total_mass_kg * GRAVITY_M_S2
         self.realised_forces = realised_forces
         self.row_mask = np.ones(8)
+        self.share_scale = share_scale(v.estimator, self.grasp.weight)  # sigma_i
+        self.consensus_degree = setup.n_vehicles - 1  # every other vehicle a neighbour
         if realised_forces:
             self.row_mask[ROLL : YAW + 1] = 0.0
         self.servo_torque_nm: Array | None = None
@@ -261,7 +268,7 @@ class OnboardCore:
             est.c_star,
             est.k_star,
             est.learning_rate,
-            consensus_rate(est, echo),
+            consensus_rate(est, echo, self.consensus_degree),
             cs.xi_f,
             cs.started,
             cs.delta_hat,
@@ -272,6 +279,7 @@ class OnboardCore:
             ctrl.blend(dt),
             dt,
             self.row_mask,
+            self.share_scale,
             g.r_O_m,
             g.unit_inertia_O,
             g.cpinv_O,

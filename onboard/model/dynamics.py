@@ -18,7 +18,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from onboard.jit import cross, cross_cols, jit, mm
-from onboard.model.frames import Array, skew
+from onboard.model.frames import Array, rotation_zyx, skew
 from onboard.model.params import GRAVITY_M_S2, N_DOF, Setup, VehicleParams
 
 # paper order <-> Pinocchio order (the permutation is its own inverse)
@@ -232,8 +232,10 @@ class GraspModel:
     def for_vehicle(setup: Setup, i: int) -> GraspModel:
         r = np.array([g.r_O_m for g in setup.grasps])
         c = np.array([g.weight for g in setup.grasps])
+        yaw = setup.grasps[i].yaw_rad  # the end effector is O turned by yaw about O's z
+        R_EO = np.eye(3) if yaw == 0.0 else rotation_zyx(0.0, 0.0, -yaw)
         return GraspModel.create(
-            float(c[i]), r[i], grasp_pinv_blocks(r, c)[i], setup.payload.unit_inertia_O(), np.eye(3)
+            float(c[i]), r[i], grasp_pinv_blocks(r, c)[i], setup.payload.unit_inertia_O(), R_EO
         )
 
     def R_OW(self, R_WE: Array) -> Array:

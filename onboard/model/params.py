@@ -11,9 +11,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
-import numpy as np
 from pydantic import Field, Strict
 
 from onboard.config import (
@@ -30,13 +29,12 @@ from onboard.config import (
 )
 from onboard.errors import ConfigError
 from onboard.failsafe import FailsafeParams
-from onboard.model.frames import Array
+from onboard.model.layout import Layout, layout_problem
+from onboard.model.payload import PAYLOAD_SHAPES, Grasp, Payload
 
 GRAVITY_M_S2 = 9.81
 N_ARM_JOINTS = 2
 N_DOF = 6 + N_ARM_JOINTS  # q = [p_WB (3), Phi (3), eta (2)]
-PayloadShape = Literal["i_rod", "l_rod", "cylinder", "box"]
-PAYLOAD_SHAPES = ("i_rod", "l_rod", "cylinder", "box")
 Text = Annotated[str, Strict()]
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
@@ -55,6 +53,13 @@ class Hexacopter:
     rotor_speed_min_rpm: Annotated[float, In(0.0, 50000.0)]
     rotor_speed_max_rpm: Annotated[float, In(100.0, 50000.0)]
     motor_time_constant_s: Annotated[float, In(1e-4, 1.0)]
+    # propeller radius: arm_length_m + rotor_radius_m is the vehicle's footprint
+    rotor_radius_m: Annotated[float, In(0.01, 1.0)] = 0.1016
+
+    @property
+    def footprint_radius_m(self) -> float:
+        """The rotor discs' outer edge from the body's centre, in the rotor plane (m)."""
+        return self.arm_length_m + self.rotor_radius_m
 
     def __post_init__(self) -> None:
         if self.rotor_speed_min_rpm >= self.rotor_speed_max_rpm:
@@ -128,6 +133,9 @@ class EstimatorGains:
     k_star: Annotated[float, In(0.0, 1e4)]  # K* = k_star * I
     initial_mass_kg: Annotated[float, In(0.0, 100.0)]
     neighbour_max_age_s: Annotated[float, In(0.001, 60.0)]
+    # c_ref: the payload share Gamma_1 was tuned at; vehicle i scales its (15)-(18) by
+    # c_ref / c_i so that the adaptation does not slow with N (onboard.core.estimator)
+    reference_share: Annotated[float, In(1e-3, 1.0)] = 0.5
 
 
 @dataclass(frozen=True)
@@ -180,78 +188,30 @@ class VehicleParams:
 
 
 @dataclass(frozen=True)
-class Payload:
-    """A rigid payload of known geometry. Object frame O at its CoM."""
-
-    __pydantic_config__ = TABLE
-    shape: PayloadShape
-    mass_kg: Annotated[float, In(1e-3, 100.0)]  # the truth: only simulation and metrics read it
-    # i_rod, cylinder: along object y; l_rod: each side
-    length_m: Annotated[float, In(1e-3, 10.0)] = 0.0
-    radius_m: Annotated[float, In(0.0, 1.0)] = 0.0
-    size_m: Annotated[Vec3, Each(1e-3, 10.0)] = (0.0, 0.0, 0.0)  # box
-
-    @staticmethod
-    def fields_for(shape: str) -> tuple[str, ...]:
-        """The size fields a payload file gives for its shape."""
-        return ("size_m",) if shape == "box" else ("length_m", "radius_m")
-
-    def unit_inertia_O(self) -> Array:
-        """Inertia per kg about the CoM in the object frame (m^2); J_o = m R Ibar R^T (13)."""
-        if self.shape in ("i_rod", "cylinder"):
-            r, h = self.radius_m, self.length_m
-            ix = (3.0 * r * r + h * h) / 12.0
-            return np.diag([ix, 0.5 * r * r, ix])
-        if self.shape == "box":
-            x, y, z = self.size_m
-            return np.diag([(y * y + z * z) / 12.0, (x * x + z * z) / 12.0, (x * x + y * y) / 12.0])
-        return _l_rod_unit_inertia(self.length_m, self.radius_m)
-
-
-def l_rod_corners_O(side_m: float) -> tuple[Array, Array, Array]:
-    """Corner C and free ends A, B of the 'L' rod in its CoM frame (right angle at C, +x)."""
-    h = side_m / math.sqrt(2.0)
-    d = h / 2.0
-    return np.array([d, 0.0, 0.0]), np.array([-d, h, 0.0]), np.array([-d, -h, 0.0])
-
-
-def _l_rod_unit_inertia(side_m: float, radius_m: float) -> Array:
-    c, a, b = l_rod_corners_O(side_m)
-    total = np.zeros((3, 3))
-    for end in (a, b):
-        mid = 0.5 * (c + end)
-        u = (end - c) / side_m
-        rod = 0.5 * (side_m**2 / 12.0) * (np.eye(3) - np.outer(u, u))
-        rod += 0.5 * (0.5 * radius_m**2) * np.outer(u, u)
-        total += rod + 0.5 * (float(mid @ mid) * np.eye(3) - np.outer(mid, mid))
-    return total
-
-
-@dataclass(frozen=True)
-class Grasp:
-    """Vehicle i's rigid grasp: r_i from the object CoM to its end effector (object frame)."""
-
-    __pydantic_config__ = TABLE
-    r_O_m: Annotated[Vec3, Each(-10.0, 10.0)]
-    weight: Annotated[float, In(1e-3, 1.0)]  # c_i, sum over vehicles is 1
-    initial_arm_deg: Annotated[Vec2, Each(-360.0, 360.0)]
-
-
-@dataclass(frozen=True)
 class SetupFile:
-    """A setup file: the vehicle file it names (relative to itself), the payload, the grasps."""
+    """A setup file: the vehicle file it names (relative to itself), the payload, and
+    the grasps, given one by one ([[grasp]]) or computed from the payload ([layout])."""
 
     __pydantic_config__ = TABLE
     name: Text
     vehicle: Text
     payload: Payload
-    grasp: Annotated[tuple[Grasp, ...], Field(min_length=1, max_length=16)]
+    grasp: Annotated[tuple[Grasp, ...], Field(max_length=16)] = ()
+    layout: Layout | None = None
     description: Text = ""
 
     def __post_init__(self) -> None:
-        total = sum(g.weight for g in self.grasp)
+        if (self.layout is None) == (not self.grasp):
+            raise FieldProblem(
+                "grasp", "give either [[grasp]] tables or a [layout] table, not both"
+            )
+        total = sum(g.weight for g in self.grasps)
         if abs(total - 1.0) > 1e-6:
             raise FieldProblem("grasp", f"weights must sum to 1 (the c_i of (6)), got {total:g}")
+
+    @property
+    def grasps(self) -> tuple[Grasp, ...]:
+        return self.grasp if self.layout is None else self.layout.grasps(self.payload)
 
 
 @dataclass(frozen=True)
@@ -279,13 +239,13 @@ def load_vehicle(path: str | Path) -> VehicleParams:
 
 
 def _check_payload_fields(data: Mapping[str, Any], path: Path) -> None:
-    """A payload gives the size fields of its shape and no others (box: size_m; the
-    rods and the cylinder: length_m, radius_m)."""
+    """A payload gives the size fields of its shape and no others (box, plate: size_m;
+    ring: ring_radius_m, radius_m; the rods and the cylinder: length_m, radius_m)."""
     pay = data.get("payload")
     if not isinstance(pay, dict) or pay.get("shape") not in PAYLOAD_SHAPES:
         return  # the validation says what is wrong
     wanted = Payload.fields_for(str(pay["shape"]))
-    for name in ("length_m", "radius_m", "size_m"):
+    for name in ("length_m", "radius_m", "size_m", "ring_radius_m"):
         if name in wanted and name not in pay:
             what = f"missing; expected {expected(Payload, name)}"
             raise ConfigError(f"{path}: field 'payload.{name}': {what}")
@@ -300,7 +260,12 @@ def load_setup(path: str | Path) -> Setup:
     _check_payload_fields(data, p)
     f = validate(SetupFile, data, p)
     vehicle = load_vehicle((p.parent / f.vehicle).resolve())
-    return Setup(f.name, f.description, vehicle, f.payload, f.grasp, p)
+    grasps = f.grasps
+    problem = layout_problem(vehicle, f.payload, grasps)
+    if problem is not None:
+        where = "layout" if f.layout is not None else problem.field
+        raise ConfigError(f"{p}: field '{where}': {problem.what}")
+    return Setup(f.name, f.description, vehicle, f.payload, grasps, p)
 
 
 def is_setup_file(data: Mapping[str, Any]) -> bool:

@@ -79,10 +79,18 @@
       <field type="float" name="local_mass_kg" units="kg">m-hat of eq. (17) without the consensus term (Gamma_2 = 0): the vehicle's own view of the payload, which the groundstation's estimates-disagree row watches.</field>
     </message>
     <message id="43002" name="AEROCARRY_MASS_ESTIMATE">
-      <description>A vehicle's mass estimate relayed to its neighbours for consensus (eq. 18).</description>
+      <description>Vehicle to groundstation: its mass estimate for its neighbours' consensus (eq. 18); the groundstation passes it on in AEROCARRY_FLEET_ESTIMATE.</description>
       <field type="uint64_t" name="time_usec" units="us">Time of the estimate at its vehicle.</field>
       <field type="uint8_t" name="vehicle_id">System id of the vehicle that made it.</field>
       <field type="float" name="mass_kg" units="kg">Its m-hat.</field>
+    </message>
+    <message id="43008" name="AEROCARRY_FLEET_ESTIMATE">
+      <description>Groundstation to vehicle: its consensus neighbours' mass estimates (eq. 18) that came in since the last frame, up to 8 in one frame, so that a vehicle's radio carries one such frame a cycle whatever the fleet's size.</description>
+      <field type="uint64_t" name="time_usec" units="us">Groundstation time.</field>
+      <field type="uint8_t" name="target_system">Vehicle system id.</field>
+      <field type="uint8_t" name="count">Entries used (1 to 8).</field>
+      <field type="float[8]" name="mass_kg" units="kg">Each neighbour's m-hat.</field>
+      <field type="uint8_t[8]" name="vehicle_id">Each neighbour's system id.</field>
     </message>
     <message id="43003" name="AEROCARRY_ENVELOPE">
       <description>Groundstation to vehicle: the flight envelope the consensus mass allows (eqs. 32-35, 41-43).</description>

@@ -12,7 +12,7 @@ from groundstation.station import GroundStation, MocapBridge, MocapFrame
 from groundstation.trajectory import PaperTrajectory
 from onboard.failsafe import Action, Trigger
 from onboard.mode import Phase
-from onboard.model.params import Setup
+from onboard.model.params import Setup, resolve_setup
 from onboard.protocol import mavlink as mavproto
 from tests.links import Pipe
 
@@ -239,12 +239,24 @@ def test_estimates_are_relayed_to_the_others_and_averaged(station) -> None:
     assert gs.state.consensus_mass_kg == pytest.approx(0.25)
     for i, radio in enumerate(radios):
         got = _received(radio)
-        relayed = [m for m in got if m.get_type() == "AEROCARRY_MASS_ESTIMATE"]
-        assert [m.vehicle_id for m in relayed] == [2 - i]  # the other one's, as it was sent
-        assert relayed[0].get_srcSystem() == 2 - i
+        fleet = [m for m in got if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"]
+        assert len(fleet) == 1 and fleet[0].target_system == i + 1 and fleet[0].count == 1
+        assert fleet[0].vehicle_id[0] == 2 - i  # the other one's
+        assert fleet[0].mass_kg[0] == pytest.approx((0.30, 0.20)[i])
+        assert not [m for m in got if m.get_type() == "AEROCARRY_MASS_ESTIMATE"]
         env = [m for m in got if m.get_type() == "AEROCARRY_ENVELOPE"]
         assert env[0].consensus_mass_kg == pytest.approx(0.25) and env[0].target_system == i + 1
         assert env[0].mass_kg == pytest.approx((0.20, 0.30)[i])  # its own (eq. 43)
+
+
+def test_no_new_estimate_no_fleet_frame(station) -> None:
+    gs, radios, vehicles = station
+    _report(radios[0], vehicles[0], Phase.HOVER, 0.20, 1)
+    gs.step(0)
+    got = [[m for m in _received(r) if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"] for r in radios]
+    assert len(got[0]) == 0 and len(got[1]) == 1  # vehicle 2 heard from 1; 1 from none
+    gs.step(40 * MS)
+    assert not [m for m in _received(radios[1]) if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"]
 
 
 def test_each_vehicles_envelope_comes_from_its_own_estimate(station) -> None:
@@ -386,3 +398,33 @@ def test_a_vehicle_reporting_its_own_hold_does_not_refuse_the_resume_that_releas
     else:
         assert why.startswith("a failsafe is still active (peer-failsafe (vehicle 1))"), why
         assert gs.state.stage in ("hold", "landing")
+
+
+def test_a_vehicles_radio_traffic_does_not_grow_with_the_fleet() -> None:
+    """Every vehicle reports; in the cycle that follows each vehicle's radio carries one
+    AEROCARRY_FLEET_ESTIMATE with its neighbours' estimates, whatever N."""
+    sent: dict[int, int] = {}
+    for name in ("paper-i-rod", "plate-4", "ring-8"):
+        setup = resolve_setup(name)
+        n = setup.n_vehicles
+        radios = [Pipe() for _ in range(n)]
+        gs = GroundStation(
+            setup, radios, list(range(1, n + 1)), PaperTrajectory.for_setup(setup, 2.0, 2.0)
+        )
+        for i, radio in enumerate(radios):
+            _report(radio, mavproto.new_link(i + 1, 191), Phase.HOVER, 0.1 + 0.01 * i, i + 1)
+        gs.step(0)
+        sizes = []
+        for i, radio in enumerate(radios):
+            size = sum(len(b) for b in radio.sent)
+            fleet = [m for m in _received(radio) if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"]
+            assert len(fleet) == 1 and fleet[0].count == n - 1
+            others = [j + 1 for j in range(n) if j != i]
+            assert list(fleet[0].vehicle_id[: n - 1]) == others
+            assert list(fleet[0].mass_kg[: n - 1]) == pytest.approx(
+                [0.1 + 0.01 * (j - 1) for j in others]
+            )
+            sizes.append(size)
+        sent[n] = max(sizes)
+    # MAVLink 2 trims the trailing unused ids: one byte a neighbour more, nothing else
+    assert sent[8] - sent[2] <= 6, sent

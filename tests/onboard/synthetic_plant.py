@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from onboard.core.estimator import EstimatorState, estimator_step, lyapunov
+from onboard.core.estimator import EstimatorState, estimator_step, lyapunov, share_scale
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_terms
 from onboard.model.params import Setup
 
@@ -33,9 +33,11 @@ def simulate(
     delay_s: float = 0.0,
     echo: bool = False,
     consensus_rate: float | None = None,
+    scaled: bool = True,
 ) -> Run:
     """delay_s: how old the neighbours' estimates are when used; echo: compare them with
-    the vehicle's own estimate as old (else its current one)."""
+    the vehicle's own estimate as old (else its current one); scaled: each vehicle's
+    (15)-(18) on its share normalised to the reference share (False: as the paper)."""
     v = setup.vehicle
     gains = v.estimator
     if consensus_rate is not None:
@@ -47,6 +49,7 @@ def simulate(
     dyn = [VehicleDynamics(v) for _ in range(n)]
     grasps = [GraspModel.for_vehicle(setup, i) for i in range(n)]
     q0 = [q_start(setup, i) for i in range(n)]
+    scale = [share_scale(gains, g.weight) if scaled else 1.0 for g in grasps]
     q = [x.copy() for x in q0]
     qd = [np.zeros(8) for _ in range(n)]
     est = [EstimatorState(np.full(8, 1e-3), m0) for m0 in initial_mass_kg]
@@ -75,7 +78,7 @@ def simulate(
             U = tau - vt.M @ qdd - vt.Q @ qd[i] - vt.W
             others = [sent[j] for j in range(n) if j != i]
             ref = sent[i] if echo else None
-            est[i], _ = estimator_step(gains, est[i], Y, U, others, dt_s, ref)
+            est[i], _ = estimator_step(gains, est[i], Y, U, others, dt_s, ref, scale[i])
             qd[i] = qd[i] + dt_s * qdd
             q[i] = q[i] + dt_s * qd[i]
     return run

@@ -18,7 +18,14 @@ def test_paper_files_load() -> None:
     assert v.arm.link_length_m == (0.135, 0.135)
     assert v.arm.mass_kg == pytest.approx(0.3)
     assert v.controller.k_s == (9.5, 9.5, 5.5, 1.0, 1.0, 1.0, 0.5, 0.5)
-    assert set(builtin_setups()) == {"paper-i-rod", "paper-l-rod"}
+    assert set(builtin_setups()) == {
+        "paper-i-rod",
+        "paper-l-rod",
+        "rod-3",
+        "plate-4",
+        "ring-6",
+        "ring-8",
+    }
     s = resolve_setup("paper-l-rod")
     assert s.payload.mass_kg == 0.35
     assert s.n_vehicles == 2

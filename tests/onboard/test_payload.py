@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_terms
-from onboard.model.params import Payload, Setup, l_rod_corners_O
+from onboard.model.params import Setup
+from onboard.model.payload import Payload, l_rod_corners_O
 
 
 def _points_inertia(points: np.ndarray) -> np.ndarray:
