@@ -210,8 +210,7 @@ class GroundStation:
             for v in self.vehicles:
                 signing.attach(v.mav)
         obj0 = trajectory.sample(0.0)
-        n = len(self.vehicles)  # consensus neighbours: every other vehicle
-        self.neighbours = [[j for j in range(n) if j != i] for i in range(n)]
+        self.neighbours = setup.neighbours  # relayed along the consensus graph's edges
         self.planners = [
             VehiclePlanner.starting_at(
                 setup.vehicle,

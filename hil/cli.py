@@ -24,6 +24,7 @@ from hil.sensors import SENSOR_PROFILES
 from onboard.cli import run_command
 from onboard.config import finite_number
 from onboard.errors import ConfigError
+from onboard.model.params import builtin_setups
 
 if TYPE_CHECKING:
     from hil.mismatch import Tolerances
@@ -243,6 +244,20 @@ def fmu_options(args: argparse.Namespace, uses_fmu: bool) -> FmuOptions | None:
     )
 
 
+def check_plant_fits(plant: str, scenario: Scenario) -> None:
+    """--plant fmu carries at most fmu.models.MAX_VEHICLES: a ConfigError beyond."""
+    if plant != "fmu":
+        return
+    from fmu.models import MAX_VEHICLES
+
+    n = scenario.setup().n_vehicles
+    if n > MAX_VEHICLES:
+        raise ConfigError(
+            f"--plant fmu: the FMU plant carries 1 to {MAX_VEHICLES} vehicles, the setup "
+            f"{scenario.setup_name!r} has {n}: fly it on --plant mujoco"
+        )
+
+
 def setup_option(text: str, scenario: Scenario) -> Scenario:
     """--setup: the scenario flown with a built-in setup by name or a setup file (its path
     made absolute, for the programs that name it); checked before anything starts."""
@@ -343,6 +358,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--duration: must be in (0, 3600] s, got {args.duration:g}")
     if args.setup is not None:
         scenario = setup_option(args.setup, scenario)
+    check_plant_fits(args.plant, scenario)
     out = Path(args.out) if args.out else Path("out") / "hil" / scenario.name
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: {out} exists and is not a directory")
@@ -465,8 +481,9 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="NAME|FILE",
         help="fly the scenario with this setup instead of its own: a built-in name "
-        "(paper-i-rod, paper-l-rod) or a setup TOML file of your own (the payload, the "
-        "grasps, the vehicle file it names); checked before anything starts",
+        f"({', '.join(builtin_setups())}) or a setup TOML file of your own (the payload, "
+        "the grasps or a [layout], the vehicle file it names, a [consensus] graph); "
+        "checked before anything starts",
     )
     r.add_argument(
         "--duration",

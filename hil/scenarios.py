@@ -136,6 +136,7 @@ FLEETS = {  # N vehicles on one payload: built-in setups of the same names
     "plate-4": "four vehicles round a 1.2 m square plate, carried level",
     "ring-6": "six vehicles round a 0.8 m ring, carried level",
     "ring-8": "eight vehicles round a 1.0 m ring, carried level",
+    "ring-8-ring-graph": "ring-8 with consensus along the ring's edges only",
 }
 SCENARIOS |= {
     s.name: s
@@ -156,7 +157,14 @@ SCENARIOS |= {
     lab.name: lab
     for lab in (
         lab_scenario(SCENARIOS[n])
-        for n in ("paper-i-rod", "paper-l-rod", "paper-i-rod-short", "paper-l-rod-short")
+        for n in (
+            "paper-i-rod",
+            "paper-l-rod",
+            "paper-i-rod-short",
+            "paper-l-rod-short",
+            *FLEETS,
+            *(f"{f}-short" for f in FLEETS),
+        )
     )
 }
 

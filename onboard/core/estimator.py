@@ -81,22 +81,24 @@ def disagreement_kg(
     return float(sum(fresh)) - len(fresh) * ref
 
 
-def consensus_rate(gains: EstimatorGains, echo: NeighbourEstimate | None, degree: int = 1) -> float:
+def consensus_rate(
+    gains: EstimatorGains, echo: NeighbourEstimate | None, weight: float = 1.0
+) -> float:
     """Gamma_2 (1/s) per neighbour: as configured, or half delayed consensus's bound,
-    and divided by the vehicle's degree in the consensus graph (its neighbours).
+    times the vehicle's weight in the consensus graph (onboard.model.graph).
 
-    Delayed consensus x-dot = -Gamma_2 L x(t - tau) converges iff Gamma_2 tau
-    lambda_max(L) < pi / 2 (Olfati-Saber and Murray 2004). Divided by the degree d, the
-    law is Gamma_2 (mean of the neighbours - own), whose Laplacian D^-1 L has
-    lambda_max <= 2 on any graph: two vehicles (d = 1) are the paper's (18), and the
-    bound Gamma_2 <= pi / (4 tau), held to pi / (8 tau) (a gain margin of 2), holds
-    for any N. tau is the echo's age: its round trip through the radio and the relay
-    on the vehicle's own clock (the neighbours' came in the same burst). Without a
-    fresh echo, Gamma_2 as configured."""
+    Delayed consensus x-dot = -Gamma L x(t - tau) converges iff Gamma tau lambda_max(L)
+    < pi / 2 (Olfati-Saber and Murray 2004). With each vehicle's weight 2 / (lambda_max
+    d_i) the law is Gamma_2 (2 / lambda_max) D^-1 L, whose largest eigenvalue is 2
+    Gamma_2 on any graph, as the paper's two vehicles' (weight 1): the bound is Gamma_2
+    <= pi / (4 tau), held to pi / (8 tau) (a gain margin of 2), for any N and graph.
+    tau is the echo's age: its round trip through the radio and the relay on the
+    vehicle's own clock (the neighbours' came in the same burst). Without a fresh
+    echo, Gamma_2 as configured."""
     rate = gains.consensus_rate
     if echo is not None and _fresh(gains, echo) and echo.age_ns > 0:
         rate = min(rate, math.pi / (8.0 * echo.age_ns * 1e-9))
-    return rate if degree <= 1 else rate / degree
+    return rate if weight == 1.0 else rate * weight
 
 
 def _fresh(gains: EstimatorGains, echo: NeighbourEstimate | None) -> bool:

@@ -32,10 +32,11 @@ from onboard.core.state_filter import JointSample, Measurement, MocapGate, State
 from onboard.jit import jit, mv
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_kernel
 from onboard.model.frames import Array, rotation_zyx
+from onboard.model.graph import consensus_weight
 from onboard.model.params import GRAVITY_M_S2, Setup
 
 NOMINAL_DT_NS = 1_000_000
-ROLL, YAW = 3, 5
+ROLL, YAW, ARM = 3, 5, 6
 
 
 class OnboardOutput(NamedTuple):
@@ -145,7 +146,12 @@ class OnboardCore:
     With True (a flight controller between us and the rotors, servos on the arm)
     the applied force is what was realised: the last thrust along the estimated
     body z, and the servos' measured torques; the attitude rows, made by the flight
-    controller's own loop, are left out of the estimator.
+    controller's own loop, are left out of the estimator, and so are the arm's rows:
+    a servo's torque carries the internal moment the grasps hold the payload with
+    (arms facing each other round a plate squeeze it), which (15) cannot tell from
+    the payload's weight, and which does not cancel in the fleet's mean. Internal
+    forces on the body rows sum to zero over the fleet, so the consensus mean of the
+    translation rows' estimates is free of them (README, "Estimator rows").
     """
 
     def __init__(self, setup: Setup, index: int, q0: Array, realised_forces: bool = False) -> None:
@@ -168,9 +174,10 @@ class OnboardCore:
         self.realised_forces = realised_forces
         self.row_mask = np.ones(8)
         self.share_scale = share_scale(v.estimator, self.grasp.weight)  # sigma_i
-        self.consensus_degree = setup.n_vehicles - 1  # every other vehicle a neighbour
+        self.consensus_weight = consensus_weight(setup.neighbours, index)
         if realised_forces:
             self.row_mask[ROLL : YAW + 1] = 0.0
+            self.row_mask[ARM:] = 0.0
         self.servo_torque_nm: Array | None = None
         self._thrust_n = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None
@@ -268,7 +275,7 @@ class OnboardCore:
             est.c_star,
             est.k_star,
             est.learning_rate,
-            consensus_rate(est, echo, self.consensus_degree),
+            consensus_rate(est, echo, self.consensus_weight),
             cs.xi_f,
             cs.started,
             cs.delta_hat,

@@ -29,6 +29,7 @@ from onboard.config import (
 )
 from onboard.errors import ConfigError
 from onboard.failsafe import FailsafeParams
+from onboard.model.graph import ConsensusGraph, Neighbours
 from onboard.model.layout import Layout, layout_problem
 from onboard.model.payload import PAYLOAD_SHAPES, Grasp, Payload
 
@@ -198,6 +199,7 @@ class SetupFile:
     payload: Payload
     grasp: Annotated[tuple[Grasp, ...], Field(max_length=16)] = ()
     layout: Layout | None = None
+    consensus: ConsensusGraph = field(default_factory=ConsensusGraph)
     description: Text = ""
 
     def __post_init__(self) -> None:
@@ -208,6 +210,7 @@ class SetupFile:
         total = sum(g.weight for g in self.grasps)
         if abs(total - 1.0) > 1e-6:
             raise FieldProblem("grasp", f"weights must sum to 1 (the c_i of (6)), got {total:g}")
+        self.consensus.neighbours(len(self.grasps))  # a FieldProblem when it is not a graph
 
     @property
     def grasps(self) -> tuple[Grasp, ...]:
@@ -224,10 +227,16 @@ class Setup:
     payload: Payload
     grasps: tuple[Grasp, ...] = field(default_factory=tuple)
     source: Path = Path()
+    consensus: ConsensusGraph = field(default_factory=ConsensusGraph)
 
     @property
     def n_vehicles(self) -> int:
         return len(self.grasps)
+
+    @property
+    def neighbours(self) -> Neighbours:
+        """Each vehicle's consensus neighbours (0-based, onboard.model.graph)."""
+        return self.consensus.neighbours(self.n_vehicles)
 
 
 def load_vehicle(path: str | Path) -> VehicleParams:
@@ -265,7 +274,7 @@ def load_setup(path: str | Path) -> Setup:
     if problem is not None:
         where = "layout" if f.layout is not None else problem.field
         raise ConfigError(f"{p}: field '{where}': {problem.what}")
-    return Setup(f.name, f.description, vehicle, f.payload, grasps, p)
+    return Setup(f.name, f.description, vehicle, f.payload, grasps, p, f.consensus)
 
 
 def is_setup_file(data: Mapping[str, Any]) -> bool:

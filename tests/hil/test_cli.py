@@ -63,6 +63,7 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         (["run", "--operator", "resume"], "write ACTION@T, T in mission seconds"),
         (["run", "--operator", "resume@-1"], "T = -1: must be in [0, 3600] s"),
         (["run", "--operator", "resume@soon"], "T: 'soon' is not a number"),
+        (["run", "--scenario", "ring-6-short", "--plant", "fmu"], "carries 1 to 4 vehicles"),
     ],
 )
 def test_run_refuses_bad_input(

@@ -162,3 +162,52 @@ def test_a_delay_beyond_the_bound_sets_the_estimates_swinging_and_the_held_rate_
     assert spread_late(3.0) > 0.3
     assert spread_late(math.pi / (4 * 0.35)) > 0.3
     assert spread_late(math.pi / (8 * 0.35)) < 0.01
+
+
+def _mass_error_pct(setup: Setup, t_s: float, scaled: bool = True) -> float:
+    """The fleet's mean estimate's error (%) t_s into a run from 0 kg (consensus on)."""
+    n, m_true = setup.n_vehicles, setup.payload.mass_kg
+    run = simulate(setup, t_s + DT_S, DT_S, True, [0.0] * n, scaled=scaled)
+    return 100.0 * abs(float(np.mean(run.mass_kg[int(t_s / DT_S)])) - m_true) / m_true
+
+
+def test_the_estimate_converges_as_fast_with_any_number_of_vehicles(i_rod: Setup) -> None:
+    """Each vehicle's regressor is its c_i share: unscaled, the adaptation slows like
+    c_i^2 (1/N^2); on the share normalised to c_ref = 1/2 it does not slow with N."""
+    from onboard.model.params import resolve_setup
+
+    two = _mass_error_pct(i_rod, 8.0)
+    assert 5.0 < two < 20.0  # still converging at 8 s: a figure N could make worse
+    for name in ("rod-3", "plate-4", "ring-8"):
+        setup = resolve_setup(name)
+        assert _mass_error_pct(setup, 8.0) <= 1.2 * two, name
+    assert _mass_error_pct(resolve_setup("ring-8"), 8.0, scaled=False) > 5.0 * two
+
+
+def test_the_share_scale_is_one_for_two_equal_shares(i_rod: Setup) -> None:
+    from onboard.core.estimator import share_scale
+
+    gains = i_rod.vehicle.estimator
+    assert [share_scale(gains, g.weight) for g in i_rod.grasps] == [1.0, 1.0]
+    assert share_scale(gains, 0.125) == 4.0
+
+
+def test_eight_vehicles_delayed_consensus_needs_the_graphs_weight() -> None:
+    """Eight vehicles, every pair neighbours, 80 ms of delay: at Gamma_2 = 3 per neighbour
+    (the two vehicles' gain) the estimates swing apart; at 3 x the graph's weight
+    2 / (lambda_max d) they settle."""
+    from onboard.model.graph import consensus_weight
+    from onboard.model.params import resolve_setup
+
+    ring = resolve_setup("ring-8")
+    w = consensus_weight(ring.neighbours, 0)
+    assert w == pytest.approx(2.0 / (8.0 / 7.0 * 7.0))
+
+    def spread_late(rate: float) -> float:
+        start = [0.0, 0.6] * 4
+        run = simulate(ring, 8.0, DT_S, True, start, 0.08, True, consensus_rate=rate)
+        m = np.array(run.mass_kg[int(6.0 / DT_S) :])
+        return float(np.max(m.max(axis=1) - m.min(axis=1)))
+
+    assert spread_late(3.0) > 0.5
+    assert spread_late(3.0 * w) < 0.01

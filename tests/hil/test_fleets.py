@@ -1,0 +1,47 @@
+"""N vehicles on one payload in the lockstep bench: rod-3, plate-4, ring-6 and ring-8
+meet the paper's thresholds (CI: the short variants, 16 s hover and 8 s of eq. (45);
+the full ones with -m slow), and their mass error is no worse than twice the two
+vehicles' on the same hover."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hil.plant_side import RunOptions
+from hil.run import run_scenario
+from hil.scenarios import FLEETS, get_scenario
+from tests.hil.conftest import PaperRuns
+from tests.hil.test_scenarios import check_thresholds
+
+
+def _check_fleet(m: dict, n_vehicles: int) -> None:
+    check_thresholds(m)
+    assert len(m["mass_estimate_kg"]) == n_vehicles
+    assert m["links_overflow"] == 0  # every radio within its 115200 baud
+    radios = [v for k, v in m["links"].items() if k.startswith("radio")]
+    assert len(radios) == 2 * n_vehicles and max(v["use_pct"] for v in radios) < 90.0
+
+
+@pytest.mark.parametrize("name", list(FLEETS))
+def test_short_fleet_scenario_meets_the_targets_and_scales(
+    name: str, paper_runs: PaperRuns
+) -> None:
+    n = get_scenario(name).setup().n_vehicles
+    m = paper_runs.get(f"{name}-short")
+    _check_fleet(m, n)
+    two = paper_runs.get("paper-i-rod-short")  # the same 16 s hover
+    assert m["mass_error_pct"] <= 2.0 * two["mass_error_pct"], (
+        m["mass_error_pct"],
+        two["mass_error_pct"],
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(FLEETS))
+def test_full_fleet_scenario(name: str, tmp_path: Path) -> None:
+    sc = get_scenario(name)
+    m = run_scenario(sc, RunOptions(seed=0), tmp_path, write_log=False).metrics
+    _check_fleet(m, sc.setup().n_vehicles)
+    assert m["sim_s"] >= sc.duration_s
