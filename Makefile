@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out
 
-.PHONY: test test-slow fuzz lint lock demo bench campaign-demo clean
+.PHONY: test test-slow fuzz lint lock demo bench bench-scale campaign-demo clean
 
 # the versions in constraints.txt (make lock rewrites it), so that a fresh machine
 # installs what the baselines were written with
@@ -68,6 +68,11 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+# the lockstep bench against the number of vehicles (N = 2 to 8): realtime factor, cost
+# per simulated ms, peak memory, a linear fit; out/bench/scale.png
+bench-scale: $(STAMP)
+	$(PY) -m bench.scale
 
 # a small Monte Carlo sweep on a 2-worker local Dask cluster (4 runs, a few minutes):
 # out/campaign/demo/summary.md, plots/ and campaign.parquet; rerun it to resume

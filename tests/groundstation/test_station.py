@@ -428,3 +428,16 @@ def test_a_vehicles_radio_traffic_does_not_grow_with_the_fleet() -> None:
         sent[n] = max(sizes)
     # MAVLink 2 trims the trailing unused ids: one byte a neighbour more, nothing else
     assert sent[8] - sent[2] <= 6, sent
+
+
+def test_estimates_go_along_the_graphs_edges_only() -> None:
+    setup = resolve_setup("ring-8-ring-graph")
+    radios = [Pipe() for _ in range(8)]
+    gs = GroundStation(setup, radios, list(range(1, 9)), PaperTrajectory.for_setup(setup, 2.0, 2.0))
+    for i, radio in enumerate(radios):
+        _report(radio, mavproto.new_link(i + 1, 191), Phase.HOVER, 0.1 + 0.01 * i, i + 1)
+    gs.step(0)
+    for i, radio in enumerate(radios):
+        (fleet,) = [m for m in _received(radio) if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"]
+        got = set(fleet.vehicle_id[: fleet.count])
+        assert got == {(i - 1) % 8 + 1, (i + 1) % 8 + 1}  # its two neighbours on the ring

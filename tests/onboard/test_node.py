@@ -201,11 +201,15 @@ def test_neighbour_estimates_reach_the_estimator_only_with_consensus(
     h = Harness(i_rod, consensus=consensus)
     try:
         d = h.d
-        other = mavproto.new_link(2, 191)
-        h.radio.inbox += mavproto.pack(other, d.MAVLink_aerocarry_mass_estimate_message(0, 2, 0.3))
-        h.radio.inbox += mavproto.pack(
-            other, d.MAVLink_aerocarry_mass_estimate_message(0, 1, 9.9)
-        )  # own
+        gs = mavproto.new_link(255, 190)
+        fleet = d.MAVLink_aerocarry_fleet_estimate_message(
+            0, 1, 1, [0.3] + [0.0] * 7, [2] + [0] * 7
+        )
+        h.radio.inbox += mavproto.pack(gs, fleet)
+        for_another = d.MAVLink_aerocarry_fleet_estimate_message(
+            0, 2, 1, [9.9] + [0.0] * 7, [1] + [0] * 7
+        )  # vehicle 2's, with vehicle 1's estimate in it
+        h.radio.inbox += mavproto.pack(gs, for_another)
         h.feed_sensors(0)
         h.step(0)
         nb = h.node._neighbours(10 * MS)

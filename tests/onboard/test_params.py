@@ -25,6 +25,7 @@ def test_paper_files_load() -> None:
         "plate-4",
         "ring-6",
         "ring-8",
+        "ring-8-ring-graph",
     }
     s = resolve_setup("paper-l-rod")
     assert s.payload.mass_kg == 0.35
