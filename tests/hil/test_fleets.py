@@ -1,7 +1,9 @@
 """N vehicles on one payload in the lockstep bench: rod-3, plate-4, ring-6 and ring-8
 meet the paper's thresholds (CI: the short variants, 16 s hover and 8 s of eq. (45);
 the full ones with -m slow), and their mass error is no worse than twice the two
-vehicles' on the same hover."""
+vehicles' on the same hover. CI flies the eight vehicles on the ring graph only (the
+sparser graph, the harder case for the spread; the run costs 80 s): ring-8-short
+with every pair neighbours is a slow test."""
 
 from __future__ import annotations
 
@@ -24,7 +26,10 @@ def _check_fleet(m: dict, n_vehicles: int) -> None:
     assert len(radios) == 2 * n_vehicles and max(v["use_pct"] for v in radios) < 90.0
 
 
-@pytest.mark.parametrize("name", list(FLEETS))
+SHORT = [pytest.param(f, marks=pytest.mark.slow) if f == "ring-8" else f for f in FLEETS]
+
+
+@pytest.mark.parametrize("name", SHORT)
 def test_short_fleet_scenario_meets_the_targets_and_scales(
     name: str, paper_runs: PaperRuns
 ) -> None:
