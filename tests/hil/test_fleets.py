@@ -8,6 +8,7 @@ with every pair neighbours is a slow test."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -18,7 +19,7 @@ from tests.hil.conftest import PaperRuns
 from tests.hil.test_scenarios import check_thresholds
 
 
-def _check_fleet(m: dict, n_vehicles: int) -> None:
+def _check_fleet(m: dict[str, Any], n_vehicles: int) -> None:
     check_thresholds(m)
     assert len(m["mass_estimate_kg"]) == n_vehicles
     assert m["links_overflow"] == 0  # every radio within its 115200 baud
