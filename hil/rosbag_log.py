@@ -1,5 +1,6 @@
 """The run's rosbag2 log (MCAP storage): ground truth, estimates, setpoints,
-envelope limits and link statistics, written from the recorded series."""
+envelope limits and link statistics, written from the recorded series; with the
+setup, the fleet's robot description and /tf (`hil.fleet_tf`)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ from typing import Any
 
 import numpy as np
 
+from hil.fleet_tf import Transform, frames_at, robot_description
 from hil.recorder import Series
 from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_zyx
+from onboard.model.params import Setup
 from onboard.protocol import rosmsg
 
 _header = rosmsg.header
@@ -50,21 +53,54 @@ def _joints(ts: Any, t_ns: int, eta: Array) -> Any:
     )
 
 
+def _tf(ts: Any, t_ns: int, frames: list[Transform]) -> Any:
+    T = ts.types
+    V3, Q = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    out = []
+    for parent, child, p, R in frames:
+        q = quat_wxyz_from_rotation(R)
+        out.append(
+            T["geometry_msgs/msg/TransformStamped"](
+                header=_header(ts, t_ns, parent),
+                child_frame_id=child,
+                transform=T["geometry_msgs/msg/Transform"](
+                    translation=V3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                    rotation=Q(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])),
+                ),
+            )
+        )
+    return T[rosmsg.TF](transforms=out)
+
+
 def write_bag(
     path: Path,
     series: Series,
     consensus: bool,
     link_stats: dict[str, dict[str, float]],
     payload_mass_kg: float,
+    setup: Setup | None = None,
 ) -> None:
-    """Write the series as a rosbag2 directory at path (replaced if it exists)."""
+    """Write the series as a rosbag2 directory at path (replaced if it exists); with
+    the setup, /robot_description (URDF, once) and /tf (every row) too."""
     with rosmsg.BagWriter(path) as w:
         ts = w.ts
         T = ts.types
         put = w.put
+        if setup is not None:
+            t0 = round(series.t_s[0] * 1e9) if series.t_s else 0
+            put(
+                "/robot_description",
+                rosmsg.STRING,
+                t0,
+                T[rosmsg.STRING](data=robot_description(setup)),
+            )
 
         for k, t_s in enumerate(series.t_s):
             t_ns = round(t_s * 1e9)
+            if setup is not None:
+                vehicles = [(v.p_WB_m[k], v.Phi_rad[k], v.eta_rad[k]) for v in series.vehicles]
+                frames = frames_at(setup, series.p_WO_m[k], series.R_WO[k], vehicles)
+                put("/tf", rosmsg.TF, t_ns, _tf(ts, t_ns, frames))
             put(
                 "/truth/payload/pose",
                 rosmsg.POSE,

@@ -154,7 +154,11 @@ def _series_log(
     """The crash-safe rows of a run that writes a log (hil.series_log)."""
     if out_dir is None:
         return None
-    meta = {"consensus": options.consensus, "payload_mass_kg": setup.payload.mass_kg}
+    meta = {
+        "consensus": options.consensus,
+        "payload_mass_kg": setup.payload.mass_kg,
+        "setup": str(setup.source),  # for the recovered log's /tf and robot description
+    }
     rows = SeriesLog(out_dir / SERIES_FILE, meta)
     recorder.on_row = rows.append
     return rows
@@ -231,7 +235,14 @@ def run_scenario(
         if write_log:
             bag_path = out_dir / "log"
             t1 = time.perf_counter()
-            write_bag(bag_path, rec.series, options.consensus, links, bench.setup.payload.mass_kg)
+            write_bag(
+                bag_path,
+                rec.series,
+                options.consensus,
+                links,
+                bench.setup.payload.mass_kg,
+                bench.setup,
+            )
             m["log_write_s"] = time.perf_counter() - t1
             if rows is not None:
                 rows.close(remove=True)  # the whole log is written: the rows are redundant
@@ -334,7 +345,9 @@ def run_realtime(
     bag_path = None
     if write_log:
         bag_path = out_dir / "log"
-        write_bag(bag_path, series, options.consensus, links, bench.setup.payload.mass_kg)
+        write_bag(
+            bag_path, series, options.consensus, links, bench.setup.payload.mass_kg, bench.setup
+        )
         if rows is not None:
             rows.close(remove=True)
     if sc.stage == "calibrate" and not result.bench_fault:  # what each daemon wrote at exit

@@ -15,6 +15,7 @@ import numpy as np
 
 from hil.recorder import Series, VehicleSeries
 from onboard.errors import ConfigError
+from onboard.model.params import Setup, load_setup
 
 __all__ = ["SERIES_FILE", "SeriesLog", "read_series", "recover_log"]
 
@@ -108,5 +109,17 @@ def recover_log(run_dir: Path) -> Path:
     if not series.t_s:
         raise ConfigError(f"{run_dir / SERIES_FILE}: no whole row recorded")
     path = run_dir / "log"
-    write_bag(path, series, bool(header["consensus"]), {}, float(header["payload_mass_kg"]))
+    setup = _setup_of(header)
+    write_bag(path, series, bool(header["consensus"]), {}, float(header["payload_mass_kg"]), setup)
     return path
+
+
+def _setup_of(header: dict[str, Any]) -> Setup | None:
+    """The run's setup, for /tf; None when the rows do not name one or it is gone."""
+    source = header.get("setup")
+    if not source:
+        return None
+    try:
+        return load_setup(Path(str(source)))
+    except ConfigError:
+        return None

@@ -21,6 +21,8 @@ ROTORS = "aerocarry_msgs/msg/RotorSpeeds"
 LINK = "aerocarry_msgs/msg/LinkStats"
 MISSION = "aerocarry_msgs/msg/MissionState"
 LOOP = "aerocarry_msgs/msg/LoopHealth"
+TF = "tf2_msgs/msg/TFMessage"
+STRING = "std_msgs/msg/String"
 
 DEFINITIONS = {
     MASS: """
