@@ -304,6 +304,18 @@ def calibration_option(
     return replace(scenario, calibration="loaded"), cals
 
 
+def _video_path(args: argparse.Namespace) -> Path | None:
+    """--video FILE: a lockstep run on the mujoco plant, into a .mp4 or a .gif."""
+    if args.video is None:
+        return None
+    path = Path(args.video)
+    if args.realtime or args.plant != "mujoco":
+        raise ConfigError("--video: renders a lockstep run of the mujoco plant")
+    if path.suffix.lower() not in (".mp4", ".gif"):
+        raise ConfigError(f"--video: {path}: write a .mp4 or a .gif")
+    return path
+
+
 def _fly(
     args: argparse.Namespace,
     scenario: Scenario,
@@ -314,6 +326,7 @@ def _fly(
     """The run, lockstep or real time (CalibrationFailed: its calibration hover)."""
     from hil.run import run_scenario
 
+    video = _video_path(args)
     if args.realtime:
         from hil.realtime import ProcessOptions
         from hil.run import run_realtime
@@ -337,7 +350,9 @@ def _fly(
             ),
         )
     try:
-        return run_scenario(scenario, options, out, progress, write_log=not args.no_log)
+        return run_scenario(
+            scenario, options, out, progress, write_log=not args.no_log, video=video
+        )
     except (FmuInterfaceError, PlantStopped) as exc:  # the FMU refused at loading
         raise ConfigError(f"--plant fmu: {exc}") from None
 
@@ -544,6 +559,13 @@ def parser() -> argparse.ArgumentParser:
         "calibrate run's output directory will do); default: the scenario's",
     )
     r.add_argument("--no-log", action="store_true", help="skip the rosbag2 log (metrics only)")
+    r.add_argument(
+        "--video",
+        metavar="FILE",
+        default=None,
+        help="render the run offscreen with MuJoCo (EGL or OSMesa, no display) into FILE, "
+        ".mp4 or .gif, 25 frames a simulated second; lockstep, mujoco plant",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument(
         "--realtime",

@@ -20,11 +20,12 @@ from hil.calibration import (
 from hil.errors import CalibrationFailed
 from hil.lockstep import Lockstep
 from hil.plant_side import PlantSide, RunOptions
-from hil.recorder import RECORD_PERIOD_NS, Recorder
+from hil.recorder import RECORD_PERIOD_NS, Recorder, Series
 from hil.rosbag_log import write_bag
 from hil.scenarios import Scenario
 from hil.sensors import IDEAL
 from hil.series_log import SERIES_FILE, SeriesLog
+from hil.video import VideoWriter
 from onboard.calibration import Calibration
 from onboard.config import as_table
 from onboard.errors import ConfigError
@@ -164,6 +165,25 @@ def _series_log(
     return rows
 
 
+def _video(bench: Lockstep, path: Path) -> VideoWriter:
+    """A video of the run, a frame as each recorded row comes that one is due."""
+    from hil.plants.mujoco_plant import MujocoPlant
+
+    plant = bench.side.plant
+    if not isinstance(plant, MujocoPlant):
+        raise ConfigError("--video: renders the mujoco plant (--plant mujoco)")
+    writer = VideoWriter(plant.model, plant.data, path)
+    before = bench.recorder.on_row
+
+    def on_row(series: Series) -> None:
+        if before is not None:
+            before(series)
+        writer.sample(series.t_s[-1])
+
+    bench.recorder.on_row = on_row
+    return writer
+
+
 def run_scenario(
     scenario: Scenario,
     options: RunOptions,
@@ -171,16 +191,21 @@ def run_scenario(
     progress: Callable[[float, float], None] | None = None,
     write_log: bool = True,
     programs_setup: Setup | None = None,
+    video: Path | None = None,
 ) -> RunOutput:
     """Run, then write metrics.json (and the log) into out_dir when given; programs_setup:
-    what the programs are given, if not the plant's setup (see Lockstep). A scenario
-    calibrated by a stage flies its calibration hover first (hil.calibration)."""
+    what the programs are given, if not the plant's setup (see Lockstep); video: an MP4
+    or GIF of the run (hil.video). A scenario calibrated by a stage flies its
+    calibration hover first (hil.calibration)."""
     options, cal_fields = calibrated(scenario, options, progress, programs_setup)
     bench = Lockstep(scenario, options, programs_setup)
     rows = _series_log(bench.recorder, out_dir if write_log else None, bench.setup, options)
+    writer = None if video is None else _video(bench, video)
     t0 = time.perf_counter()  # the bench's own wall time, for the realtime factor only
     result = bench.run(progress)
     wall_s = time.perf_counter() - t0
+    if writer is not None:
+        writer.close()
     sc = bench.scenario
     m = metrics.compute(
         result.recorder.series,
