@@ -102,3 +102,4 @@ def test_a_bench_killed_mid_flight_leaves_a_log_that_recover_log_makes_readable(
     with mcap.open("rb") as f:
         topics = {ch.topic for _, ch, _ in make_reader(f).iter_messages()}
     assert "/truth/payload/pose" in topics
+    assert {"/tf", "/robot_description"} <= topics  # the rows name the setup
