@@ -22,8 +22,7 @@ from onboard.model.graph import (
     ConsensusGraph,
     Neighbours,
     algebraic_connectivity,
-    consensus_weight,
-    laplacian,
+    weighted_laplacian,
 )
 from onboard.model.params import CONFIG_DIR, load_vehicle
 
@@ -35,7 +34,7 @@ DT_S = 0.001
 def decay_rate(nb: Neighbours, gamma2: float, delay_s: float, seed: int = 0) -> float:
     """The spread's fitted exponential decay rate (1/s)."""
     n = len(nb)
-    WL = np.diag([consensus_weight(nb, i) for i in range(n)]) @ laplacian(nb)
+    WL = weighted_laplacian(nb)
     lag = round(delay_s / DT_S)
     m = np.random.default_rng(seed).uniform(-0.5, 0.5, n)
     history = [m.copy()] * (lag + 1)
@@ -72,8 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     print("{:<6} {:>2} {:>10} {:>11} {:>9} {:>7}".format(*head))
     for kind, n in GRAPHS:
         nb = ConsensusGraph(kind).neighbours(n)  # type: ignore[arg-type]
-        W = np.diag([consensus_weight(nb, i) for i in range(n)])
-        lam2_w = float(np.sort(np.linalg.eigvals(W @ laplacian(nb)).real)[1])
+        lam2_w = float(np.sort(np.linalg.eigvals(weighted_laplacian(nb)).real)[1])
         rate = decay_rate(nb, gamma2, args.delay_s)
         rows.append((kind, n, algebraic_connectivity(nb), lam2_w, rate))
         to_1pct = math.log(100.0) / rate

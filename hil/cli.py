@@ -308,12 +308,11 @@ def _video_path(args: argparse.Namespace) -> Path | None:
     """--video FILE: a lockstep run on the mujoco plant, into a .mp4 or a .gif."""
     if args.video is None:
         return None
-    path = Path(args.video)
+    from hil.video import check_video_path
+
     if args.realtime or args.plant != "mujoco":
         raise ConfigError("--video: renders a lockstep run of the mujoco plant")
-    if path.suffix.lower() not in (".mp4", ".gif"):
-        raise ConfigError(f"--video: {path}: write a .mp4 or a .gif")
-    return path
+    return check_video_path(Path(args.video))
 
 
 def _fly(
@@ -563,7 +562,8 @@ def parser() -> argparse.ArgumentParser:
         "--video",
         metavar="FILE",
         default=None,
-        help="render the run offscreen with MuJoCo (EGL or OSMesa, no display) into FILE, "
+        help="render the run offscreen with MuJoCo (EGL; OSMesa with MUJOCO_GL=osmesa; no "
+        "display) into FILE, "
         ".mp4 or .gif, 25 frames a simulated second; lockstep, mujoco plant",
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -78,9 +78,16 @@ def link_use(
     return out
 
 
-def link_budgets(side: PlantSide) -> dict[str, float]:
-    """The radio channels' budgets (bytes/s), by name (the others have none)."""
-    return {ch.name: ch.imp.bytes_per_s for ch in (*side.radio_up, *side.radio_down)}
+def link_fields(
+    links: dict[str, dict[str, float]], side: PlantSide, sim_s: float
+) -> dict[str, Any]:
+    """metrics.json's `links` (link_use against the radios' budgets) and
+    `links_overflow` (every channel's packets its budget dropped)."""
+    budgets = {ch.name: ch.imp.bytes_per_s for ch in (*side.radio_up, *side.radio_down)}
+    return {
+        "links": link_use(links, budgets, sim_s),
+        "links_overflow": int(sum(v["overflow"] for v in links.values())),
+    }
 
 
 def _lost(stats: dict[str, float]) -> float:
@@ -241,8 +248,7 @@ def run_scenario(
                 "groundstation": [v.frames_in for v in bench.gs.vehicles],
                 "arm_bridge": [b.frames_in for b in bench.side.bridges],
             },
-            "links": link_use(links, link_budgets(bench.side), result.sim_s),
-            "links_overflow": int(sum(v["overflow"] for v in links.values())),
+            **link_fields(links, bench.side, result.sim_s),
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
         }
@@ -360,8 +366,7 @@ def run_realtime(
             "plant_loop": {**result.plant_loop, "cpu_s": time.process_time() - cpu0},
             "can_dropped": [dev.dropped for dev in bench.wiring.slcan],
             **({"calibration": cal_fields} if cal_fields is not None else {}),
-            "links": link_use(links, link_budgets(bench.side), result.sim_s),
-            "links_overflow": int(sum(v["overflow"] for v in links.values())),
+            **link_fields(links, bench.side, result.sim_s),
             "wall_s": wall_s,
             "realtime_factor": result.sim_s / wall_s if wall_s > 0 else 0.0,
         }

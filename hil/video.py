@@ -1,5 +1,5 @@
-"""`hil run --video FILE`: the MuJoCo plant rendered offscreen (EGL, else OSMesa: no
-display needed) into an MP4 (ffmpeg from imageio-ffmpeg) or a GIF (Pillow).
+"""`hil run --video FILE`: the MuJoCo plant rendered offscreen (EGL, or OSMesa with
+MUJOCO_GL=osmesa: no display needed) into an MP4 (ffmpeg from imageio-ffmpeg) or a GIF (Pillow).
 
 The camera looks at the payload from above and aside, far enough back for the whole
 fleet, and circles it once a minute. Rendering reads the plant's state and changes
@@ -21,22 +21,29 @@ FORMATS = (".mp4", ".gif")
 ORBIT_DEG_PER_S = 6.0
 
 
+def check_video_path(path: Path) -> Path:
+    """path, or a ConfigError when it is not a .mp4 or a .gif."""
+    if path.suffix.lower() not in FORMATS:
+        raise ConfigError(f"--video: {path}: write a .mp4 or a .gif")
+    return path
+
+
 def _gl_context(width: int, height: int) -> Any:
-    """An offscreen OpenGL context: EGL, else OSMesa (ConfigError when neither works)."""
-    errors = []
-    for backend in ("egl", "osmesa"):
-        try:
-            os.environ.setdefault("PYOPENGL_PLATFORM", backend)
-            if backend == "egl":
-                from mujoco.egl import GLContext
-            else:
-                from mujoco.osmesa import GLContext
-            ctx = GLContext(width, height)
-            ctx.make_current()
-            return ctx
-        except Exception as exc:
-            errors.append(f"{backend}: {exc}")
-    raise ConfigError("--video: no offscreen OpenGL (" + "; ".join(errors) + ")")
+    """An offscreen OpenGL context: EGL, or OSMesa when MUJOCO_GL=osmesa (PyOpenGL
+    takes its platform once a process, so there is no falling back from one to the
+    other); a ConfigError when it cannot be made."""
+    backend = "osmesa" if os.environ.get("MUJOCO_GL", "").lower() == "osmesa" else "egl"
+    try:
+        if backend == "egl":
+            from mujoco.egl import GLContext
+        else:
+            from mujoco.osmesa import GLContext
+        ctx = GLContext(width, height)
+        ctx.make_current()
+    except Exception as exc:  # a missing GL library raises anything
+        other = "MUJOCO_GL=osmesa" if backend == "egl" else "MUJOCO_GL=egl"
+        raise ConfigError(f"--video: no offscreen OpenGL ({backend}: {exc}); try {other}") from None
+    return ctx
 
 
 class VideoWriter:
@@ -50,8 +57,7 @@ class VideoWriter:
         fps: float = 25.0,
         size: tuple[int, int] = (480, 360),
     ) -> None:
-        if path.suffix.lower() not in FORMATS:
-            raise ConfigError(f"--video: {path}: write a .mp4 or a .gif")
+        check_video_path(path)
         self.model, self.data, self.path, self.fps = model, data, path, fps
         self.width, self.height = size
         self._ctx = _gl_context(self.width, self.height)

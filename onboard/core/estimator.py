@@ -98,7 +98,7 @@ def consensus_rate(
     rate = gains.consensus_rate
     if echo is not None and _fresh(gains, echo) and echo.age_ns > 0:
         rate = min(rate, math.pi / (8.0 * echo.age_ns * 1e-9))
-    return rate if weight == 1.0 else rate * weight
+    return rate * weight
 
 
 def _fresh(gains: EstimatorGains, echo: NeighbourEstimate | None) -> bool:

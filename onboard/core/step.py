@@ -28,7 +28,7 @@ from onboard.core.estimator import (
     estimator_kernel,
     share_scale,
 )
-from onboard.core.state_filter import JointSample, Measurement, MocapGate, StateFilter
+from onboard.core.state_filter import Measurement, MocapGate, StateFilter
 from onboard.jit import jit, mv
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_kernel
 from onboard.model.frames import Array, rotation_zyx
@@ -145,9 +145,10 @@ class OnboardCore:
     realised_forces=False is the paper's assumption: the commanded tau is applied.
     With True (a flight controller between us and the rotors, servos on the arm)
     the applied force is what was realised: the last thrust along the estimated
-    body z, and the servos' measured torques; the attitude rows, made by the flight
-    controller's own loop, are left out of the estimator, and so are the arm's rows:
-    a servo's torque carries the internal moment the grasps hold the payload with
+    body z; the attitude rows, made by the flight controller's own loop, are left out
+    of the estimator, and so are the arm's rows (the servos' measured torques, which
+    JointSample carries, are not read): a servo's torque carries the internal moment
+    the grasps hold the payload with
     (arms facing each other round a plate squeeze it), which (15) cannot tell from
     the payload's weight, and which does not cancel in the fleet's mean. Internal
     forces on the body rows sum to zero over the fleet, so the consensus mean of the
@@ -178,7 +179,6 @@ class OnboardCore:
         if realised_forces:
             self.row_mask[ROLL : YAW + 1] = 0.0
             self.row_mask[ARM:] = 0.0
-        self.servo_torque_nm: Array | None = None
         self._thrust_n = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None
         self.arm_trim_rad = np.zeros(2)  # integral trim of the servo goals
@@ -206,19 +206,16 @@ class OnboardCore:
         self.filter.predict(dt_ns)
         for m in measurements:
             self.filter.update(m)
-            if isinstance(m, JointSample) and m.torque_nm is not None:
-                self.servo_torque_nm = m.torque_nm
         q, qd, qdd = self.filter.state()
         if self.realised_forces:
             self._realised(q)
         return self.control(t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours, echo)
 
     def _realised(self, q: Array) -> None:
-        """tau_applied from what the hardware did: thrust along body z, servo torques."""
+        """tau_applied from what the hardware did: the thrust along body z (the rows the
+        estimator reads behind a flight controller and servos)."""
         R = rotation_zyx(float(q[ROLL]), float(q[ROLL + 1]), float(q[YAW]))
         self.tau_applied[:3] = R[:, 2] * self._thrust_n
-        if self.servo_torque_nm is not None:
-            self.tau_applied[6:8] = self.servo_torque_nm
 
     def _arm_goal(self, dt: float, q: Array, setpoint: Setpoint) -> Array:
         """Servo goals: q_d plus a leaky integral trim of the joints' error, which takes

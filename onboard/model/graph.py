@@ -93,6 +93,12 @@ def normalised_spectrum(neighbours: Neighbours) -> Array:
     return np.sort(np.linalg.eigvalsh(s[:, None] * laplacian(neighbours) * s[None, :]))
 
 
+def weighted_laplacian(neighbours: Neighbours) -> Array:
+    """diag(w_i) L: the consensus law of (18) with each vehicle's weight on it."""
+    n = len(neighbours)
+    return np.diag([consensus_weight(neighbours, i) for i in range(n)]) @ laplacian(neighbours)
+
+
 def consensus_weight(neighbours: Neighbours, i: int) -> float:
     """Vehicle i's factor on Gamma_2 per neighbour: 2 / (lambda_max(D^-1 L) d_i); 1 for
     two vehicles, the paper's (18)."""

@@ -204,9 +204,7 @@ class SetupFile:
 
     def __post_init__(self) -> None:
         if (self.layout is None) == (not self.grasp):
-            raise FieldProblem(
-                "grasp", "give either [[grasp]] tables or a [layout] table, not both"
-            )
+            raise FieldProblem("grasp", "give [[grasp]] tables or a [layout] table: one of the two")
         total = sum(g.weight for g in self.grasps)
         if abs(total - 1.0) > 1e-6:
             raise FieldProblem("grasp", f"weights must sum to 1 (the c_i of (6)), got {total:g}")

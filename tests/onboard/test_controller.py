@@ -188,19 +188,22 @@ def test_arm_goal_trim_takes_out_servo_droop(i_rod: Setup) -> None:
 
 
 def test_with_realised_forces_the_servo_torques_do_not_reach_the_estimate(i_rod: Setup) -> None:
-    """The arm's rows are out of (15)-(18) behind servos: a servo torque off by 0.5 N m
-    (an internal grasp moment) leaves m-hat bit for bit, where a realised thrust off by
+    """The arm's rows are out of (15)-(18) behind servos: servo torques off by 0.5 N m
+    (an internal grasp moment) leave m-hat bit for bit, where a realised thrust off by
     a few percent moves it (the translation rows are read)."""
 
-    def run(torque_nm: tuple[float, float], thrust_scale: float = 1.0) -> float:
+    def run(torque_nm: tuple[float, float] | None, thrust_scale: float = 1.0) -> float:
         q = q_start(i_rod, 0)
         core, sp = OnboardCore(i_rod, 0, q, realised_forces=True), Setpoint.hold(q)
-        core.servo_torque_nm = np.array(torque_nm)
+        torque = None if torque_nm is None else np.array(torque_nm)
         for k in range(1, 501):
             core._thrust_n *= thrust_scale ** (1.0 / 500.0)
-            o = core.step(k * 1_000_000, _measurements(k * 1_000_000, q, np.zeros(8)), sp)
+            t = k * 1_000_000
+            ms = _measurements(t, q, np.zeros(8))
+            ms[2] = JointSample(t, q[6:].copy(), np.zeros(2), torque)
+            o = core.step(t, ms, sp)
         return o.mass_estimate_kg
 
-    base = run((0.0, 0.0))
+    base = run(None)
     assert run((0.5, -0.5)) == base
-    assert run((0.0, 0.0), thrust_scale=1.05) != base  # the translation rows are read
+    assert run(None, thrust_scale=1.05) != base  # the translation rows are read

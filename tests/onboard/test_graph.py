@@ -12,7 +12,7 @@ from onboard.model.graph import (
     ConsensusGraph,
     algebraic_connectivity,
     consensus_weight,
-    laplacian,
+    weighted_laplacian,
 )
 from onboard.model.params import CONFIG_DIR, load_setup
 
@@ -39,8 +39,7 @@ STAR = ConsensusGraph(edges=((1, 2), (1, 3), (1, 4), (4, 5)))
 def test_the_weighted_laws_fastest_mode_is_the_two_vehicles(graph: ConsensusGraph, n: int) -> None:
     """diag(w_i) L has largest eigenvalue 2 on any graph: the delay bound of two vehicles."""
     nb = graph.neighbours(n)
-    W = np.diag([consensus_weight(nb, i) for i in range(n)])
-    lam = np.linalg.eigvals(W @ laplacian(nb)).real
+    lam = np.linalg.eigvals(weighted_laplacian(nb)).real
     assert lam.max() == pytest.approx(2.0)
     assert consensus_weight(((1,), (0,)), 0) == 1.0  # the paper's two vehicles, exactly
 

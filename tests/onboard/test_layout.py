@@ -152,7 +152,10 @@ def test_grasps_and_a_layout_together_are_refused(tmp_path: Path) -> None:
         + "[layout]\nvehicles = 8\ninitial_arm_deg = [50.0, -50.0]\n"
         + "[[grasp]]\nr_O_m = [1.0, 0.0, 0.0]\nweight = 1.0\ninitial_arm_deg = [50.0, -50.0]\n"
     )
-    with pytest.raises(ConfigError, match=r"field 'grasp': give either"):
+    with pytest.raises(
+        ConfigError,
+        match=r"field 'grasp': give \[\[grasp\]\] tables or a \[layout\] table: one of the two",
+    ):
         load_setup(_setup_file(tmp_path, both))
 
 
