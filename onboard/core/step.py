@@ -12,16 +12,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from onboard.core.attitude import AttitudeSetpoint, attitude_from_force
+from onboard.core.attitude import MIN_THRUST_N, AttitudeSetpoint, attitude_kernel
 from onboard.core.controller import (
-    ControllerState,
     Setpoint,
     SlidingModeController,
     sliding_kernel,
     torque_kernel,
 )
 from onboard.core.estimator import (
-    EstimatorState,
     NeighbourEstimate,
     consensus_rate,
     disagreement_kg,
@@ -29,14 +27,29 @@ from onboard.core.estimator import (
     share_scale,
 )
 from onboard.core.state_filter import Measurement, MocapGate, StateFilter
-from onboard.jit import jit, mv
-from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_kernel
-from onboard.model.frames import Array, rotation_zyx
+from onboard.jit import jit, mm, mv
+from onboard.model.dynamics import (
+    PERM,
+    GraspModel,
+    VehicleDynamics,
+    payload_kernel,
+    to_paper_order,
+)
+from onboard.model.frames import Array
 from onboard.model.graph import consensus_weight
 from onboard.model.params import GRAVITY_M_S2, Setup
 
 NOMINAL_DT_NS = 1_000_000
 ROLL, YAW, ARM = 3, 5, 6
+
+# the core's state between steps, in two arrays the compiled step updates in place
+E, E_LOCAL, XI_F, DELTA_HAT = range(4)  # rows of vectors (4, 8): e, e_local, xi_f, Delta_hat
+# scalars (8,): m_hat, m_local, xi_f started (1.0), the last thrust (N), the roll and pitch
+# (7) wanted last step (part of q_d, (44)), the servo goals' integral trim (2, rad)
+MASS, MASS_LOCAL, STARTED, THRUST, ROLL_D, PITCH_D, TRIM = 0, 1, 2, 3, 4, 5, 6
+# rows of gains (5, 8) and entries of consts (9,): fixed for a vehicle
+LAM, K_S, K_DELTA, XI_GAIN, ROW_MASK = range(5)
+C_STAR, K_STAR, GAMMA1, SHARE, GRAVITY, MAX_TILT, TRIM_RATE, TRIM_LEAK, TRIM_CAP = range(9)
 
 
 class OnboardOutput(NamedTuple):
@@ -139,6 +152,133 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     return tau, e_new, m_new, e_local_new, m_local_new, xi_f_new, delta_new, s
 
 
+@jit
+def arm_goal_kernel(
+    trim: Array, sp_q: Array, q: Array, dt: float, rate: float, leak_s: float, cap: float
+) -> Array:
+    """Servo goals (2,): q_d plus a leaky integral trim of the joints' error, trim (2,)
+    updated in place; see OnboardCore."""
+    if rate > 0.0:
+        for j in range(2):
+            t = trim[j]
+            t += dt * (rate * (sp_q[6 + j] - q[6 + j]) - t / leak_s)
+            trim[j] = min(max(t, -cap), cap)
+    return sp_q[6:8] + trim
+
+
+@jit
+def core_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
+    q: Array,
+    qd: Array,
+    qdd: Array,
+    sp_q: Array,
+    sp_qd: Array,
+    sp_qdd: Array,
+    M_pin: Array,
+    C_pin: Array,
+    g_pin: Array,
+    J_pin: Array,
+    Jdot_pin: Array,
+    R_WE: Array,
+    tau_applied: Array,
+    vectors: Array,
+    scalars: Array,
+    gains: Array,
+    consts: Array,
+    r_O: Array,
+    Ibar_O: Array,
+    cpinv_O: Array,
+    K1_O: Array,
+    R_EO: Array,
+    disagreement_kg: float,
+    gamma2: float,
+    blend: float,
+    dt: float,
+    realised: bool,
+) -> tuple[Array, Array, float, float, float, bool, Array, float, float]:
+    """One step of OnboardCore after the filter: the realised force, Pinocchio's terms in
+    the paper's order, control_kernel, the attitude of (7) and the servo goals, in one
+    call. The state (tau_applied, vectors, scalars) is updated in place.
+    Returns tau, s, roll, pitch (rad), thrust (N), tilt limited, arm goals (rad), m_hat
+    and m_local (kg)."""
+    if realised:  # the last thrust along the estimated body z: R_WB e3 T
+        cf, sf = math.cos(q[ROLL]), math.sin(q[ROLL])
+        ct, st = math.cos(q[ROLL + 1]), math.sin(q[ROLL + 1])
+        cp, sp = math.cos(q[YAW]), math.sin(q[YAW])
+        thrust_n = scalars[THRUST]
+        tau_applied[0] = (cp * st * cf + sp * sf) * thrust_n
+        tau_applied[1] = (sp * st * cf - cp * sf) * thrust_n
+        tau_applied[2] = (ct * cf) * thrust_n
+    M, Q, W, JJdot = to_paper_order(M_pin, C_pin, g_pin, J_pin, Jdot_pin, PERM)
+    R_OW = np.ascontiguousarray(mm(R_WE, R_EO).T)
+    q_d = sp_q.copy()
+    q_d[ROLL] = scalars[ROLL_D]
+    q_d[ROLL + 1] = scalars[PITCH_D]
+    tau, e, m_hat, e_local, m_local, xi_f, delta_hat, s = control_kernel(
+        q,
+        qd,
+        qdd,
+        q_d,
+        sp_qd,
+        sp_qdd,
+        M,
+        Q,
+        W,
+        R_OW,
+        JJdot,
+        tau_applied,
+        vectors[E],
+        scalars[MASS],
+        vectors[E_LOCAL],
+        scalars[MASS_LOCAL],
+        disagreement_kg,
+        consts[C_STAR],
+        consts[K_STAR],
+        consts[GAMMA1],
+        gamma2,
+        vectors[XI_F],
+        scalars[STARTED] > 0.5,
+        vectors[DELTA_HAT],
+        gains[LAM],
+        gains[K_S],
+        gains[K_DELTA],
+        gains[XI_GAIN],
+        blend,
+        dt,
+        gains[ROW_MASK],
+        consts[SHARE],
+        r_O,
+        Ibar_O,
+        cpinv_O,
+        K1_O,
+        consts[GRAVITY],
+    )
+    vectors[E] = e
+    vectors[E_LOCAL] = e_local
+    vectors[XI_F] = xi_f
+    vectors[DELTA_HAT] = delta_hat
+    scalars[MASS] = m_hat
+    scalars[MASS_LOCAL] = m_local
+    scalars[STARTED] = 1.0
+    roll, pitch, thrust, limited = attitude_kernel(
+        tau[0], tau[1], tau[2], q[YAW], consts[MAX_TILT], MIN_THRUST_N
+    )
+    scalars[ROLL_D] = roll
+    scalars[PITCH_D] = pitch
+    scalars[THRUST] = thrust
+    tau_applied[:] = tau
+    goal = arm_goal_kernel(
+        scalars[TRIM : TRIM + 2],
+        sp_q,
+        q,
+        dt,
+        consts[TRIM_RATE],
+        consts[TRIM_LEAK],
+        consts[TRIM_CAP],
+    )
+    return tau, s, roll, pitch, thrust, limited, goal, m_hat, m_local
+
+
 class OnboardCore:
     """Estimator and controller of vehicle `index` of a setup, with its own state.
 
@@ -165,29 +305,41 @@ class OnboardCore:
             fs.gate_min_m, math.radians(fs.gate_min_deg), fs.gate_sigma, fs.gate_reset_after
         )
         self.filter = StateFilter(q0, gate=gate)
-        self.controller = SlidingModeController(v.controller)
-        self.max_tilt_rad = math.radians(v.controller.max_tilt_deg)
-        self.estimator_state = EstimatorState.initial(v.estimator)
-        self.local_estimator_state = EstimatorState.initial(v.estimator)  # Gamma_2 = 0
-        self.controller_state = ControllerState.initial()
+        self.controller = ctrl = SlidingModeController(v.controller)
+        self.realised_forces = realised_forces
+        self.consensus_weight = consensus_weight(setup.neighbours, index)
+        row_mask = np.ones(8)
+        if realised_forces:
+            row_mask[ROLL : YAW + 1] = 0.0
+            row_mask[ARM:] = 0.0
+        est = v.estimator
+        self.gains = np.array([ctrl.lam, ctrl.k_s, ctrl.k_delta, ctrl.xi_gain, row_mask])
+        self.consts = np.array(
+            [
+                est.c_star,
+                est.k_star,
+                est.learning_rate,
+                share_scale(est, self.grasp.weight),  # sigma_i
+                GRAVITY_M_S2,
+                math.radians(v.controller.max_tilt_deg),
+                v.controller.arm_trim_rate,
+                v.controller.arm_trim_leak_s,
+                math.radians(v.controller.arm_trim_max_deg),
+            ]
+        )
         self.tau_applied = np.zeros(8)
         self.tau_applied[2] = v.total_mass_kg * GRAVITY_M_S2
-        self.realised_forces = realised_forces
-        self.row_mask = np.ones(8)
-        self.share_scale = share_scale(v.estimator, self.grasp.weight)  # sigma_i
-        self.consensus_weight = consensus_weight(setup.neighbours, index)
-        if realised_forces:
-            self.row_mask[ROLL : YAW + 1] = 0.0
-            self.row_mask[ARM:] = 0.0
-        self._thrust_n = v.total_mass_kg * GRAVITY_M_S2
+        self.vectors = np.zeros((4, 8))
+        self.vectors[E] = self.vectors[E_LOCAL] = 1e-3  # e(0) != 0, as the paper recommends
+        self.scalars = np.zeros(8)
+        self.scalars[MASS] = self.scalars[MASS_LOCAL] = est.initial_mass_kg
+        self.scalars[THRUST] = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None
-        self.arm_trim_rad = np.zeros(2)  # integral trim of the servo goals
-        self._arm_trim_max = math.radians(v.controller.arm_trim_max_deg)
-        self._attitude_d = np.zeros(2)  # roll, pitch wanted by (7) last step: part of q_d (44)
+        self._blend = (0.0, 0.0)  # (dt, blend(dt)): the filter step of (22), cached
 
     @property
     def mass_estimate_kg(self) -> float:
-        return self.estimator_state.mass_kg
+        return float(self.scalars[MASS])
 
     def step(
         self,
@@ -207,30 +359,9 @@ class OnboardCore:
         for m in measurements:
             self.filter.update(m)
         q, qd, qdd = self.filter.state()
-        if self.realised_forces:
-            self._realised(q)
-        return self.control(t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours, echo)
-
-    def _realised(self, q: Array) -> None:
-        """tau_applied from what the hardware did: the thrust along body z (the rows the
-        estimator reads behind a flight controller and servos)."""
-        R = rotation_zyx(float(q[ROLL]), float(q[ROLL + 1]), float(q[YAW]))
-        self.tau_applied[:3] = R[:, 2] * self._thrust_n
-
-    def _arm_goal(self, dt: float, q: Array, setpoint: Setpoint) -> Array:
-        """Servo goals: q_d plus a leaky integral trim of the joints' error, which takes
-        most of a position-controlled servo's droop under load out (rate in 1/s; in
-        steady state the trim is rate * leak times the error). The leak bounds what two
-        arms holding one object can wind up against each other through it."""
-        rate = self.vehicle.controller.arm_trim_rate
-        leak = self.vehicle.controller.arm_trim_leak_s
-        if rate > 0.0:
-            cap, trim = self._arm_trim_max, self.arm_trim_rad
-            for j in range(2):
-                t = float(trim[j])
-                t += dt * (rate * float(setpoint.q[6 + j] - q[6 + j]) - t / leak)
-                trim[j] = min(max(t, -cap), cap)
-        return setpoint.q[6:8] + self.arm_trim_rad
+        return self._control(
+            t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours, echo, self.realised_forces
+        )
 
     def control(
         self,
@@ -244,64 +375,60 @@ class OnboardCore:
         echo: NeighbourEstimate | None = None,
     ) -> OnboardOutput:
         """Estimator, controller and attitude mapping at a given state, dt in s (step() calls
-        it with the filter's state; analysis may call it with a known one)."""
-        est = self.vehicle.estimator
-        sp_q = setpoint.q.copy()
-        sp_q[ROLL:YAW] = self._attitude_d
-        vt = self.dynamics.terms(q, qd)
-        cs, es, g = self.controller_state, self.estimator_state, self.grasp
-        local, ctrl = self.local_estimator_state, self.controller
-        tau, e, m_hat, e_local, m_local, xi_f, delta_hat, s = control_kernel(
+        it with the filter's state, and the realised force; analysis may call it with a
+        known state, with the commanded force applied)."""
+        return self._control(t_ns, dt, q, qd, qdd, setpoint, neighbours, echo, False)
+
+    def _control(  # noqa: PLR0913 (control()'s inputs and whether the force is realised)
+        self,
+        t_ns: int,
+        dt: float,
+        q: Array,
+        qd: Array,
+        qdd: Array,
+        setpoint: Setpoint,
+        neighbours: Sequence[NeighbourEstimate],
+        echo: NeighbourEstimate | None,
+        realised: bool,
+    ) -> OnboardOutput:
+        est, g, sc = self.vehicle.estimator, self.grasp, self.scalars
+        if self._blend[0] != dt:
+            self._blend = (dt, self.controller.blend(dt))
+        M, C, grav, J, Jdot = self.dynamics.pin_terms(q.take(PERM), qd.take(PERM))
+        R_WE = self.dynamics.data.oMf[self.dynamics.ee_frame].rotation
+        tau, s, roll, pitch, thrust, limited, arm_goal, m_hat, m_local = core_kernel(
             q,
             qd,
             qdd,
-            sp_q,
+            setpoint.q,
             setpoint.qdot,
             setpoint.qddot,
-            vt.M,
-            vt.Q,
-            vt.W,
-            g.R_OW(vt.R_WE),
-            vt.JJdot,
+            M,
+            C,
+            grav,
+            J,
+            Jdot,
+            R_WE,
             self.tau_applied,
-            es.e,
-            es.mass_kg,
-            local.e,
-            local.mass_kg,
-            disagreement_kg(est, neighbours, es.mass_kg, echo),
-            est.c_star,
-            est.k_star,
-            est.learning_rate,
-            consensus_rate(est, echo, self.consensus_weight),
-            cs.xi_f,
-            cs.started,
-            cs.delta_hat,
-            ctrl.lam,
-            ctrl.k_s,
-            ctrl.k_delta,
-            ctrl.xi_gain,
-            ctrl.blend(dt),
-            dt,
-            self.row_mask,
-            self.share_scale,
+            self.vectors,
+            sc,
+            self.gains,
+            self.consts,
             g.r_O_m,
             g.unit_inertia_O,
             g.cpinv_O,
             g.K1_O,
-            GRAVITY_M_S2,
+            g.R_EO,
+            disagreement_kg(est, neighbours, float(sc[MASS]), echo),
+            consensus_rate(est, echo, self.consensus_weight),
+            self._blend[1],
+            dt,
+            realised,
         )
-        self.estimator_state = EstimatorState(e, m_hat)
-        self.local_estimator_state = EstimatorState(e_local, m_local)
-        self.controller_state = ControllerState(xi_f, True, delta_hat)
-        att = attitude_from_force(tau, float(q[YAW]), float(setpoint.q[YAW]), self.max_tilt_rad)
-        self._attitude_d[0] = att.roll_rad
-        self._attitude_d[1] = att.pitch_rad
-        self.tau_applied = tau.copy()
-        self._thrust_n = att.thrust_n
         return OnboardOutput(
             t_ns=t_ns,
-            attitude=att,
-            arm_goal_rad=self._arm_goal(dt, q, setpoint),
+            attitude=AttitudeSetpoint(roll, pitch, float(setpoint.q[YAW]), thrust, limited),
+            arm_goal_rad=arm_goal,
             arm_goal_rate_rad_s=np.zeros(2),  # profile velocity 0: the goals stream at 200 Hz
             tau=tau,
             mass_estimate_kg=m_hat,

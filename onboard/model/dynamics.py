@@ -117,23 +117,28 @@ class VehicleDynamics:
         M = pin.crba(self.model, self.data, q)
         self._mirror_M = not np.allclose(M, M.T)
 
-    def terms(self, q: Array, qdot: Array) -> VehicleTerms:
-        """M, Q, W, J, J-dot and the end-effector pose at (q, qdot), paper order."""
+    def pin_terms(self, q_pin: Array, v_pin: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """M, C, g, J and J-dot (world-aligned) at (q, qdot) in Pinocchio's order; the
+        end effector's placement is then in data.oMf[ee_frame]. M, C and g are views of
+        the scratch data, valid until the next call."""
         model, data = self.model, self.data
-        qp = q.take(PERM)
-        vp = qdot.take(PERM)
-        pin.crba(model, data, qp)
-        pin.computeCoriolisMatrix(model, data, qp, vp)
-        pin.computeGeneralizedGravity(model, data, qp)
-        pin.computeJointJacobiansTimeVariation(model, data, qp, vp)
+        pin.crba(model, data, q_pin)
+        pin.computeCoriolisMatrix(model, data, q_pin, v_pin)
+        pin.computeGeneralizedGravity(model, data, q_pin)
+        pin.computeJointJacobiansTimeVariation(model, data, q_pin, v_pin)
         pin.updateFramePlacement(model, data, self.ee_frame)
         J = pin.getFrameJacobian(model, data, self.ee_frame, _LWA)
         Jdot = pin.getFrameJacobianTimeVariation(model, data, self.ee_frame, _LWA)
         M = data.M
         if self._mirror_M:
             M = np.triu(M) + np.triu(M, 1).T
-        oMf = data.oMf[self.ee_frame]
-        Mp, Qp, Wp, JJ = to_paper_order(M, data.C, data.g, J, Jdot, PERM)
+        return M, data.C, data.g, J, Jdot
+
+    def terms(self, q: Array, qdot: Array) -> VehicleTerms:
+        """M, Q, W, J, J-dot and the end-effector pose at (q, qdot), paper order."""
+        M, C, g, J, Jdot = self.pin_terms(q.take(PERM), qdot.take(PERM))
+        oMf = self.data.oMf[self.ee_frame]
+        Mp, Qp, Wp, JJ = to_paper_order(M, C, g, J, Jdot, PERM)
         return VehicleTerms(
             Mp,
             Qp,

@@ -11,7 +11,7 @@ import pytest
 from onboard.core.controller import ControllerState, Setpoint, SlidingModeController
 from onboard.core.estimator import EstimatorState, NeighbourEstimate, estimator_step
 from onboard.core.state_filter import AttitudeSample, JointSample, MocapPose
-from onboard.core.step import OnboardCore
+from onboard.core.step import THRUST, OnboardCore
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces, payload_terms
 from onboard.model.frames import quat_wxyz_from_rotation, rotation_zyx
 from onboard.model.params import Setup
@@ -197,7 +197,7 @@ def test_with_realised_forces_the_servo_torques_do_not_reach_the_estimate(i_rod:
         core, sp = OnboardCore(i_rod, 0, q, realised_forces=True), Setpoint.hold(q)
         torque = None if torque_nm is None else np.array(torque_nm)
         for k in range(1, 501):
-            core._thrust_n *= thrust_scale ** (1.0 / 500.0)
+            core.scalars[THRUST] *= thrust_scale ** (1.0 / 500.0)
             t = k * 1_000_000
             ms = _measurements(t, q, np.zeros(8))
             ms[2] = JointSample(t, q[6:].copy(), np.zeros(2), torque)
