@@ -26,13 +26,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from onboard.jit import jit
+from onboard.jit import jit, mv
 from onboard.model.frames import (
     Array,
-    euler_rate_matrix,
-    euler_zyx,
-    rotation_from_quat_wxyz,
-    rotation_zyx,
+    euler_rates_kernel,
+    euler_zyx_kernel,
+    rotation_from_quat_kernel,
+    rotation_zyx_kernel,
 )
 from onboard.model.params import GRAVITY_M_S2, N_DOF
 
@@ -222,6 +222,63 @@ def gate_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     return True
 
 
+@jit
+def euler_near(X: Array, q_WB: Array) -> Array:
+    """Euler angles (3,) of the quaternion q_WB with yaw unwrapped next to X's estimate."""
+    Phi = euler_zyx_kernel(rotation_from_quat_kernel(q_WB))
+    yaw_est = X[5, 0]
+    Phi[2] = yaw_est + ((Phi[2] - yaw_est + math.pi) % (2.0 * math.pi) - math.pi)
+    return Phi
+
+
+@jit
+def mocap_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
+    X: Array,
+    P: Array,
+    p_WB: Array,
+    q_WB: Array,
+    min_m: float,
+    min_rad: float,
+    sigma: float,
+    r_p: float,
+    r_a: float,
+    take_anyway: bool,
+) -> bool:
+    """A mocap pose: whether it passes the gate; fused when it does or take_anyway."""
+    Phi = euler_near(X, q_WB)
+    ok = gate_kernel(X, P, p_WB, Phi, min_m, min_rad, sigma, r_p, r_a)
+    if ok or take_anyway:
+        update_block(X, P, 0, 0, p_WB, r_p)
+        update_block(X, P, 3, 0, Phi, r_a)
+    return ok
+
+
+@jit
+def attitude_kernel(X: Array, P: Array, q_WB: Array, r: float) -> None:
+    """The flight controller's attitude (biased by its offset)."""
+    update_biased_block(X, P, 3, 0, euler_near(X, q_WB), r)
+
+
+@jit
+def imu_kernel(
+    X: Array, P: Array, accel_B: Array, gyro_B: Array, r_accel: float, r_gyro: float, g: float
+) -> None:
+    """An IMU sample: the specific force turned to W at the estimated attitude, less
+    gravity (biased by the accelerometer's bias), and the Euler rates of the gyro's."""
+    Phi = X[3:6, 0].copy()
+    a_W = mv(rotation_zyx_kernel(Phi[0], Phi[1], Phi[2]), accel_B)
+    a_W[2] -= g
+    update_biased_block(X, P, 0, 2, a_W, r_accel)
+    update_block(X, P, 3, 1, euler_rates_kernel(Phi, gyro_B), r_gyro)
+
+
+@jit
+def joint_kernel(X: Array, P: Array, eta: Array, eta_dot: Array, r: float, r_rate: float) -> None:
+    """The arm's joint angles and rates."""
+    update_block(X, P, 6, 0, eta, r)
+    update_block(X, P, 6, 1, eta_dot, r_rate)
+
+
 class StateFilter:
     """q, q-dot, q-ddot from what the hardware sends; no clock reads (dt is given)."""
 
@@ -245,55 +302,30 @@ class StateFilter:
         """Advance the filter by dt_ns (any value: a real-time loop's periods vary)."""
         predict_kernel(self.X, self.P, dt_ns * 1e-9, self.jerk, self.walk)
 
-    def _euler_near(self, R: Array) -> Array:
-        """Euler angles of R with yaw unwrapped next to the current estimate."""
-        Phi = euler_zyx(R)
-        yaw_est = float(self.X[5, 0])
-        Phi[2] = yaw_est + ((Phi[2] - yaw_est + math.pi) % (2.0 * math.pi) - math.pi)
-        return Phi
-
     def update(self, m: Measurement) -> None:
         """Fuse one measurement."""
         n, X, P = self.noise, self.X, self.P
         if isinstance(m, MocapPose):
-            Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
-            if not self._gate_passes(m.p_WB_m, Phi):
-                return
-            update_block(X, P, 0, 0, m.p_WB_m, n.mocap_pos_m**2)
-            update_block(X, P, 3, 0, Phi, n.mocap_att_rad**2)
+            g = self.gate
+            reset = self._rejected_in_row >= g.reset_after  # re-align on the aiding source
+            ok = mocap_kernel(
+                X, P, m.p_WB_m, m.q_WB, g.min_m, g.min_rad, g.sigma,
+                n.mocap_pos_m**2, n.mocap_att_rad**2, reset,
+            )  # fmt: skip
+            if ok or reset:
+                self._rejected_in_row = 0
+            else:
+                self._rejected_in_row += 1
+                self.rejected += 1
         elif isinstance(m, AttitudeSample):
-            Phi = self._euler_near(rotation_from_quat_wxyz(m.q_WB))
-            update_biased_block(X, P, 3, 0, Phi, n.attitude_rad**2)
+            attitude_kernel(X, P, m.q_WB, n.attitude_rad**2)
         elif isinstance(m, ImuSample):
-            Phi = X[3:6, 0]
-            R_WB = rotation_zyx(float(Phi[0]), float(Phi[1]), float(Phi[2]))
-            a_W = R_WB @ m.accel_B_m_s2
-            a_W[2] -= GRAVITY_M_S2
-            update_biased_block(X, P, 0, 2, a_W, n.accel_m_s2**2)
-            Phi_dot = np.asarray(
-                np.linalg.solve(euler_rate_matrix(Phi), m.gyro_B_rad_s), np.float64
-            )
-            update_block(X, P, 3, 1, Phi_dot, n.gyro_rad_s**2)
+            imu_kernel(
+                X, P, m.accel_B_m_s2, m.gyro_B_rad_s, n.accel_m_s2**2, n.gyro_rad_s**2,
+                GRAVITY_M_S2,
+            )  # fmt: skip
         else:
-            update_block(X, P, 6, 0, m.eta_rad, n.joint_rad**2)
-            update_block(X, P, 6, 1, m.eta_dot_rad_s, n.joint_rate_rad_s**2)
-
-    def _gate_passes(self, p_WB_m: Array, Phi: Array) -> bool:
-        """Whether a mocap pose passes the innovation gate (counts a rejection)."""
-        g, n = self.gate, self.noise
-        ok = gate_kernel(
-            self.X, self.P, p_WB_m, Phi, g.min_m, g.min_rad, g.sigma,
-            n.mocap_pos_m**2, n.mocap_att_rad**2,
-        )  # fmt: skip
-        if ok:
-            self._rejected_in_row = 0
-            return True
-        if self._rejected_in_row >= g.reset_after:
-            self._rejected_in_row = 0
-            return True  # re-align on the aiding source
-        self._rejected_in_row += 1
-        self.rejected += 1
-        return False
+            joint_kernel(X, P, m.eta_rad, m.eta_dot_rad_s, n.joint_rad**2, n.joint_rate_rad_s**2)
 
     @property
     def accel_bias_W_m_s2(self) -> Array:

@@ -35,7 +35,7 @@ from onboard.model.dynamics import (
     payload_kernel,
     to_paper_order,
 )
-from onboard.model.frames import Array
+from onboard.model.frames import Array, rotation_zyx_kernel
 from onboard.model.graph import consensus_weight
 from onboard.model.params import GRAVITY_M_S2, Setup
 
@@ -202,13 +202,8 @@ def core_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     Returns tau, s, roll, pitch (rad), thrust (N), tilt limited, arm goals (rad), m_hat
     and m_local (kg)."""
     if realised:  # the last thrust along the estimated body z: R_WB e3 T
-        cf, sf = math.cos(q[ROLL]), math.sin(q[ROLL])
-        ct, st = math.cos(q[ROLL + 1]), math.sin(q[ROLL + 1])
-        cp, sp = math.cos(q[YAW]), math.sin(q[YAW])
-        thrust_n = scalars[THRUST]
-        tau_applied[0] = (cp * st * cf + sp * sf) * thrust_n
-        tau_applied[1] = (sp * st * cf - cp * sf) * thrust_n
-        tau_applied[2] = (ct * cf) * thrust_n
+        R_WB = rotation_zyx_kernel(q[ROLL], q[ROLL + 1], q[YAW])
+        tau_applied[:3] = R_WB[:, 2] * scalars[THRUST]
     M, Q, W, JJdot = to_paper_order(M_pin, C_pin, g_pin, J_pin, Jdot_pin, PERM)
     R_OW = np.ascontiguousarray(mm(R_WE, R_EO).T)
     q_d = sp_q.copy()

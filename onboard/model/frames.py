@@ -3,16 +3,78 @@
 World frame W is ENU-like (z up, gravity along -z). Body frame B: x forward,
 z up. Euler angles Phi = (roll phi, pitch theta, yaw psi) in rad, ZYX order:
 R_WB = Rz(psi) @ Ry(theta) @ Rx(phi). Quaternions are w-first (as MAVLink).
+
+The conversions the 1 kHz path makes are compiled (numba, cached like onboard.jit's;
+division by zero gives NaN as NumPy's does); the functions below call them.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TypeVar, cast
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+_F = TypeVar("_F", bound=Callable[..., object])
+
+
+def _compiled(fn: _F) -> _F:
+    return cast(_F, numba.njit(cache=True, nogil=True, error_model="numpy")(fn))
+
+
+@_compiled
+def rotation_zyx_kernel(phi: float, theta: float, psi: float) -> Array:
+    """R_WB from roll, pitch, yaw (rad), ZYX order (3, 3)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf
+    R[1, 0], R[1, 1], R[1, 2] = sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf
+    R[2, 0], R[2, 1], R[2, 2] = -st, ct * sf, ct * cf
+    return R
+
+
+@_compiled
+def rotation_from_quat_kernel(q: Array) -> Array:
+    """Rotation matrix (3, 3) of a float64 quaternion (w, x, y, z); normalises it first."""
+    sq = 0.0
+    for i in range(4):  # in order, as NumPy's norm sums four terms
+        sq += q[i] * q[i]
+    n = math.sqrt(sq)
+    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    R[1, 0], R[1, 1], R[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    R[2, 0], R[2, 1], R[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    return R
+
+
+@_compiled
+def euler_zyx_kernel(R: Array) -> Array:
+    """(roll, pitch, yaw) in rad of a rotation matrix, ZYX order (3,)."""
+    out = np.empty(3)
+    out[1] = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+    out[0] = math.atan2(R[2, 1], R[2, 2])
+    out[2] = math.atan2(R[1, 0], R[0, 0])
+    return out
+
+
+@_compiled
+def euler_rates_kernel(Phi: Array, omega_B: Array) -> Array:
+    """Phi-dot (3,) from body rates omega_B (rad/s): T(Phi)^-1 omega_B in closed form
+    (see euler_rate_matrix; singular at pitch +-90 deg)."""
+    cf, sf = math.cos(Phi[0]), math.sin(Phi[0])
+    ct, st = math.cos(Phi[1]), math.sin(Phi[1])
+    out = np.empty(3)
+    out[2] = (sf * omega_B[1] + cf * omega_B[2]) / ct
+    out[1] = cf * omega_B[1] - sf * omega_B[2]
+    out[0] = omega_B[0] + st * out[2]
+    return out
 
 
 def skew(v: Array) -> Array:
@@ -23,25 +85,12 @@ def skew(v: Array) -> Array:
 
 def rotation_zyx(phi: float, theta: float, psi: float) -> Array:
     """R_WB from roll, pitch, yaw (rad), ZYX order."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-            [-st, ct * sf, ct * cf],
-        ],
-        dtype=np.float64,
-    )
+    return rotation_zyx_kernel(float(phi), float(theta), float(psi))
 
 
 def euler_zyx(R: Array) -> Array:
     """(roll, pitch, yaw) in rad of a rotation matrix, ZYX order."""
-    theta = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
-    phi = math.atan2(float(R[2, 1]), float(R[2, 2]))
-    psi = math.atan2(float(R[1, 0]), float(R[0, 0]))
-    return np.array([phi, theta, psi], dtype=np.float64)
+    return euler_zyx_kernel(np.asarray(R, dtype=np.float64))
 
 
 def euler_rate_matrix(Phi: Array) -> Array:
@@ -107,15 +156,7 @@ def quat_multiply(a: Array, b: Array) -> Array:
 
 def rotation_from_quat_wxyz(q: Array) -> Array:
     """Rotation matrix of a quaternion (w, x, y, z); normalises it first."""
-    w, x, y, z = (float(c) for c in np.asarray(q, dtype=np.float64) / np.linalg.norm(q))
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ],
-        dtype=np.float64,
-    )
+    return rotation_from_quat_kernel(np.asarray(q, dtype=np.float64))
 
 
 def wrap_angle(a: float) -> float:

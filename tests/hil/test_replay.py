@@ -1,0 +1,154 @@
+"""The compiled 1 kHz path against its reference on a recorded run: a short lockstep
+flight's measurements, as vehicle 1's core received them, replayed through the state
+filter and through the same filter with its conversions made by NumPy (quaternion to
+matrix, Euler angles, the IMU's specific force turned to W and its Euler rates by
+solving T(Phi) Phi-dot = omega) as they were before they were compiled."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hil.lockstep import Lockstep
+from hil.plant_side import RunOptions
+from hil.scenarios import get_scenario
+from onboard.core.state_filter import (
+    AttitudeSample,
+    ImuSample,
+    Measurement,
+    MocapPose,
+    StateFilter,
+    gate_kernel,
+    update_biased_block,
+    update_block,
+)
+from onboard.core.step import OnboardCore
+from onboard.model.frames import euler_rate_matrix
+from onboard.model.params import GRAVITY_M_S2
+
+
+class Recording:
+    """Vehicle 1's core's inputs, step by step: (t_ns, measurements), and its q0."""
+
+    def __init__(self) -> None:
+        self.steps: list[tuple[int, list[Measurement]]] = []
+        self.q0: np.ndarray | None = None
+        self.core: OnboardCore | None = None
+
+
+@pytest.fixture(scope="module")
+def recording() -> Recording:
+    rec = Recording()
+    original = OnboardCore.step
+
+    def step(self: OnboardCore, t_ns: int, measurements: Sequence[Measurement], *a: Any) -> Any:
+        if rec.core is None and self.realised_forces and self.grasp.weight > 0:
+            rec.core, rec.q0 = self, self.filter.X[:, 0].copy()
+        if self is rec.core:
+            rec.steps.append((t_ns, list(measurements)))
+        return original(self, t_ns, measurements, *a)
+
+    OnboardCore.step = step  # type: ignore[method-assign,assignment]
+    try:
+        Lockstep(get_scenario("paper-i-rod-short"), RunOptions(seed=0, duration_s=3.0)).run()
+    finally:
+        OnboardCore.step = original  # type: ignore[method-assign]
+    return rec
+
+
+def _quat_to_R(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = (float(c) for c in q / np.linalg.norm(q))
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _euler(R: np.ndarray) -> np.ndarray:
+    theta = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
+    return np.array([math.atan2(R[2, 1], R[2, 2]), theta, math.atan2(R[1, 0], R[0, 0])])
+
+
+def _R_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Rz(psi) Ry(theta) Rx(phi), as matrix products."""
+    c, s = math.cos, math.sin
+    Rz = np.array([[c(psi), -s(psi), 0], [s(psi), c(psi), 0], [0, 0, 1]])
+    Ry = np.array([[c(theta), 0, s(theta)], [0, 1, 0], [-s(theta), 0, c(theta)]])
+    Rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
+    return Rz @ Ry @ Rx
+
+
+class NumpyFilter(StateFilter):
+    """The state filter with its conversions in NumPy (the reference)."""
+
+    def _near(self, q: np.ndarray) -> np.ndarray:
+        Phi = _euler(_quat_to_R(q))
+        yaw = float(self.X[5, 0])
+        Phi[2] = yaw + ((Phi[2] - yaw + math.pi) % (2.0 * math.pi) - math.pi)
+        return Phi
+
+    def update(self, m: Measurement) -> None:
+        n, g, X, P = self.noise, self.gate, self.X, self.P
+        if isinstance(m, MocapPose):
+            Phi = self._near(m.q_WB)
+            r_p, r_a = n.mocap_pos_m**2, n.mocap_att_rad**2
+            ok = gate_kernel(X, P, m.p_WB_m, Phi, g.min_m, g.min_rad, g.sigma, r_p, r_a)
+            if ok or self._rejected_in_row >= g.reset_after:
+                self._rejected_in_row = 0
+                update_block(X, P, 0, 0, m.p_WB_m, r_p)
+                update_block(X, P, 3, 0, Phi, r_a)
+            else:
+                self._rejected_in_row += 1
+                self.rejected += 1
+        elif isinstance(m, AttitudeSample):
+            update_biased_block(X, P, 3, 0, self._near(m.q_WB), n.attitude_rad**2)
+        elif isinstance(m, ImuSample):
+            Phi = X[3:6, 0].copy()
+            a_W = _R_zyx(*Phi) @ m.accel_B_m_s2
+            a_W[2] -= GRAVITY_M_S2
+            update_biased_block(X, P, 0, 2, a_W, n.accel_m_s2**2)
+            Phi_dot = np.asarray(
+                np.linalg.solve(euler_rate_matrix(Phi), m.gyro_B_rad_s), np.float64
+            )
+            update_block(X, P, 3, 1, Phi_dot, n.gyro_rad_s**2)
+        else:
+            super().update(m)
+
+
+def _replay(f: StateFilter, rec: Recording, skew_imu_rad: float = 0.0) -> StateFilter:
+    last = None
+    for t_ns, ms in rec.steps:
+        f.predict(1_000_000 if last is None else t_ns - last)
+        last = t_ns
+        for m in ms:
+            if skew_imu_rad and isinstance(m, ImuSample):
+                m = ImuSample(m.t_ns, m.accel_B_m_s2, m.gyro_B_rad_s + skew_imu_rad)
+            f.update(m)
+    return f
+
+
+def test_the_recording_has_every_sensor(recording: Recording) -> None:
+    kinds = {type(m).__name__ for _, ms in recording.steps for m in ms}
+    assert kinds == {"MocapPose", "ImuSample", "AttitudeSample", "JointSample"}
+    assert len(recording.steps) > 3000
+
+
+def test_compiled_filter_equals_numpy_on_a_recorded_run(recording: Recording) -> None:
+    """Equal to rounding over the whole run (thousands of updates of every kind), and
+    a 1 mrad/s change on one input is seen, so the comparison can fail."""
+    assert recording.q0 is not None
+    gate = recording.core.filter.gate if recording.core else None
+    got = _replay(StateFilter(recording.q0, gate=gate), recording)
+    want = _replay(NumpyFilter(recording.q0, gate=gate), recording)
+    np.testing.assert_allclose(got.X, want.X, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got.P, want.P, rtol=1e-9, atol=1e-15)
+    assert got.rejected == want.rejected
+    off = _replay(NumpyFilter(recording.q0, gate=gate), recording, skew_imu_rad=1e-3)
+    assert np.abs(off.X - got.X).max() > 1e-6
