@@ -379,8 +379,7 @@ class VehicleNode:
                 self._hold = Setpoint.hold(q + qd * dt)
             return self._hold
         self._hold = None
-        dt = min(age, SETPOINT_EXTRAPOLATION_MAX_NS) * 1e-9
-        return Setpoint(q + qd * dt + 0.5 * qdd * dt * dt, qd + qdd * dt, qdd)
+        return Setpoint(q, qd, qdd).ahead(min(age, SETPOINT_EXTRAPOLATION_MAX_NS) * 1e-9)
 
     def _stream_landing(self, age_ns: int | None) -> bool:
         """The groundstation's landing is on the stream, and the stream is fresh."""

@@ -274,6 +274,7 @@ class MujocoPlant:
         ]
         self._ee_site = ids(mujoco.mjtObj.mjOBJ_SITE, "v{}_ee", n)
         self._body = ids(mujoco.mjtObj.mjOBJ_BODY, "v{}", n)
+        self._truth_views = [self._vehicle_views(i) for i in range(n)]
         eq = mujoco.mjtObj.mjOBJ_EQUALITY
         self._jig = [mujoco.mj_name2id(m, eq, "jig"), *ids(eq, "jig{}", n)]
         self._grasp_eq = [
@@ -347,22 +348,37 @@ class MujocoPlant:
         ctrl[self._servo_act] = self._goal
         mujoco.mj_step(self.model, self.data)
 
-    def vehicle(self, vehicle: int) -> VehicleTruth:
+    def _vehicle_views(self, i: int) -> tuple[Array, ...]:
+        """Views into MjData (which keeps its arrays) of vehicle i's truth, in
+        VehicleTruth's order less the rotors: made once, copied each read."""
         d = self.data
-        a, b = self._free_qpos[vehicle], self._free_qvel[vehicle]
-        acc = self._acc_adr[vehicle]
-        gyro = self._gyro_adr[vehicle]
+        a, b = self._free_qpos[i], self._free_qvel[i]
+        acc, gyro = self._acc_adr[i], self._gyro_adr[i]
+        return (
+            d.qpos[a : a + 3],
+            d.xmat[self._body[i]].reshape(3, 3),
+            d.qvel[b : b + 3],
+            d.sensordata[gyro : gyro + 3],
+            d.sensordata[acc : acc + 3],
+            d.qpos[self._arm_qpos_slice[i]],
+            d.qvel[self._arm_qvel_slice[i]],
+            d.actuator_force[self._servo_slice[i]],
+            d.site_xpos[self._ee_site[i]],
+        )
+
+    def vehicle(self, vehicle: int) -> VehicleTruth:
+        p, R, v, omega, f, eta, eta_dot, torque, p_E = self._truth_views[vehicle]
         return VehicleTruth(
-            p_WB_m=d.qpos[a : a + 3].copy(),
-            R_WB=d.xmat[self._body[vehicle]].reshape(3, 3).copy(),
-            v_WB_m_s=d.qvel[b : b + 3].copy(),
-            omega_B_rad_s=d.sensordata[gyro : gyro + 3].copy(),
-            specific_force_B_m_s2=d.sensordata[acc : acc + 3].copy(),
-            eta_rad=d.qpos[self._arm_qpos_slice[vehicle]].copy(),
-            eta_dot_rad_s=d.qvel[self._arm_qvel_slice[vehicle]].copy(),
-            servo_torque_nm=d.actuator_force[self._servo_slice[vehicle]].copy(),
+            p_WB_m=p.copy(),
+            R_WB=R.copy(),
+            v_WB_m_s=v.copy(),
+            omega_B_rad_s=omega.copy(),
+            specific_force_B_m_s2=f.copy(),
+            eta_rad=eta.copy(),
+            eta_dot_rad_s=eta_dot.copy(),
+            servo_torque_nm=torque.copy(),
             rotor_speed_rpm=self.omega_rad_s[vehicle] * RPM_PER_RAD_S,
-            p_WE_m=d.site_xpos[self._ee_site[vehicle]].copy(),
+            p_WE_m=p_E.copy(),
         )
 
     def payload(self) -> PayloadTruth:

@@ -31,6 +31,21 @@ class Setpoint(NamedTuple):
     def hold(q: Array) -> Setpoint:
         return Setpoint(np.array(q, dtype=np.float64), np.zeros(N_DOF), np.zeros(N_DOF))
 
+    def ahead(self, dt_s: float) -> Setpoint:
+        """The setpoint dt_s later, at constant q_d-ddot."""
+        q, qdot = ahead_kernel(self.q, self.qdot, self.qddot, dt_s)
+        return Setpoint(q, qdot, self.qddot)
+
+
+@jit
+def ahead_kernel(q: Array, qdot: Array, qddot: Array, dt_s: float) -> tuple[Array, Array]:
+    """q + q-dot dt + q-ddot dt^2 / 2 and q-dot + q-ddot dt (see Setpoint.ahead)."""
+    q_out, qdot_out = np.empty(q.size), np.empty(q.size)
+    for i in range(q.size):
+        q_out[i] = q[i] + qdot[i] * dt_s + 0.5 * qddot[i] * dt_s * dt_s
+        qdot_out[i] = qdot[i] + qddot[i] * dt_s
+    return q_out, qdot_out
+
 
 class ControllerState(NamedTuple):
     """xi_f of (22), whether it has started (xi_f(0) = xi(0)), and Delta_hat of (26)."""
