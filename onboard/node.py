@@ -73,6 +73,7 @@ from onboard.model.params import N_DOF, Setup
 from onboard.periodic import Periodic
 from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
+from onboard.protocol.fc_codec import FcCodec
 from onboard.protocol.signing import Signing
 from onboard.telemetry import (
     LinkCounters,
@@ -133,6 +134,7 @@ class VehicleNode:
         self.mocap = mocap  # a direct mocap link (ATT_POS_MOCAP), when there is one
         self.dialect = mavproto.dialect()
         self.fc_mav = mavproto.new_link(config.system_id, 191)  # onboard computer component
+        self.fc_codec = FcCodec(self.fc_mav)  # the hot frames in C (onboard.protocol.fc_codec)
         self.radio_mav = mavproto.new_link(config.system_id, 191)
         self.mocap_mav = mavproto.new_link(config.system_id, 191)  # the direct mocap link
         self.signing = signing
@@ -220,7 +222,7 @@ class VehicleNode:
 
     def _read_fc(self, t_ns: int) -> None:
         d, mode = self.dialect, self.mode
-        for msg in mavproto.parse(self.fc_mav, self.fc.receive()):
+        for msg in self.fc_codec.parse(self.fc.receive()):
             self.counters.fc_frames += 1
             self.counters.last_fc_ns = t_ns
             ev = decode_fc(d, msg, t_ns)
@@ -531,7 +533,7 @@ class VehicleNode:
         setpoint = self._current_setpoint(t_ns, core.filter.X[:, 0])
         out = core.step(t_ns, measurements, setpoint, self._neighbours(t_ns), self._echo(t_ns))
         self.output = out
-        self._send_fc(self._attitude(t_ns, out) + self._fc_requests(t_ns))
+        self._send_fc(self._fc_requests(t_ns), packed=self._attitude(t_ns, out))
         self._command_arm(t_ns, out)
         self._report(t_ns)
         if self.calibrator is not None:
@@ -562,30 +564,30 @@ class VehicleNode:
 
     # -- links out ----------------------------------------------------------------------
 
-    def _send_fc(self, frames: list[Any]) -> None:
-        if frames:
-            self.fc.send(b"".join(mavproto.pack(self.fc_mav, f) for f in frames))
+    def _send_fc(self, frames: list[Any], packed: bytes = b"") -> None:
+        """packed (frames already packed), then frames, in one write."""
+        data = packed + b"".join(mavproto.pack(self.fc_mav, f) for f in frames)
+        if data:
+            self.fc.send(data)
 
-    def _attitude(self, t_ns: int, out: OnboardOutput) -> list[Any]:
+    def _attitude(self, t_ns: int, out: OnboardOutput) -> bytes:
         """SET_ATTITUDE_TARGET when due: the attitude and the normalised thrust."""
         if not self.schedule.attitude.due(t_ns):
-            return []
+            return b""
         att = out.attitude
         q_ned = mavproto.quat_to_ned(quat_wxyz_from_euler(att.roll_rad, att.pitch_rad, att.yaw_rad))
         thrust = min(max(att.thrust_n / (self.thrust_scale * self.max_thrust_n), 0.0), 1.0)
-        return [
-            self.dialect.MAVLink_set_attitude_target_message(
-                (t_ns // 1_000_000) & 0xFFFFFFFF,
-                self.config.system_id,
-                1,
-                0b00000111,  # ignore body rates
-                q_ned.tolist(),
-                0.0,
-                0.0,
-                0.0,
-                thrust,
-            )
-        ]
+        return self.fc_codec.pack_set_attitude_target(
+            (t_ns // 1_000_000) & 0xFFFFFFFF,
+            self.config.system_id,
+            1,
+            0b00000111,  # ignore body rates
+            q_ned.tolist(),
+            0.0,
+            0.0,
+            0.0,
+            thrust,
+        )
 
     def _fc_heartbeat(self, t_ns: int) -> None:
         """1 Hz HEARTBEAT to the flight controller, as a companion computer sends: it also

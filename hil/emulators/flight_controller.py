@@ -34,6 +34,7 @@ from onboard.model.params import VehicleParams
 from onboard.periodic import Periodic
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
+from onboard.protocol.fc_codec import FcCodec
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,7 @@ class FlightControllerEmulator:
         self.imu = FcImu(sensing, rng) if isinstance(sensing, ImuModel) else None
         self._estimate: AttitudeEstimate | None = None
         self.mav = mavproto.new_link(system_id, 1)
+        self.codec = FcCodec(self.mav)  # the hot frames in C, as the node's
         self.dialect = mavproto.dialect()
         self.allocator = Allocator(vehicle.hexacopter)
         self.inertia = np.array(vehicle.hexacopter.inertia_kgm2)
@@ -174,7 +176,7 @@ class FlightControllerEmulator:
 
     def receive(self, t_ns: int, data: bytes) -> None:
         """Handle frames from the companion computer."""
-        for msg in mavproto.parse(self.mav, data):
+        for msg in self.codec.parse(data):
             kind = msg.get_type()
             if kind == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.system_id):
                 q_ned = np.array(msg.q, dtype=np.float64)
@@ -331,7 +333,7 @@ class FlightControllerEmulator:
         )
 
     def _send_telemetry(self, t_ns: int, truth: VehicleTruth) -> None:
-        d, n, rng = self.dialect, self.noise, self.rng
+        n, rng = self.noise, self.rng
         t_ms = t_ns // 1_000_000
         est = self._estimate
         if est is None:  # truth plus white noise
@@ -348,27 +350,14 @@ class FlightControllerEmulator:
         g_frd = mavproto.vec_to_ned(gyro)
         a_frd = mavproto.vec_to_ned(acc)
         r_frd = mavproto.vec_to_ned(rate)
-        self._send(
-            d.MAVLink_attitude_quaternion_message(
-                t_ms, *q_ned.tolist(), *r_frd.tolist(), [1.0, 0.0, 0.0, 0.0]
+        codec, out = self.codec, self._out
+        out.append(
+            codec.pack_attitude_quaternion(
+                t_ms, q_ned.tolist(), r_frd.tolist(), [1.0, 0.0, 0.0, 0.0]
             )
         )
-        self._send(
-            d.MAVLink_highres_imu_message(
-                t_ns // 1000,
-                *a_frd.tolist(),
-                *g_frd.tolist(),
-                0.0,
-                0.0,
-                0.0,
-                1013.25,
-                0.0,
-                0.0,
-                25.0,
-                0b111111,
-                0,
-            )
-        )
+        imu = [*a_frd.tolist(), *g_frd.tolist(), 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 25.0]
+        out.append(codec.pack_highres_imu(t_ns // 1000, imu, 0b111111, 0))
 
     # -- what ground stations read (PX4's estimator output: position from mocap) ----
 

@@ -38,7 +38,10 @@ def cache_dir() -> Path:
     return Path(root)
 
 
-def _generate(out_py: Path) -> None:
+def generate(out: Path, language: str = "Python3") -> None:
+    """mavgen's code for aerocarry.xml (MAVLink 2): the Python module at out, or with
+    language "C" the header-only C library in the directory out (each written whole,
+    then moved into place: concurrent first uses see all of it or none)."""
     import pymavlink
     from pymavlink.generator import mavgen
     from pymavlink.generator.mavparse import PROTOCOL_2_0
@@ -49,10 +52,11 @@ def _generate(out_py: Path) -> None:
             shutil.copy(shipped / name, Path(tmp) / name)
         xml = Path(tmp) / XML.name
         shutil.copy(XML, xml)
+        generated = Path(tmp) / ("aerocarry.py" if language == "Python3" else "include")
         opts = mavgen.Opts(
-            str(Path(tmp) / "aerocarry.py"),
+            str(generated),
             wire_protocol=PROTOCOL_2_0,
-            language="Python3",
+            language=language,
             validate=True,
             strict_units=False,
         )
@@ -60,19 +64,30 @@ def _generate(out_py: Path) -> None:
             ok = mavgen.mavgen(opts, [str(xml)])
         if not ok:
             raise RuntimeError(f"mavgen failed on {XML}")
-        out_py.parent.mkdir(parents=True, exist_ok=True)
-        partial = out_py.with_suffix(f".{os.getpid()}.tmp")  # one per builder
-        shutil.copy(Path(tmp) / "aerocarry.py", partial)
-        partial.replace(out_py)  # atomic: concurrent first uses see a whole file
+        out.parent.mkdir(parents=True, exist_ok=True)
+        partial = out.with_suffix(f".{os.getpid()}.tmp")  # one per builder
+        if generated.is_dir():
+            shutil.copytree(generated, partial)
+            with contextlib.suppress(OSError):  # another builder was first: theirs stays
+                partial.rename(out)
+            shutil.rmtree(partial, ignore_errors=True)
+        else:
+            shutil.copy(generated, partial)
+            partial.replace(out)
+
+
+def xml_digest() -> str:
+    """The dialect's identity in the cache: its XML's hash."""
+    return hashlib.sha256(XML.read_bytes()).hexdigest()[:16]
 
 
 @cache
 def dialect() -> ModuleType:
     """The generated pymavlink module for aerocarry.xml (MAVLink 2)."""
-    digest = hashlib.sha256(XML.read_bytes()).hexdigest()[:16]
+    digest = xml_digest()
     out_py = cache_dir() / "mavlink" / digest / "aerocarry.py"
     if not out_py.exists():
-        _generate(out_py)
+        generate(out_py)
     spec = importlib.util.spec_from_file_location(f"aerocarry_mavlink_{digest}", out_py)
     if spec is None or spec.loader is None:
         raise RuntimeError(f"cannot load {out_py}")

@@ -1,8 +1,11 @@
-"""The compiled 1 kHz path against its reference on a recorded run: a short lockstep
-flight's measurements, as vehicle 1's core received them, replayed through the state
-filter and through the same filter with its conversions made by NumPy (quaternion to
-matrix, Euler angles, the IMU's specific force turned to W and its Euler rates by
-solving T(Phi) Phi-dot = omega) as they were before they were compiled."""
+"""The compiled 1 kHz path against its reference on a recorded run (a short lockstep
+flight, vehicle 1):
+- the measurements its core received, replayed through the state filter and through
+  the same filter with its conversions made by NumPy (quaternion to matrix, Euler
+  angles, the IMU's specific force turned to W and its Euler rates by solving
+  T(Phi) Phi-dot = omega) as they were before they were compiled;
+- the bytes on its flight-controller link both ways, parsed and packed by the C frames
+  (onboard.protocol.fc_codec) and by pymavlink."""
 
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.lockstep import Lockstep
 from hil.plant_side import RunOptions
 from hil.scenarios import get_scenario
@@ -29,15 +33,20 @@ from onboard.core.state_filter import (
 from onboard.core.step import OnboardCore
 from onboard.model.frames import euler_rate_matrix
 from onboard.model.params import GRAVITY_M_S2
+from onboard.protocol import mavlink as mavproto
+from onboard.protocol.fc_codec import FIELDS, FcCodec, library
 
 
 class Recording:
-    """Vehicle 1's core's inputs, step by step: (t_ns, measurements), and its q0."""
+    """Vehicle 1's core's inputs, step by step: (t_ns, measurements), and its q0; the
+    bytes its flight controller sent (down) and received (up), a step's at a time."""
 
     def __init__(self) -> None:
         self.steps: list[tuple[int, list[Measurement]]] = []
         self.q0: np.ndarray | None = None
         self.core: OnboardCore | None = None
+        self.down: list[bytes] = []
+        self.up: list[bytes] = []
 
 
 @pytest.fixture(scope="module")
@@ -52,11 +61,28 @@ def recording() -> Recording:
             rec.steps.append((t_ns, list(measurements)))
         return original(self, t_ns, measurements, *a)
 
+    fc_receive, fc_tick = FlightControllerEmulator.receive, FlightControllerEmulator.tick
+
+    def receive(self: FlightControllerEmulator, t_ns: int, data: bytes) -> None:
+        if self.system_id == 1 and data:
+            rec.up.append(data)
+        fc_receive(self, t_ns, data)
+
+    def tick(self: FlightControllerEmulator, *a: Any) -> Any:
+        frames, rpm = fc_tick(self, *a)
+        if self.system_id == 1 and frames:
+            rec.down.append(frames)
+        return frames, rpm
+
     OnboardCore.step = step  # type: ignore[method-assign,assignment]
+    FlightControllerEmulator.receive = receive  # type: ignore[method-assign]
+    FlightControllerEmulator.tick = tick  # type: ignore[method-assign,assignment]
     try:
         Lockstep(get_scenario("paper-i-rod-short"), RunOptions(seed=0, duration_s=3.0)).run()
     finally:
         OnboardCore.step = original  # type: ignore[method-assign]
+        FlightControllerEmulator.receive = fc_receive  # type: ignore[method-assign]
+        FlightControllerEmulator.tick = fc_tick  # type: ignore[method-assign]
     return rec
 
 
@@ -152,3 +178,60 @@ def test_compiled_filter_equals_numpy_on_a_recorded_run(recording: Recording) ->
     assert got.rejected == want.rejected
     off = _replay(NumpyFilter(recording.q0, gate=gate), recording, skew_imu_rad=1e-3)
     assert np.abs(off.X - got.X).max() > 1e-6
+
+
+def _fields(msg: Any) -> dict[str, Any]:
+    """A decoded frame's type, ids and fields (pymavlink's or the C frames')."""
+    names = [n for n, _, _ in FIELDS[msg.get_msgId()][1]] if msg.get_msgId() in FIELDS else []
+    names = names or list(msg.get_fieldnames())
+    head = (msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq())
+    return {"head": head, **{n: getattr(msg, n) for n in names}}
+
+
+@pytest.mark.skipif(library() is None, reason="no C compiler: the C frames are not built")
+@pytest.mark.parametrize("direction", ["down", "up"])
+def test_c_frames_parse_as_pymavlink_on_a_recorded_run(
+    recording: Recording, direction: str
+) -> None:
+    """Every frame of the link, as the flight controller sent it (down: HIGHRES_IMU,
+    ATTITUDE_QUATERNION, HEARTBEAT, ...) or received it (up: SET_ATTITUDE_TARGET,
+    COMMAND_LONG, ...), decodes to the same types, ids and field values both ways."""
+    chunks = getattr(recording, direction)
+    c, ref = FcCodec(mavproto.new_link(9, 1)), FcCodec(mavproto.new_link(9, 1), use_c=False)
+    assert c.backend == "c" and ref.backend == "pymavlink"
+    got = [_fields(m) for chunk in chunks for m in c.parse(chunk)]
+    want = [_fields(m) for chunk in chunks for m in ref.parse(chunk)]
+    hot = {"down": {"HIGHRES_IMU", "ATTITUDE_QUATERNION"}, "up": {"SET_ATTITUDE_TARGET"}}
+    assert hot[direction] <= {f["head"][0] for f in got}
+    assert len(got) == len(want) > 500
+    assert got == want
+
+
+@pytest.mark.skipif(library() is None, reason="no C compiler: the C frames are not built")
+def test_c_frames_pack_the_recorded_bytes(recording: Recording) -> None:
+    """Each hot frame of the run, decoded by pymavlink and packed again by the C frames
+    with its own sequence number and ids, is the same bytes."""
+    ref = FcCodec(mavproto.new_link(9, 1), use_c=False)
+    n = 0
+    for chunk in recording.down + recording.up:
+        for msg in ref.parse(chunk):
+            kind = msg.get_type()
+            if kind not in {"HIGHRES_IMU", "ATTITUDE_QUATERNION", "SET_ATTITUDE_TARGET"}:
+                continue
+            c = FcCodec(mavproto.new_link(msg.get_srcSystem(), msg.get_srcComponent()))
+            c.mav.seq = msg.get_seq()
+            if kind == "HIGHRES_IMU":
+                values = [getattr(msg, f) for f in msg.get_fieldnames()[1:14]]
+                packed = c.pack_highres_imu(msg.time_usec, values, msg.fields_updated, msg.id)
+            elif kind == "ATTITUDE_QUATERNION":
+                q = [msg.q1, msg.q2, msg.q3, msg.q4]
+                rates = [msg.rollspeed, msg.pitchspeed, msg.yawspeed]
+                packed = c.pack_attitude_quaternion(msg.time_boot_ms, q, rates, msg.repr_offset_q)
+            else:
+                packed = c.pack_set_attitude_target(
+                    msg.time_boot_ms, msg.target_system, msg.target_component, msg.type_mask,
+                    msg.q, msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust,
+                )  # fmt: skip
+            assert packed == bytes(msg.get_msgbuf()), kind
+            n += 1
+    assert n > 1000

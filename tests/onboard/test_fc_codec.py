@@ -1,0 +1,59 @@
+"""The C frames of the flight-controller link at their edges: a frame split across
+reads, a bad CRC, a message pymavlink handles, and the fallback without them."""
+
+from __future__ import annotations
+
+import pytest
+
+from onboard.protocol import mavlink as mavproto
+from onboard.protocol.fc_codec import FcCodec, library
+
+pytestmark = pytest.mark.skipif(library() is None, reason="no C compiler: C frames not built")
+
+
+def _frames() -> tuple[bytes, bytes]:
+    """A HIGHRES_IMU and a HEARTBEAT from system 1, as pymavlink packs them."""
+    d, mav = mavproto.dialect(), mavproto.new_link(1, 1)
+    imu = mavproto.pack(mav, d.MAVLink_highres_imu_message(7, *[0.5] * 13, 63, 0))
+    hb = mavproto.pack(mav, d.MAVLink_heartbeat_message(13, 12, 0, 0, 3, 3))
+    return imu, hb
+
+
+def test_a_frame_split_across_reads_is_whole_once() -> None:
+    imu, hb = _frames()
+    c = FcCodec(mavproto.new_link(2, 1))
+    data = imu + hb
+    got = [m.get_type() for k in range(0, len(data), 7) for m in c.parse(data[k : k + 7])]
+    assert got == ["HIGHRES_IMU", "HEARTBEAT"]
+
+
+def test_a_bad_crc_is_dropped_and_counted_and_the_next_frame_read() -> None:
+    imu, hb = _frames()
+    broken = bytearray(imu)
+    broken[20] ^= 0xFF
+    c = FcCodec(mavproto.new_link(2, 1))
+    msgs = c.parse(bytes(broken) + hb)
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT"]
+    assert c.mav.bad_frames == 1
+    assert msgs[0].type == 13  # pymavlink's decode of a frame not in C
+
+
+def test_without_the_c_frames_the_same_bytes_and_fields() -> None:
+    c, py = FcCodec(mavproto.new_link(1, 1)), FcCodec(mavproto.new_link(1, 1), use_c=False)
+    assert (c.backend, py.backend) == ("c", "pymavlink")
+    args = (5, 1, 1, 7, [0.9, 0.1, -0.2, 0.3], 0.0, 0.0, 0.0, 0.6)
+    a, b = c.pack_set_attitude_target(*args), py.pack_set_attitude_target(*args)
+    assert a == b
+    assert c.mav.seq == py.mav.seq == 1  # the link's sequence, advanced either way
+    (m,) = FcCodec(mavproto.new_link(2, 1)).parse(a)
+    assert m.q == pytest.approx([0.9, 0.1, -0.2, 0.3], abs=1e-7)
+    assert (m.thrust, m.type_mask, m.get_srcSystem()) == (pytest.approx(0.6), 7, 1)
+
+
+def test_off_by_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    library.cache_clear()
+    monkeypatch.setenv("AEROCARRY_MAVLINK_C", "0")
+    try:
+        assert FcCodec(mavproto.new_link(1, 1)).backend == "pymavlink"
+    finally:
+        library.cache_clear()
