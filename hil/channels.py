@@ -1,6 +1,7 @@
 """Links of the lockstep bench: an impaired packet channel (latency, jitter,
 loss, a bytes-per-second budget) and its two ends, on the bench's simulated
-clock. Packets keep their order; each send() is one packet."""
+clock. Packets keep their order; each send() is one packet. And a CAN bus between
+two python-can ends (CanPair), delivered at send."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Generic, Protocol, TypeVar
 
+import can
 import numpy as np
 
 from onboard.config import TABLE, In, check
@@ -235,3 +237,67 @@ class ChannelEnd(Link):
 
     def _receive(self) -> bytes:
         return self.rx.receive()
+
+
+class LockstepCanBus(can.BusABC):
+    """One end of a two-node CAN bus in the lockstep bench: python-can's bus API and
+    can.Message frames, delivered at send as the `virtual` interface delivers them, but
+    for one thread: no locked queue and no deep copy per frame (the virtual bus spends
+    about 11 us a frame on them, 2 us on an empty poll), and stamped with the bench's
+    clock where the virtual bus reads time.time()."""
+
+    def __init__(self, now_ns: Callable[[], int], channel: str) -> None:
+        super().__init__(channel=channel)
+        self.channel_info = f"lockstep CAN {channel}"
+        self._channel = channel
+        self._now_ns = now_ns
+        self._inbox: deque[can.Message] = deque()
+        self.peer: LockstepCanBus | None = None
+        self._open = True
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:  # noqa: ARG002
+        if not self._open:
+            raise can.CanOperationError("Cannot operate on a closed bus")
+        assert self.peer is not None, "a bus of a CanPair"
+        self.peer._inbox.append(
+            can.Message(
+                timestamp=self._now_ns() * 1e-9,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                channel=self._channel,
+                dlc=msg.dlc,
+                data=msg.data,
+                is_fd=msg.is_fd,
+                is_rx=True,
+                bitrate_switch=msg.bitrate_switch,
+                error_state_indicator=msg.error_state_indicator,
+            )
+        )
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:  # noqa: ARG002
+        """The next frame that passes the filters, or None at once (in lockstep nothing
+        arrives while one waits)."""
+        if not self._open:
+            raise can.CanOperationError("Cannot operate on a closed bus")
+        inbox = self._inbox
+        while inbox:
+            msg = inbox.popleft()
+            if self._matches_filters(msg):
+                return msg
+        return None
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.recv(timeout), True
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self._open = False
+
+
+def can_pair(now_ns: Callable[[], int], channel: str) -> tuple[LockstepCanBus, LockstepCanBus]:
+    """The two ends of a lockstep CAN bus."""
+    a, b = LockstepCanBus(now_ns, channel), LockstepCanBus(now_ns, channel)
+    a.peer, b.peer = b, a
+    return a, b

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import can
 
 from groundstation.station import GroundStation
-from hil.channels import Channel, ChannelEnd, Impairment
+from hil.channels import Channel, ChannelEnd, Impairment, can_pair
 from hil.faults import BusOffBus
 from hil.plant_side import PlantSide, RunOptions, SeedStreams, bench_rules
 from hil.programs import InProcessPrograms, mission_time_s
@@ -61,10 +61,11 @@ class RunResult:
 
 class InProcessWiring:
     """The links of a lockstep run: impaired channels for the flight-controller links,
-    python-can `virtual` buses for CAN, and mocap handed to the groundstation (and,
-    with direct mocap, over a channel of its own to each vehicle). The programs open
-    their ends by URI: `sim://fcN`, `sim://radioN`, `sim://mocapN` (vehicle N's node),
-    `sim://gs.radioN` (the groundstation's radio to vehicle N), N from 0."""
+    python-can buses for CAN (hil.channels.can_pair), and mocap handed to the
+    groundstation (and, with direct mocap, over a channel of its own to each vehicle).
+    The programs open their ends by URI: `sim://fcN`, `sim://radioN`, `sim://mocapN`
+    (vehicle N's node), `sim://gs.radioN` (the groundstation's radio to vehicle N), N
+    from 0."""
 
     def __init__(self, side: PlantSide, now_ns: Callable[[], int]) -> None:
         n = side.setup.n_vehicles
@@ -84,11 +85,9 @@ class InProcessWiring:
             down = Channel(now_ns, serial, rng, f"fc{i}.down")
             self.fc_companion.append(ChannelEnd(up, down))
             self.fc_emulator.append(ChannelEnd(down, up))
-            channel = f"aerocarry-arm-{run_id}-{i}"
-            for buses in (self.buses_onboard, self.buses_bridge):
-                buses.append(
-                    can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-                )
+            onboard, bridge = can_pair(now_ns, f"aerocarry-arm-{run_id}-{i}")
+            self.buses_onboard.append(onboard)
+            self.buses_bridge.append(bridge)
             if any(f.kind == "can-bus-off" for f in side.options.faults):
                 self.buses_onboard[i] = BusOffBus(
                     self.buses_onboard[i], functools.partial(side.bus_off, i)
@@ -108,7 +107,7 @@ class InProcessWiring:
         return self.buses_bridge[i]
 
     def after_bridge(self, i: int) -> None:
-        pass  # a virtual bus delivers at send
+        pass  # a lockstep CAN bus delivers at send
 
     def deliver_mocap(self, t_ns: int, packets: list[tuple[int, bytes]]) -> None:
         assert self.gs is not None

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import can
 import numpy as np
 import pytest
 
 from groundstation.station import MocapFrame
-from hil.channels import Channel, DelayLine, Impairment
+from hil.channels import Channel, DelayLine, Impairment, can_pair
 from hil.lockstep import SimClock
 from hil.sensors import MocapModel, MocapSimulator
 
@@ -101,3 +102,36 @@ def test_mocap_rate_latency_noise_and_dropouts() -> None:
     angles = [np.degrees(np.arccos((np.trace(f.R_W) - 1) / 2)) for f in frames]
     # the angle of a 3-D Gaussian rotation vector: mean 1.6 sigma
     assert np.mean(angles) == pytest.approx(1.596 * model.attitude_noise_deg, rel=0.1)
+
+
+def test_a_lockstep_can_bus_delivers_as_the_virtual_bus_does() -> None:
+    """The same frames, in order, once, at the other end only, as copies stamped with the
+    bench's clock; filters apply; a closed bus refuses."""
+    clock = {"t": 5_000_000}
+    a, b = can_pair(lambda: clock["t"], "test")
+    va = can.Bus(interface="virtual", channel="lockstep-can-test", receive_own_messages=False)
+    vb = can.Bus(interface="virtual", channel="lockstep-can-test", receive_own_messages=False)
+    sent = [
+        can.Message(arbitration_id=0x101 + k, data=bytes([k] * (k + 1)), is_extended_id=False)
+        for k in range(5)
+    ]
+    for m in sent:
+        a.send(m)
+        va.send(m)
+    got = [b.recv(timeout=0.0) for _ in range(6)]
+    want = [vb.recv(timeout=0.0) for _ in range(6)]
+    assert a.recv(timeout=0.0) is None  # not its own
+    assert got[-1] is None and want[-1] is None
+    for g, w, m in zip(got[:-1], want[:-1], sent, strict=True):
+        assert g is not None and w is not None
+        assert g is not m and g.equals(w, timestamp_delta=None, check_channel=False)
+        assert g.timestamp == 0.005 and g.is_rx
+    b.set_filters([{"can_id": 0x102, "can_mask": 0x7FF}])
+    for m in sent:
+        a.send(m)
+    assert [m.arbitration_id for m in iter(lambda: b.recv(timeout=0.0), None)] == [0x102]
+    b.shutdown()
+    with pytest.raises(can.CanOperationError):
+        b.recv(timeout=0.0)
+    va.shutdown()
+    vb.shutdown()
