@@ -119,10 +119,10 @@ def _flip3(x: float, y: float, z: float) -> Array:
 
 
 def unit_quat(q: Array) -> Array | None:
-    """q normalised, or None when it is not near a unit quaternion (or not finite)."""
-    if not np.all(np.isfinite(q)):
-        return None
-    n = float(np.linalg.norm(q))
+    """q (4,) normalised, or None when it is not near a unit quaternion (or not finite:
+    a NaN or infinity makes the norm one, which fails the range)."""
+    w, x, y, z = q.tolist()
+    n = math.sqrt(w * w + x * x + y * y + z * z)  # in NumPy's norm's order: the same bits
     return q / n if 0.5 <= n <= 1.5 else None
 
 

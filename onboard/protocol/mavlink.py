@@ -140,7 +140,7 @@ def quat_to_ned(q_WB: Array) -> Array:
 
     F R F with F = diag(1, -1, -1), a half turn about x: the vector part turns with it.
     """
-    w, x, y, z = (float(c) for c in q_WB)
+    w, x, y, z = np.asarray(q_WB, dtype=np.float64).tolist()
     return np.array([w, x, -y, -z])
 
 
