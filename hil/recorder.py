@@ -83,10 +83,11 @@ class Recorder:
     def tick(
         self, t_ns: int, truths: list[VehicleTruth], plant: Plant, release_ns: int | None
     ) -> None:
-        if release_ns is not None:
+        if release_ns is not None:  # every step: in floats, not NumPy reductions
             for tr in truths:
-                self.rotor_rpm_min = min(self.rotor_rpm_min, float(tr.rotor_speed_rpm.min()))
-                self.rotor_rpm_max = max(self.rotor_rpm_max, float(tr.rotor_speed_rpm.max()))
+                rpm = tr.rotor_speed_rpm.tolist()
+                self.rotor_rpm_min = min(self.rotor_rpm_min, *rpm)
+                self.rotor_rpm_max = max(self.rotor_rpm_max, *rpm)
         if not self._task.due(t_ns):
             return
         s, view = self.series, self.view
