@@ -27,7 +27,7 @@ from onboard.failsafe import Monitor, Trigger, VehicleObservation, vehicle_condi
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces
 from onboard.model.params import resolve_setup
 
-TARGETS_US = {"onboard_step": 100.0, "planner_step": 500.0}
+TARGETS_US = {"onboard_step": 30.0, "planner_step": 500.0}  # issue 14: onboard_step <= 30 us
 
 
 def _time(fn: Callable[[], object], n: int, warmup: int) -> np.ndarray:
@@ -151,6 +151,40 @@ def _lockstep() -> dict[str, object]:
     return {**rtf, "target_rtf": TARGET_RTF, "profile": prof}
 
 
+def _realtime() -> dict[str, object]:
+    """The 60 s real-time run's daemon loops: period error, misses and step work."""
+    from bench.realtime_loop import (
+        TARGET_MISS_PCT,
+        TARGET_P99_US,
+        TARGET_WORK_P50_US,
+        TARGET_WORK_P99_US,
+        daemon_loops,
+    )
+
+    print("real-time paper-i-rod, 60 s, two daemons in processes: ...", file=sys.stderr)
+    rt = daemon_loops()
+    print(f"real-time daemon loops ({rt['outcome']}): period error in us")
+    for i, loop in enumerate(rt["daemons"]):
+        p99, miss = loop["period_error_p99_us"], loop["deadline_miss_pct"]
+        w50, w99 = loop["work_p50_us"], loop["work_p99_us"]
+        ok = (
+            "ok"
+            if p99 <= TARGET_P99_US
+            and miss <= TARGET_MISS_PCT
+            and w50 <= TARGET_WORK_P50_US
+            and w99 <= TARGET_WORK_P99_US
+            else "OVER"
+        )
+        print(
+            f"  vehicle {i + 1}: p50 {loop['period_error_p50_us']:.0f}  p99 {p99:.0f}  "
+            f"max {loop['period_error_max_us']:.0f}  misses {miss:.2f} %  "
+            f"(work p50 {w50:.0f}, p99 {w99:.0f})  target p99 <= {TARGET_P99_US:.0f}, "
+            f"misses <= {TARGET_MISS_PCT} %, work p50 <= {TARGET_WORK_P50_US:.0f} and "
+            f"p99 <= {TARGET_WORK_P99_US:.0f}  {ok}"
+        )
+    return rt
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     ap.add_argument(
@@ -230,21 +264,7 @@ def main() -> int:
 
         results["campaign"] = report()
     if not args.no_realtime:
-        from bench.realtime_loop import TARGET_MISS_PCT, TARGET_P99_US, daemon_loops
-
-        print("real-time paper-i-rod, 60 s, two daemons in processes: ...", file=sys.stderr)
-        rt = daemon_loops()
-        print(f"real-time daemon loops ({rt['outcome']}): period error in us")
-        for i, loop in enumerate(rt["daemons"]):
-            p99, miss = loop["period_error_p99_us"], loop["deadline_miss_pct"]
-            ok = "ok" if p99 <= TARGET_P99_US and miss <= TARGET_MISS_PCT else "OVER"
-            print(
-                f"  vehicle {i + 1}: p50 {loop['period_error_p50_us']:.0f}  p99 {p99:.0f}  "
-                f"max {loop['period_error_max_us']:.0f}  misses {miss:.2f} %  "
-                f"(work p50 {loop['work_p50_us']:.0f}, p99 {loop['work_p99_us']:.0f})  "
-                f"target p99 <= {TARGET_P99_US:.0f}, misses <= {TARGET_MISS_PCT} %  {ok}"
-            )
-        results["realtime_daemon_loops"] = rt
+        results["realtime_daemon_loops"] = _realtime()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

@@ -14,6 +14,8 @@ from hil.scenarios import get_scenario
 
 TARGET_P99_US = 200.0
 TARGET_MISS_PCT = 0.1
+TARGET_WORK_P50_US = 100.0  # issue 14: a step's work, median and 99th percentile
+TARGET_WORK_P99_US = 300.0
 
 
 def daemon_loops(duration_s: float = 60.0, fifo_priority: int = 10) -> dict[str, Any]:
