@@ -105,24 +105,40 @@ def world_rate_matrix(Phi: Array) -> Array:
     return rotation_zyx(Phi[0], Phi[1], Phi[2]) @ euler_rate_matrix(Phi)
 
 
-def quat_wxyz_from_rotation(R: Array) -> Array:
-    """Unit quaternion (w, x, y, z) of a rotation matrix, w >= 0."""
-    tr = float(R[0, 0] + R[1, 1] + R[2, 2])
+@_compiled
+def quat_from_rotation_kernel(R: Array) -> Array:
+    """Unit quaternion (w, x, y, z) of a float64 rotation matrix, w >= 0."""
+    q = np.empty(4)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
     if tr > 0.0:
         s = math.sqrt(tr + 1.0) * 2.0
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+        q[0], q[1] = 0.25 * s, (R[2, 1] - R[1, 2]) / s
+        q[2], q[3] = (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s
     elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
         s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2.0
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+        q[0], q[1] = (R[2, 1] - R[1, 2]) / s, 0.25 * s
+        q[2], q[3] = (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s
     elif R[1, 1] > R[2, 2]:
         s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2.0
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+        q[0], q[1] = (R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s
+        q[2], q[3] = 0.25 * s, (R[1, 2] + R[2, 1]) / s
     else:
         s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2.0
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    out = np.array(q, dtype=np.float64)
-    out /= np.linalg.norm(out)
-    return out if out[0] >= 0.0 else -out
+        q[0], q[1] = (R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s
+        q[2], q[3] = (R[1, 2] + R[2, 1]) / s, 0.25 * s
+    sq = 0.0
+    for i in range(4):  # in order, as NumPy's norm sums four terms
+        sq += q[i] * q[i]
+    n = math.sqrt(sq)
+    sign = 1.0 if q[0] / n >= 0.0 else -1.0
+    for i in range(4):
+        q[i] = sign * (q[i] / n)
+    return q
+
+
+def quat_wxyz_from_rotation(R: Array) -> Array:
+    """Unit quaternion (w, x, y, z) of a rotation matrix, w >= 0."""
+    return quat_from_rotation_kernel(np.asarray(R, dtype=np.float64))
 
 
 def quat_wxyz_from_euler(phi: float, theta: float, psi: float) -> Array:
@@ -140,18 +156,22 @@ def quat_wxyz_from_euler(phi: float, theta: float, psi: float) -> Array:
     )
 
 
+@_compiled
+def quat_multiply_kernel(a: Array, b: Array) -> Array:
+    """Hamilton product a b of float64 quaternions (w, x, y, z)."""
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
+    out = np.empty(4)
+    out[0] = aw * bw - ax * bx - ay * by - az * bz
+    out[1] = aw * bx + ax * bw + ay * bz - az * by
+    out[2] = aw * by - ax * bz + ay * bw + az * bx
+    out[3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
 def quat_multiply(a: Array, b: Array) -> Array:
     """Hamilton product a b of quaternions (w, x, y, z)."""
-    aw, ax, ay, az = (float(c) for c in a)
-    bw, bx, by, bz = (float(c) for c in b)
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
+    return quat_multiply_kernel(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
 
 
 def rotation_from_quat_wxyz(q: Array) -> Array:
