@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.trajectory import ObjectSample
+from onboard.jit import cross
 from onboard.model.frames import Array, rotation_zyx
 
 
@@ -41,7 +42,7 @@ def end_effector_target(
         )
     return EndEffectorTarget(
         p_WE_m=obj.p_WO_m + r_W,
-        v_WE_m_s=obj.v_WO_m_s + np.cross(obj.omega_W_rad_s, r_W),
+        v_WE_m_s=obj.v_WO_m_s + cross(obj.omega_W_rad_s, r_W),
         pitch_rad=float(obj.Phi_rad[1]),
         pitch_rate_rad_s=float(obj.Phi_dot_rad_s[1]),
         yaw_rad=float(obj.Phi_rad[2]) + yaw_O_rad,

@@ -25,6 +25,7 @@ from groundstation.coordination import EndEffectorTarget
 from groundstation.envelope import Envelope
 from groundstation.task_priority import Task, activation, solve
 from onboard.core.controller import Setpoint
+from onboard.jit import cross
 from onboard.model.dynamics import VehicleDynamics
 from onboard.model.frames import Array, rotation_zyx, world_rate_matrix
 from onboard.model.params import N_DOF, VehicleParams
@@ -106,7 +107,7 @@ class VehiclePlanner:
         T1[3, 3:] = 1.0
         omega_W = world_rate_matrix(Phi) @ Phi_dot
         g1 = np.empty(4)
-        g1[:3] = target.v_WE_m_s + p.task_gain * (target.p_WE_m - p_WE) - np.cross(omega_W, arm_W)
+        g1[:3] = target.v_WE_m_s + p.task_gain * (target.p_WE_m - p_WE) - cross(omega_W, arm_W)
         g1[3] = target.pitch_rate_rad_s + p.task_gain * (target.pitch_rad - sigma)
 
         eta_e = eta if eta_measured_rad is None else eta_measured_rad
