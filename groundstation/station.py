@@ -668,10 +668,10 @@ class GroundStation:
                 d.MAVLink_aerocarry_envelope_message(
                     t_us,
                     v.system_id,
-                    st.consensus_mass_kg,
-                    m,
-                    plan.x_bar_m,
-                    plan.z_bar_m,
+                    *map(  # a tiny estimate's envelope is beyond float32: +inf
+                        mavproto.float32_field,
+                        (st.consensus_mass_kg, m, plan.x_bar_m, plan.z_bar_m),
+                    ),
                     plan.x_e_m,
                     plan.z_e_m,
                     plan.h_x,

@@ -13,6 +13,7 @@ import contextlib
 import hashlib
 import importlib.util
 import io
+import math
 import os
 import shutil
 import sys
@@ -128,6 +129,15 @@ def parse(mav: Any, data: bytes) -> list[Any]:
     if len(good) != len(msgs):
         mav.bad_frames = getattr(mav, "bad_frames", 0) + len(msgs) - len(good)
     return good
+
+
+FLOAT32_MAX = 3.4028234663852886e38
+
+
+def float32_field(x: float) -> float:
+    """x for a MAVLink float field: beyond float32's range it is +-inf (pymavlink's
+    struct.pack raises OverflowError on a finite value it cannot hold); NaN stays NaN."""
+    return math.copysign(math.inf, x) if abs(x) > FLOAT32_MAX else x
 
 
 def vec_to_ned(v_W: Array) -> Array:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -275,6 +276,19 @@ def test_each_vehicles_envelope_comes_from_its_own_estimate(station) -> None:
     (x1_light, x2_a), (x1_heavy, x2_b) = limits
     assert x1_heavy < x1_light  # its own estimate grew: its envelope shrank
     assert x2_a == pytest.approx(x2_b, abs=1e-6)  # the other's estimate is not its own
+
+
+def test_a_tiny_estimate_sends_an_unbounded_envelope_and_raises_nothing(station) -> None:
+    """Estimates of 1e-41 kg (finite, within the capacity: accepted) put the envelope's
+    limit beyond float32 (pymavlink's pack raised OverflowError out of the step, which
+    the hostile-input test found): it goes out as +inf."""
+    gs, radios, vehicles = station
+    for i in range(2):
+        _report(radios[i], vehicles[i], Phase.HOVER, 1e-41, i + 1)
+    gs.step(0)
+    env = [next(m for m in _received(r) if m.get_type() == "AEROCARRY_ENVELOPE") for r in radios]
+    assert all(e.x_limit_m == math.inf for e in env)
+    assert gs.state.last_plan[0].x_bar_m > mavproto.FLOAT32_MAX
 
 
 def test_mocap_from_the_bridge_is_forwarded_to_its_own_vehicle(station) -> None:
