@@ -74,6 +74,8 @@ def disagreement_kg(
     consensus). Compared with the current m_hat it drags the mean by about
     Gamma_2 * delay.
     """
+    if not neighbours:
+        return 0.0
     fresh = fresh_neighbours(gains, neighbours)
     if not fresh:
         return 0.0

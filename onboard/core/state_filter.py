@@ -279,6 +279,12 @@ def joint_kernel(X: Array, P: Array, eta: Array, eta_dot: Array, r: float, r_rat
     update_block(X, P, 6, 1, eta_dot, r_rate)
 
 
+@jit
+def state_kernel(X: Array) -> tuple[Array, Array, Array]:
+    """Copies of X's value, rate and acceleration columns (n,) each."""
+    return X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy()
+
+
 class StateFilter:
     """q, q-dot, q-ddot from what the hardware sends; no clock reads (dt is given)."""
 
@@ -334,5 +340,4 @@ class StateFilter:
 
     def state(self) -> tuple[Array, Array, Array]:
         """q, q-dot, q-ddot (8,) each, paper order (copies)."""
-        X = self.X
-        return X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy()
+        return state_kernel(self.X)

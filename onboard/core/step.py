@@ -41,6 +41,8 @@ from onboard.model.params import GRAVITY_M_S2, Setup
 
 NOMINAL_DT_NS = 1_000_000
 ROLL, YAW, ARM = 3, 5, 6
+NO_RATE = np.zeros(2)  # the servos' profile velocity: 0, no limit (read-only, shared)
+NO_RATE.setflags(write=False)
 
 # the core's state between steps, in two arrays the compiled step updates in place
 E, E_LOCAL, XI_F, DELTA_HAT = range(4)  # rows of vectors (4, 8): e, e_local, xi_f, Delta_hat
@@ -331,6 +333,7 @@ class OnboardCore:
         self.scalars[THRUST] = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None
         self._blend = (0.0, 0.0)  # (dt, blend(dt)): the filter step of (22), cached
+        self._oMf, self._ee = self.dynamics.data.oMf, self.dynamics.ee_frame
 
     @property
     def mass_estimate_kg(self) -> float:
@@ -390,7 +393,7 @@ class OnboardCore:
         if self._blend[0] != dt:
             self._blend = (dt, self.controller.blend(dt))
         M, C, grav, J, Jdot = self.dynamics.pin_terms(q.take(PERM), qd.take(PERM))
-        R_WE = self.dynamics.data.oMf[self.dynamics.ee_frame].rotation
+        R_WE = self._oMf[self._ee].rotation
         tau, s, roll, pitch, thrust, limited, arm_goal, m_hat, m_local = core_kernel(
             q,
             qd,
@@ -424,7 +427,7 @@ class OnboardCore:
             t_ns=t_ns,
             attitude=AttitudeSetpoint(roll, pitch, float(setpoint.q[YAW]), thrust, limited),
             arm_goal_rad=arm_goal,
-            arm_goal_rate_rad_s=np.zeros(2),  # profile velocity 0: the goals stream at 200 Hz
+            arm_goal_rate_rad_s=NO_RATE,  # profile velocity 0: the goals stream at 200 Hz
             tau=tau,
             mass_estimate_kg=m_hat,
             local_mass_kg=m_local,

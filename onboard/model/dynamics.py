@@ -116,6 +116,29 @@ class VehicleDynamics:
         q = np.linspace(0.1, 0.8, N_DOF)
         M = pin.crba(self.model, self.data, q)
         self._mirror_M = not np.allclose(M, M.T)
+        self._coriolis_fills_dJ = self._check_coriolis_fills_dJ(q)
+
+    def _check_coriolis_fills_dJ(self, q: Array) -> bool:
+        """Whether computeCoriolisMatrix leaves J and J-dot as
+        computeJointJacobiansTimeVariation does (Pinocchio 4.1's does, undocumented):
+        then pin_terms skips the second pass. Checked bit for bit on this Pinocchio."""
+        model, f = self.model, self.ee_frame
+        v = np.linspace(-0.7, 0.4, N_DOF)
+        a, b = model.createData(), model.createData()
+        pin.computeCoriolisMatrix(model, a, q, v)
+        pin.computeJointJacobiansTimeVariation(model, b, q, v)
+        for d in (a, b):
+            pin.updateFramePlacement(model, d, f)
+        return bool(
+            np.array_equal(
+                pin.getFrameJacobian(model, a, f, _LWA), pin.getFrameJacobian(model, b, f, _LWA)
+            )
+            and np.array_equal(
+                pin.getFrameJacobianTimeVariation(model, a, f, _LWA),
+                pin.getFrameJacobianTimeVariation(model, b, f, _LWA),
+            )
+            and np.array_equal(a.oMf[f].rotation, b.oMf[f].rotation)
+        )
 
     def pin_terms(self, q_pin: Array, v_pin: Array) -> tuple[Array, Array, Array, Array, Array]:
         """M, C, g, J and J-dot (world-aligned) at (q, qdot) in Pinocchio's order; the
@@ -125,7 +148,8 @@ class VehicleDynamics:
         pin.crba(model, data, q_pin)
         pin.computeCoriolisMatrix(model, data, q_pin, v_pin)
         pin.computeGeneralizedGravity(model, data, q_pin)
-        pin.computeJointJacobiansTimeVariation(model, data, q_pin, v_pin)
+        if not self._coriolis_fills_dJ:
+            pin.computeJointJacobiansTimeVariation(model, data, q_pin, v_pin)
         pin.updateFramePlacement(model, data, self.ee_frame)
         J = pin.getFrameJacobian(model, data, self.ee_frame, _LWA)
         Jdot = pin.getFrameJacobianTimeVariation(model, data, self.ee_frame, _LWA)

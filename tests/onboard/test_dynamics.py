@@ -68,6 +68,24 @@ def test_jacobian_and_its_derivative_by_finite_differences(dyn: VehicleDynamics,
     np.testing.assert_allclose([S[2, 1], S[0, 2], S[1, 0]], t.J[3:] @ qd, atol=1e-7)
 
 
+@pytest.mark.parametrize("seed", SEEDS)
+def test_skipping_the_second_jacobian_pass_changes_no_term(
+    dyn: VehicleDynamics, i_rod: Setup, seed: int
+) -> None:
+    """pin_terms skips computeJointJacobiansTimeVariation where computeCoriolisMatrix
+    already leaves J and J-dot (checked once at start-up; Pinocchio 4.1 does): every
+    term equals the two passes' bit for bit, at states after other states."""
+    assert dyn._coriolis_fills_dJ
+    both = VehicleDynamics(i_rod.vehicle)
+    both._coriolis_fills_dJ = False
+    rng = np.random.default_rng(seed)
+    for _ in range(3):
+        q, qd, _ = random_state(rng)
+        fast, slow = dyn.terms(q, qd), both.terms(q, qd)
+        for a, b in zip(fast, slow, strict=True):
+            assert np.array_equal(a, b)
+
+
 def test_euler_coordinates_are_the_papers(dyn: VehicleDynamics) -> None:
     """q[3:6] = (roll, pitch, yaw): the end effector's orientation is R_zyx(Phi) Ry(eta1+eta2)."""
     q = np.array([0.0, 0.0, 0.0, 0.2, -0.3, 0.7, 0.4, 0.5])
