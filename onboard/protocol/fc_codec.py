@@ -137,9 +137,9 @@ def _frame(row: list[float]) -> CFrame:
 
 
 def _digest() -> str:
-    return hashlib.sha256(
-        mavproto.XML.read_bytes() + SOURCE.read_bytes() + os.environ.get("CC", "cc").encode()
-    ).hexdigest()[:16]
+    """The C frames' identity in the cache: the dialect's, the C source and the compiler."""
+    key = mavproto.xml_digest().encode() + SOURCE.read_bytes() + os.environ.get("CC", "cc").encode()
+    return hashlib.sha256(key).hexdigest()[:16]
 
 
 def build(out_so: Path) -> None:

@@ -78,8 +78,11 @@ def generate(out: Path, language: str = "Python3") -> None:
 
 
 def xml_digest() -> str:
-    """The dialect's identity in the cache: its XML's hash."""
-    return hashlib.sha256(XML.read_bytes()).hexdigest()[:16]
+    """The dialect's identity in the cache: its XML's hash and pymavlink's version (its
+    generator, and the common.xml the dialect includes)."""
+    from importlib.metadata import version
+
+    return hashlib.sha256(XML.read_bytes() + version("pymavlink").encode()).hexdigest()[:16]
 
 
 @cache
