@@ -74,7 +74,7 @@ def profile(
     for cls, name, label in (
         (StateFilter, "predict", "onboard core: filter predict"),
         (StateFilter, "update", "onboard core: filter updates"),
-        (OnboardCore, "_control", "onboard core: estimator + controller"),
+        (OnboardCore, "control", "onboard core: estimator + controller"),
     ):
         setattr(cls, name, timer.timed(getattr(cls, name), label))
     for fc in bench.side.fcs:

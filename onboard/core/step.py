@@ -20,6 +20,7 @@ from onboard.core.controller import (
     torque_kernel,
 )
 from onboard.core.estimator import (
+    EstimatorState,
     NeighbourEstimate,
     consensus_rate,
     disagreement_kg,
@@ -326,10 +327,11 @@ class OnboardCore:
         )
         self.tau_applied = np.zeros(8)
         self.tau_applied[2] = v.total_mass_kg * GRAVITY_M_S2
+        start = EstimatorState.initial(est)  # e(0) != 0, as the paper recommends
         self.vectors = np.zeros((4, 8))
-        self.vectors[E] = self.vectors[E_LOCAL] = 1e-3  # e(0) != 0, as the paper recommends
+        self.vectors[E] = self.vectors[E_LOCAL] = start.e
         self.scalars = np.zeros(8)
-        self.scalars[MASS] = self.scalars[MASS_LOCAL] = est.initial_mass_kg
+        self.scalars[MASS] = self.scalars[MASS_LOCAL] = start.mass_kg
         self.scalars[THRUST] = v.total_mass_kg * GRAVITY_M_S2
         self._last_t_ns: int | None = None
         self._blend = (0.0, 0.0)  # (dt, blend(dt)): the filter step of (22), cached
@@ -357,11 +359,11 @@ class OnboardCore:
         for m in measurements:
             self.filter.update(m)
         q, qd, qdd = self.filter.state()
-        return self._control(
+        return self.control(
             t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours, echo, self.realised_forces
         )
 
-    def control(
+    def control(  # noqa: PLR0913 (the step's inputs, and whether the force is realised)
         self,
         t_ns: int,
         dt: float,
@@ -371,24 +373,11 @@ class OnboardCore:
         setpoint: Setpoint,
         neighbours: Sequence[NeighbourEstimate] = (),
         echo: NeighbourEstimate | None = None,
+        realised: bool = False,
     ) -> OnboardOutput:
-        """Estimator, controller and attitude mapping at a given state, dt in s (step() calls
-        it with the filter's state, and the realised force; analysis may call it with a
-        known state, with the commanded force applied)."""
-        return self._control(t_ns, dt, q, qd, qdd, setpoint, neighbours, echo, False)
-
-    def _control(  # noqa: PLR0913 (control()'s inputs and whether the force is realised)
-        self,
-        t_ns: int,
-        dt: float,
-        q: Array,
-        qd: Array,
-        qdd: Array,
-        setpoint: Setpoint,
-        neighbours: Sequence[NeighbourEstimate],
-        echo: NeighbourEstimate | None,
-        realised: bool,
-    ) -> OnboardOutput:
+        """Estimator, controller and attitude mapping at a given state, dt in s. step()
+        calls it with the filter's state and realised=realised_forces; analysis may call
+        it with a known state and the commanded force applied (realised=False)."""
         est, g, sc = self.vehicle.estimator, self.grasp, self.scalars
         if self._blend[0] != dt:
             self._blend = (dt, self.controller.blend(dt))
