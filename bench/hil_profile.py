@@ -63,7 +63,7 @@ def profile(
     bench = Lockstep(get_scenario(scenario), RunOptions(seed=0, duration_s=duration_s))
     timer = _Timer()
     wrap = timer.wrap
-    for node in bench.nodes:
+    for node in bench.local_nodes:
         wrap(node, "_read_fc", "onboard: MAVLink in (FC)")
         wrap(node, "_read_arm", "onboard: CAN in")
         wrap(node, "_read_radio", "onboard: radio in")

@@ -21,6 +21,7 @@ from hil.operator import ACTIONS, parse_operator
 from hil.plants import PLANTS, PlantStopped
 from hil.plants.fmu_plant import FmuOptions
 from hil.sensors import SENSOR_PROFILES
+from hil.workers import check_workers
 from onboard.cli import run_command
 from onboard.config import finite_number
 from onboard.errors import ConfigError
@@ -377,7 +378,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: {out} exists and is not a directory")
     faults = tuple(parse_fault(text) for text in args.fault)
-    check_faults(faults, args.realtime, args.plant, scenario.setup().n_vehicles)
+    n_vehicles = scenario.setup().n_vehicles
+    check_faults(faults, args.realtime, args.plant, n_vehicles)
+    check_workers(args.workers, args.realtime, faults, n_vehicles)
     scenario, calibrations = calibration_option(args.calibration, scenario)
     options = RunOptions(
         seed=args.seed,
@@ -390,6 +393,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         mismatch=mismatch_option(args.mismatch),
         sensors=None if args.sensors is None else SENSOR_PROFILES[args.sensors],
         calibrations=calibrations,
+        workers=args.workers,
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
     progress = None if args.quiet else Progress(label)
@@ -595,6 +599,15 @@ def parser() -> argparse.ArgumentParser:
         default=0,
         metavar="US",
         help="--realtime: the daemons spin this long before each deadline (default %(default)s)",
+    )
+    r.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="lockstep: step the vehicles' onboard nodes in N processes, this one and N - 1 "
+        "workers, 1 to the number of vehicles; the same results with any N (default "
+        "%(default)s; see README, Performance)",
     )
     r.set_defaults(func=cmd_run)
     x = sub.add_parser(

@@ -26,10 +26,20 @@ from hil.plant_side import PlantSide, RunOptions, SeedStreams, bench_rules
 from hil.programs import InProcessPrograms, mission_time_s
 from hil.recorder import Recorder
 from hil.scenarios import Scenario
+from hil.workers import (
+    NodeSpec,
+    RemoteNode,
+    Workers,
+    blocks,
+    check_workers,
+    make_node,
+    node_frames,
+)
+from onboard.calibration import HoverCalibrator
 from onboard.links.transport import Link
 from onboard.links.uri import open_link
 from onboard.model.params import Setup
-from onboard.node import NodeConfig, VehicleNode
+from onboard.node import VehicleNode
 from onboard.periodic import Periodic
 from onboard.protocol.signing import Signing
 
@@ -151,27 +161,44 @@ class Lockstep:
             )
 
         links = frozenset(range(setup.n_vehicles + 1))  # 0: the groundstation
+        check_workers(options.workers, False, options.faults, setup.n_vehicles)
+        here, *elsewhere = blocks(setup.n_vehicles, options.workers)
 
         def sim(name: str) -> Link:
             return open_link(f"sim://{name}", "lockstep", wiring.channels)
 
-        self.nodes = [
-            VehicleNode(
-                given,
-                NodeConfig(
-                    i + 1,
-                    i,
-                    consensus=options.consensus,
-                    calibration=None if options.calibrations is None else options.calibrations[i],
-                ),
+        spec = NodeSpec(
+            given, options.consensus, options.calibrations, fleet_key, bool(wiring.direct_mocap)
+        )
+        self.local_nodes = [
+            make_node(
+                spec,
+                i,
                 sim(f"fc{i}"),
                 sim(f"radio{i}"),
                 wiring.buses_onboard[i],
-                mocap=sim(f"mocap{i}") if wiring.direct_mocap else None,
-                signing=Signing(fleet_key, link_id=i + 1, known_link_ids=links),
-                arm_bus_reopen=wiring.reopen(i),
+                sim(f"mocap{i}") if wiring.direct_mocap else None,
+                wiring.reopen(i),
             )
-            for i in range(setup.n_vehicles)
+            for i in here
+        ]
+        self.workers = (
+            Workers(
+                spec,
+                elsewhere,
+                [sim(f"fc{i}") for i in range(setup.n_vehicles)],
+                [sim(f"radio{i}") for i in range(setup.n_vehicles)],
+                [sim(f"mocap{i}") for i in range(setup.n_vehicles)]
+                if wiring.direct_mocap
+                else None,
+                wiring.buses_onboard,
+            )
+            if elsewhere
+            else None
+        )
+        self.nodes: list[VehicleNode | RemoteNode] = [
+            *self.local_nodes,
+            *(self.workers.nodes.values() if self.workers else ()),
         ]
         self.gs = wiring.gs = GroundStation(
             given,
@@ -192,7 +219,17 @@ class Lockstep:
         assert self.side.recorder is not None
         return self.side.recorder
 
+    def node_frames(self) -> list[dict[str, int]]:
+        """metrics.json `frames_received.onboard`: each node's counts (after the run)."""
+        return [n.frames if isinstance(n, RemoteNode) else node_frames(n) for n in self.nodes]
+
+    def calibrators(self) -> list[HoverCalibrator | None]:
+        """Each node's calibration hover, if it flew one (after the run)."""
+        return [n.calibrator for n in self.nodes]
+
     def close(self) -> None:
+        if self.workers is not None:
+            self.workers.close()
         self.side.close()
 
     def _done(self, t_ns: int) -> bool:
@@ -223,6 +260,22 @@ class Lockstep:
                 answer = f"stage {self.gs.state.stage}"
             self.side.operator.record(cmd, t_ns * 1e-9, mission_s, answer)
 
+    def _step_nodes(self, t_ns: int) -> None:
+        """Every node's step at t_ns, in order: the workers' blocks step while this
+        process steps its own."""
+        side, workers = self.side, self.workers
+        if workers is None:
+            for i, node in enumerate(self.local_nodes):
+                if not side.skips_step(i, t_ns):
+                    node.step(t_ns)
+            return
+        stepping = [not side.skips_step(i, t_ns) for i in range(self.setup.n_vehicles)]
+        workers.submit(t_ns, stepping)
+        for i, node in enumerate(self.local_nodes):
+            if stepping[i]:
+                node.step(t_ns)
+        workers.collect()
+
     def run(self, progress: Callable[[float, float], None] | None = None) -> RunResult:
         """Run to the scenario's end, a loss of control, or the failsafe's landing;
         progress(mission_s, total_s) each simulated second."""
@@ -239,9 +292,7 @@ class Lockstep:
                 if gs_task.due(t):
                     self._operator(t)
                     self.gs.step(t)
-                for i, node in enumerate(self.nodes):
-                    if not side.skips_step(i, t):
-                        node.step(t)
+                self._step_nodes(t)
                 reason = side.actuate(t)
                 if not reason and side.release_ns is None and view.preflight_failure:
                     reason = f"preflight: {view.preflight_failure}"
@@ -253,6 +304,8 @@ class Lockstep:
                 if progress is not None and progress_task.due(t):
                     progress(mission_time_s(view, t), total_s)
                 k += 1
+            if self.workers is not None:
+                self.workers.finish()
         finally:
             self.close()
         if outcome == "completed" and view.failsafe:

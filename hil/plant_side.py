@@ -77,6 +77,7 @@ class RunOptions:
     mismatch: Tolerances | None = None  # the plants' tolerances (None: the scenario's)
     sensors: SensorModels | None = None  # the emulators' sensing (None: the scenario's)
     calibrations: tuple[Calibration, ...] | None = None  # the nodes' (None: uncalibrated)
+    workers: int = 1  # lockstep: processes stepping the nodes (hil.workers); same results
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from groundstation.station import GroundStation, Stage
+from hil.workers import RemoteNode
 from onboard.failsafe import Action, FailsafeEvent, Trigger
 from onboard.mode import Phase
 from onboard.model.frames import Array
@@ -116,7 +117,7 @@ def mission_over(view: ProgramsView, t_ns: int, duration_s: float) -> bool:
 class InProcessPrograms:
     """The groundstation and nodes of a lockstep run, read directly."""
 
-    def __init__(self, gs: GroundStation, nodes: Sequence[VehicleNode]) -> None:
+    def __init__(self, gs: GroundStation, nodes: Sequence[VehicleNode | RemoteNode]) -> None:
         self.gs = gs
         self.nodes = nodes
 

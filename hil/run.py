@@ -230,21 +230,7 @@ def run_scenario(
             "mission_s": result.sim_s - (result.mission_start_s or result.sim_s),
             "radio_loss_pct": 100.0 * radio_lost / radio_sent if radio_sent else 0.0,
             "frames_received": {
-                "onboard": [
-                    {
-                        "flight_controller": n.counters.fc_frames,
-                        "radio": n.counters.radio_frames,
-                        "can": n.counters.can_frames,
-                        "can_unknown": n.counters.can_unknown,
-                        "can_error_frames": n.counters.can_error_frames,
-                        "can_failures": n.counters.can_failures,
-                        "can_reopened": n.counters.can_reopened,
-                        "mocap_rejected": n.core.filter.rejected if n.core else 0,
-                        "refused": n.counters.refused,
-                        "signing_rejected": n.signing.rejected if n.signing else 0,
-                    }
-                    for n in bench.nodes
-                ],
+                "onboard": bench.node_frames(),
                 "groundstation": [v.frames_in for v in bench.gs.vehicles],
                 "arm_bridge": [b.frames_in for b in bench.side.bridges],
             },

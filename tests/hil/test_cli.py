@@ -64,6 +64,10 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         (["run", "--operator", "resume@-1"], "T = -1: must be in [0, 3600] s"),
         (["run", "--operator", "resume@soon"], "T: 'soon' is not a number"),
         (["run", "--scenario", "ring-6-short", "--plant", "fmu"], "carries 1 to 4 vehicles"),
+        (["run", "--workers", "3"], "--workers 3: must be in [1, 2]"),
+        (["run", "--workers", "0"], "--workers 0: must be in [1, 2]"),
+        (["run", "--workers", "2", "--realtime"], "--workers 2: lockstep only"),
+        (["run", "--workers", "2", "--fault", "can-bus-off@3"], "run it with --workers 1"),
     ],
 )
 def test_run_refuses_bad_input(

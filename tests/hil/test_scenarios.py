@@ -78,7 +78,7 @@ def test_links_carry_real_frames() -> None:
 
             ch.send = spy  # type: ignore[method-assign]
     can_ids: set[int] = set()
-    for node in bench.nodes:
+    for node in bench.local_nodes:
         orig_send = node.arm_bus.send
 
         def can_spy(msg: Any, timeout: float | None = None, orig_send: Any = orig_send) -> None:
