@@ -8,6 +8,7 @@ with D_hat = M + m_hat H1, C_hat = Q + m_hat H2, G_hat = W + m_hat H3, the filte
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -102,6 +103,25 @@ def torque_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
         xi_f = xi.copy()
     tau = model_force - k_s * s - delta_s + xi_gain * xi_f + delta_hat
     return tau, xi_f + blend * (xi - xi_f), delta_hat - dt_s * k_delta * s
+
+
+def fleet_gains(gains: ControllerGains, internal_modes: int) -> ControllerGains:
+    """The gains a vehicle flies with in its fleet: with internal vertical modes
+    (onboard.model.layout.internal_vertical_modes), nothing integrates its height
+    error: K_Delta's z and xi_f's z (the disturbance observer of (21)) are 0, and the
+    servo goals are not trimmed. Each would integrate its own vehicle's height error;
+    where the vehicles' forces can change without moving the payload, they wind up
+    forces between the vehicles, which each vehicle's estimate reads as its share of
+    the mass (README, "No height integral in a fleet"). The estimate m_hat still
+    takes up the payload's weight. Two vehicles on a rod have no internal mode: the
+    gains as given."""
+    if internal_modes == 0:
+        return gains
+    x, y, _, roll, pitch, yaw, eta1, eta2 = gains.k_delta
+    k_delta = (x, y, 0.0, roll, pitch, yaw, eta1, eta2)
+    x, y, _, roll, pitch, yaw, eta1, eta2 = gains.xi_gain
+    xi_gain = (x, y, 0.0, roll, pitch, yaw, eta1, eta2)
+    return dataclasses.replace(gains, k_delta=k_delta, xi_gain=xi_gain, arm_trim_rate=0.0)
 
 
 class SlidingModeController:

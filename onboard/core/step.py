@@ -16,6 +16,7 @@ from onboard.core.attitude import MIN_THRUST_N, AttitudeSetpoint, attitude_kerne
 from onboard.core.controller import (
     Setpoint,
     SlidingModeController,
+    fleet_gains,
     sliding_kernel,
     torque_kernel,
 )
@@ -38,6 +39,7 @@ from onboard.model.dynamics import (
 )
 from onboard.model.frames import Array, rotation_zyx_kernel
 from onboard.model.graph import consensus_weight
+from onboard.model.layout import internal_vertical_modes
 from onboard.model.params import GRAVITY_M_S2, Setup
 
 NOMINAL_DT_NS = 1_000_000
@@ -303,7 +305,10 @@ class OnboardCore:
             fs.gate_min_m, math.radians(fs.gate_min_deg), fs.gate_sigma, fs.gate_reset_after
         )
         self.filter = StateFilter(q0, gate=gate)
-        self.controller = ctrl = SlidingModeController(v.controller)
+        self.controller_gains = cg = fleet_gains(
+            v.controller, internal_vertical_modes(setup.grasps)
+        )
+        self.controller = ctrl = SlidingModeController(cg)
         self.realised_forces = realised_forces
         self.consensus_weight = consensus_weight(setup.neighbours, index)
         row_mask = np.ones(8)
@@ -319,10 +324,10 @@ class OnboardCore:
                 est.learning_rate,
                 share_scale(est, self.grasp.weight),  # sigma_i
                 GRAVITY_M_S2,
-                math.radians(v.controller.max_tilt_deg),
-                v.controller.arm_trim_rate,
-                v.controller.arm_trim_leak_s,
-                math.radians(v.controller.arm_trim_max_deg),
+                math.radians(cg.max_tilt_deg),
+                cg.arm_trim_rate,
+                cg.arm_trim_leak_s,
+                math.radians(cg.arm_trim_max_deg),
             ]
         )
         self.tau_applied = np.zeros(8)

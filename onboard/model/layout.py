@@ -107,6 +107,17 @@ def _round_rectangle(x_m: float, y_m: float, inset_m: float, n: int) -> list[Arr
     return out
 
 
+def internal_vertical_modes(grasps: tuple[Grasp, ...]) -> int:
+    """How many independent ways the vehicles' vertical forces can change without
+    moving a rigid payload: N minus the rank of the rows (1, y_i, x_i) of the grasps
+    r_O (the payload's height, roll and pitch). 0 for two vehicles on a rod; 1 for
+    three on a rod or four round a plate; N - 3 round a ring."""
+    if not grasps:
+        return 0
+    rows = np.array([[1.0, g.r_O_m[1], g.r_O_m[0]] for g in grasps])
+    return len(grasps) - int(np.linalg.matrix_rank(rows, tol=1e-6))
+
+
 def end_effector_x_m(arm: Arm, eta_rad: Array) -> float:
     """The end effector's reach ahead of the body's centre along body x (m): the arm
     pitches about body y, eta = 0 along +x."""

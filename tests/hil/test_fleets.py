@@ -4,9 +4,7 @@ the full ones with -m slow), and their mass error is no worse than twice the two
 vehicles' on the same hover. CI flies the eight vehicles on the ring graph only (the
 sparser graph, the harder case for the spread): ring-8-short with every pair
 neighbours is a slow test. On a lab's vehicles (NAME-lab-short: drawn plants, the
-lab's sensors, a calibration hover first) rod-3 and plate-4 meet every threshold in
-CI; ring-6 and ring-8 miss the spread (README, "On a lab's vehicles"), asserted as
-a known failure by the slow tests."""
+lab's sensors, a calibration hover first) all four meet every threshold in CI."""
 
 from __future__ import annotations
 
@@ -56,9 +54,6 @@ def test_full_fleet_scenario(name: str, tmp_path: Path) -> None:
     assert m["sim_s"] >= sc.duration_s
 
 
-OPEN_LAB_SPREAD = "open: the spread beyond four lab vehicles (README)"
-
-
 def _lab_fleet(name: str) -> dict[str, Any]:
     sc = get_scenario(f"{name}-lab-short")
     m = run_scenario(sc, RunOptions(seed=0), None, write_log=False).metrics
@@ -67,13 +62,6 @@ def _lab_fleet(name: str) -> dict[str, Any]:
     return m
 
 
-@pytest.mark.parametrize("name", ["rod-3", "plate-4"])
+@pytest.mark.parametrize("name", ["rod-3", "plate-4", "ring-6", "ring-8"])
 def test_short_fleet_on_a_labs_vehicles_meets_the_targets(name: str) -> None:
-    _check_fleet(_lab_fleet(name), get_scenario(name).setup().n_vehicles)
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=OPEN_LAB_SPREAD)
-@pytest.mark.parametrize("name", ["ring-6", "ring-8"])
-def test_short_ring_on_a_labs_vehicles_meets_the_targets(name: str) -> None:
     _check_fleet(_lab_fleet(name), get_scenario(name).setup().n_vehicles)

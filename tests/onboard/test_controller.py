@@ -8,13 +8,18 @@ import dataclasses
 import numpy as np
 import pytest
 
-from onboard.core.controller import ControllerState, Setpoint, SlidingModeController
+from onboard.core.controller import (
+    ControllerState,
+    Setpoint,
+    SlidingModeController,
+    fleet_gains,
+)
 from onboard.core.estimator import EstimatorState, NeighbourEstimate, estimator_step
 from onboard.core.state_filter import AttitudeSample, JointSample, MocapPose
-from onboard.core.step import THRUST, OnboardCore
+from onboard.core.step import THRUST, TRIM_RATE, OnboardCore
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces, payload_terms
 from onboard.model.frames import quat_wxyz_from_rotation, rotation_zyx
-from onboard.model.params import Setup
+from onboard.model.params import Setup, resolve_setup
 from tests.onboard.synthetic_plant import q_start
 
 
@@ -207,3 +212,22 @@ def test_with_realised_forces_the_servo_torques_do_not_reach_the_estimate(i_rod:
     base = run(None)
     assert run((0.5, -0.5)) == base
     assert run(None, thrust_scale=1.05) != base  # the translation rows are read
+
+
+def test_a_fleet_with_internal_modes_flies_without_height_integral_or_arm_trim() -> None:
+    two, eight = resolve_setup("paper-i-rod"), resolve_setup("ring-8")
+    given = two.vehicle.controller
+    assert given.k_delta[2] > 0.0 and given.arm_trim_rate > 0.0  # what there is to take off
+    assert fleet_gains(given, 0) == given
+    assert given.xi_gain[2] > 0.0
+    g = fleet_gains(given, 5)
+    assert g.k_delta[2] == 0.0 and g.xi_gain[2] == 0.0 and g.arm_trim_rate == 0.0
+    for taken, was in ((g.k_delta, given.k_delta), (g.xi_gain, given.xi_gain)):
+        assert [k for i, k in enumerate(taken) if i != 2] == [
+            k for i, k in enumerate(was) if i != 2
+        ]
+    q0 = q_start(two, 0)
+    assert OnboardCore(two, 0, q0).controller.k_delta[2] == given.k_delta[2]
+    core = OnboardCore(eight, 0, q_start(eight, 0))
+    assert core.controller.k_delta[2] == 0.0 and core.consts[TRIM_RATE] == 0.0
+    assert core.controller.xi_gain[2] == 0.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from onboard.model.layout import (
     body_positions_O,
     distance_to_payload_m,
     end_effector_x_m,
+    internal_vertical_modes,
 )
 from onboard.model.params import CONFIG_DIR, load_setup, resolve_setup
 from onboard.model.payload import Payload
@@ -164,3 +166,18 @@ def test_a_ring_needs_its_radius(tmp_path: Path) -> None:
     layout = "[layout]\nvehicles = 8\ninitial_arm_deg = [50.0, -50.0]\n"
     with pytest.raises(ConfigError, match=r"field 'payload\.ring_radius_m': missing"):
         load_setup(_setup_file(tmp_path, ring + layout))
+
+
+@pytest.mark.parametrize(
+    ("name", "modes"),
+    [("paper-i-rod", 0), ("paper-l-rod", 0), ("rod-3", 1), ("plate-4", 1), ("ring-6", 3),
+     ("ring-8", 5)],
+)  # fmt: skip
+def test_internal_vertical_modes_count_the_forces_that_move_nothing(name: str, modes: int) -> None:
+    assert internal_vertical_modes(resolve_setup(name).grasps) == modes
+
+
+def test_three_grasps_off_a_line_leave_no_internal_mode() -> None:
+    grasps = resolve_setup("rod-3").grasps
+    moved = dataclasses.replace(grasps[1], r_O_m=(0.3, 0.0, 0.0))  # off the rod's line (y)
+    assert internal_vertical_modes((grasps[0], moved, grasps[2])) == 0
