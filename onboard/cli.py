@@ -17,6 +17,7 @@ from onboard.config import read_toml
 from onboard.core.allocation import Allocator
 from onboard.errors import ConfigError
 from onboard.links.uri import LinkError
+from onboard.model.layout import internal_vertical_modes
 from onboard.model.params import (
     GRAVITY_M_S2,
     VehicleParams,
@@ -69,6 +70,15 @@ def cmd_check(args: argparse.Namespace) -> int:
         lines = [f"setup          {s.name}: {s.description}", *_summary(s.vehicle)]
         lines.append(
             f"payload        {s.payload.shape}, {s.payload.mass_kg:.3f} kg, {s.n_vehicles} vehicles"
+        )
+        modes = internal_vertical_modes(s.grasps)
+        lines.append(
+            f"internal modes {modes}: "
+            + (
+                "no height integral (K_Delta z, xi_gain z, arm trim off; README)"
+                if modes
+                else "the vehicle file's gains as given"
+            )
         )
     else:
         lines = _summary(load_vehicle(path))

@@ -4,7 +4,9 @@ the full ones with -m slow), and their mass error is no worse than twice the two
 vehicles' on the same hover. CI flies the eight vehicles on the ring graph only (the
 sparser graph, the harder case for the spread): ring-8-short with every pair
 neighbours is a slow test. On a lab's vehicles (NAME-lab-short: drawn plants, the
-lab's sensors, a calibration hover first) all four meet every threshold in CI."""
+lab's sensors, a calibration hover first) all four meet every threshold in CI; eight
+on the ring graph miss the spread (README, "On a lab's vehicles"), held to that known
+failure by a slow test."""
 
 from __future__ import annotations
 
@@ -62,6 +64,24 @@ def _lab_fleet(name: str) -> dict[str, Any]:
     return m
 
 
-@pytest.mark.parametrize("name", ["rod-3", "plate-4", "ring-6", "ring-8"])
+OPEN_RING_GRAPH_LAB = "open: the spread of eight lab vehicles on the ring graph (README)"
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "rod-3",
+        "plate-4",
+        "ring-6",
+        "ring-8",
+        pytest.param(
+            "ring-8-ring-graph",
+            marks=[
+                pytest.mark.slow,
+                pytest.mark.xfail(strict=True, raises=AssertionError, reason=OPEN_RING_GRAPH_LAB),
+            ],
+        ),
+    ],
+)
 def test_short_fleet_on_a_labs_vehicles_meets_the_targets(name: str) -> None:
     _check_fleet(_lab_fleet(name), get_scenario(name).setup().n_vehicles)

@@ -14,7 +14,15 @@ def test_check_setup(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check", str(CONFIG_DIR / "paper_l_rod.toml")]) == 0
     out = capsys.readouterr().out
     assert "l_rod, 0.350 kg, 2 vehicles" in out
+    assert "internal modes 0: the vehicle file's gains as given" in out
     assert out.strip().endswith("ok")
+
+
+def test_check_says_a_fleet_flies_without_a_height_integral(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["check", str(CONFIG_DIR / "ring_6.toml")]) == 0
+    assert "internal modes 3: no height integral" in capsys.readouterr().out
 
 
 def test_check_reports_bad_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
