@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out
 
-.PHONY: test test-slow fuzz lint lock demo bench bench-scale campaign-demo clean
+.PHONY: test test-slow fuzz lint lock demo bench bench-scale bench-workers campaign-demo clean
 
 # the versions in constraints.txt (make lock rewrites it), so that a fresh machine
 # installs what the baselines were written with
@@ -73,6 +73,11 @@ bench: $(STAMP)
 # per simulated ms, peak memory, a linear fit; out/bench/scale.png
 bench-scale: $(STAMP)
 	$(PY) -m bench.scale
+
+# a lockstep run against `hil run --workers N` (N = 1, 2, 4, 8 up to the CPUs): the
+# realtime factor and start-up, medians of interleaved rounds; .bench/workers.json
+bench-workers: $(STAMP)
+	$(PY) -m bench.workers --rounds 3
 
 # a small Monte Carlo sweep on a 2-worker local Dask cluster (4 runs, a few minutes):
 # out/campaign/demo/summary.md, plots/ and campaign.parquet; rerun it to resume
