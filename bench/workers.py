@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         help="a number of workers (repeat); default 1, 2, 4, 8 up to N and the CPUs",
     )
     p.add_argument("--json", type=Path, default=Path(".bench/workers.json"), help="the figures")
-    args = p.parse_args(argv)  # fmt: skip
+    args = p.parse_args(argv)
     from hil.scenarios import get_scenario
     from hil.workers import available_cpus
 

@@ -35,7 +35,6 @@ from hil.workers import (
     make_node,
     node_frames,
 )
-from onboard.calibration import HoverCalibrator
 from onboard.links.transport import Link
 from onboard.links.uri import open_link
 from onboard.model.params import Setup
@@ -222,10 +221,6 @@ class Lockstep:
     def node_frames(self) -> list[dict[str, int]]:
         """metrics.json `frames_received.onboard`: each node's counts (after the run)."""
         return [n.frames if isinstance(n, RemoteNode) else node_frames(n) for n in self.nodes]
-
-    def calibrators(self) -> list[HoverCalibrator | None]:
-        """Each node's calibration hover, if it flew one (after the run)."""
-        return [n.calibrator for n in self.nodes]
 
     def close(self) -> None:
         if self.workers is not None:

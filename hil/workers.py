@@ -40,7 +40,6 @@ from onboard.links.transport import Link
 from onboard.model.params import Setup
 from onboard.node import NodeConfig, VehicleNode
 from onboard.protocol.signing import Signing
-from onboard.telemetry import LinkCounters
 
 __all__ = [
     "NodeSpec",
@@ -342,10 +341,7 @@ def serve(rx_fd: int, tx_fd: int, mem_fd: int, spin_s: float) -> None:
             if kind == "stop":
                 return
             if kind == "finish":
-                reports = {
-                    i: (node_frames(h.node), h.node.calibrator, h.node.counters)
-                    for i, h in hosted.items()
-                }
+                reports = {i: (node_frames(h.node), h.node.calibrator) for i, h in hosted.items()}
                 conn.send_bytes(pickle.dumps(("reports", reports), protocol=5))
                 return
             t_ns, inputs = payload
@@ -410,16 +406,14 @@ class RemoteMonitor:
 
 class RemoteNode:
     """The main process's view of a node in a worker: its last output and failsafe
-    state each step; its counters and calibration after the run."""
+    state each step; its frame counts and calibration after the run."""
 
-    def __init__(self, index: int) -> None:
-        self.index = index
+    def __init__(self) -> None:
         self._view: tuple[bytes, float, float, float] | None = None
         self._output: RemoteOutput | None = None
         self.failsafe = RemoteMonitor()
         self.frames: dict[str, int] = {}
         self.calibrator: HoverCalibrator | None = None
-        self.counters = LinkCounters()
 
     @property
     def output(self) -> RemoteOutput | None:
@@ -453,7 +447,7 @@ class Workers:
         buses: Sequence[can.BusABC],
     ) -> None:
         self.fc, self.radio, self.mocap, self.buses = fc, radio, mocap, buses
-        self.nodes = {i: RemoteNode(i) for b in worker_blocks for i in b}
+        self.nodes = {i: RemoteNode() for b in worker_blocks for i in b}
         self.blocks = list(worker_blocks)
         self._conns: list[_Duplex] = []
         self._idle = True  # no step or report owed: a worker waits for the next word
@@ -535,14 +529,14 @@ class Workers:
         self._idle = True
 
     def finish(self) -> None:
-        """The nodes' counters and calibrations, at the run's end."""
+        """The nodes' frame counts and calibrations, at the run's end."""
         for conn in self._conns:
             conn.send_bytes(pickle.dumps(("finish", None)))
         self._idle = False
         for conn in self._conns:
-            for i, (frames, calibrator, counters) in self._answer(conn, "reports").items():
+            for i, (frames, calibrator) in self._answer(conn, "reports").items():
                 node = self.nodes[i]
-                node.frames, node.calibrator, node.counters = frames, calibrator, counters
+                node.frames, node.calibrator = frames, calibrator
         self._idle = True  # (the workers have exited)
 
     def close(self) -> None:

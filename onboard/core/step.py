@@ -305,9 +305,7 @@ class OnboardCore:
             fs.gate_min_m, math.radians(fs.gate_min_deg), fs.gate_sigma, fs.gate_reset_after
         )
         self.filter = StateFilter(q0, gate=gate)
-        self.controller_gains = cg = fleet_gains(
-            v.controller, internal_vertical_modes(setup.grasps)
-        )
+        cg = fleet_gains(v.controller, internal_vertical_modes(setup.grasps))
         self.controller = ctrl = SlidingModeController(cg)
         self.realised_forces = realised_forces
         self.consensus_weight = consensus_weight(setup.neighbours, index)
