@@ -11,8 +11,8 @@ against what the fleet can carry, fly the object trajectory, descend and land.
 A failure before arming refuses with its reasons, nothing armed; abort() holds
 every vehicle where it is, then lands. The mass estimates that came in are passed
 on to each vehicle's consensus neighbours (eq. 18) in one AEROCARRY_FLEET_ESTIMATE a
-cycle, whatever the fleet's size, and each vehicle's AEROCARRY_ENVELOPE in the same
-burst carries its own estimate back (the echo it compares theirs with); each vehicle's
+cycle, whatever the fleet's size, which carries the vehicle's own estimate back with
+them (the echo it compares theirs with); each vehicle's
 envelope comes from its own estimate (eq. 43); the fleet's mean is the transport's
 pre-flight check and the status's.
 """
@@ -660,7 +660,10 @@ class GroundStation:
         t_us = t_ns // 1000
         for i, (v, plan, m) in enumerate(zip(self.vehicles, plans, masses, strict=True)):
             sp = plan.setpoint
+            # the consensus's frame first: its round trip bounds Gamma_2 (README,
+            # "Consensus on delayed estimates")
             frames = [
+                *self._fleet_frames(t_us, v.system_id, self.neighbours[i], relays, m),
                 *commands[i],
                 d.MAVLink_aerocarry_trajectory_message(
                     t_us, v.system_id, st.phase, sp.q.tolist(), sp.qdot.tolist(), sp.qddot.tolist()
@@ -687,25 +690,33 @@ class GroundStation:
                 )
                 for ev in self._fs_out
             ]
-            frames += self._fleet_frames(t_us, v.system_id, self.neighbours[i], relays)
             for f in frames:
                 v.radio.send(mavproto.pack(v.mav, f))
         self._fs_out.clear()
 
     def _fleet_frames(
-        self, t_us: int, target: int, neighbours: Sequence[int], relays: dict[int, float]
+        self,
+        t_us: int,
+        target: int,
+        neighbours: Sequence[int],
+        relays: dict[int, float],
+        own_mass_kg: float,
     ) -> list[Any]:
-        """AEROCARRY_FLEET_ESTIMATE frames for one vehicle: its neighbours' estimates that
-        came in this cycle, eight to a frame (one frame up to nine vehicles)."""
+        """AEROCARRY_FLEET_ESTIMATE frames for one vehicle with neighbours, one a cycle at
+        least: its neighbours' estimates that came in this cycle, eight to a frame (one
+        frame up to nine vehicles), each with its own estimate (the echo, kg)."""
+        if not neighbours:
+            return []
         got = [(self.vehicles[j].system_id, relays[j]) for j in neighbours if j in relays]
         out = []
-        for k in range(0, len(got), FLEET_ENTRIES):
+        for k in range(0, max(len(got), 1), FLEET_ENTRIES):
             chunk = got[k : k + FLEET_ENTRIES]
             pad = FLEET_ENTRIES - len(chunk)
             out.append(
                 self.dialect.MAVLink_aerocarry_fleet_estimate_message(
                     t_us,
                     target,
+                    own_mass_kg,
                     len(chunk),
                     [m for _, m in chunk] + [0.0] * pad,
                     [sid for sid, _ in chunk] + [0] * pad,

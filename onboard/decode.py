@@ -21,7 +21,6 @@ __all__ = [
     "ArmHeartbeat",
     "ArmStatus",
     "CanErrorFrame",
-    "EstimateEcho",
     "FcAck",
     "FcHeartbeat",
     "GcsCommand",
@@ -72,16 +71,12 @@ class TrajectorySetpoint(NamedTuple):
 
 
 class NeighbourMasses(NamedTuple):
-    """The neighbours' estimates one AEROCARRY_FLEET_ESTIMATE carried: (system id, kg)."""
+    """One AEROCARRY_FLEET_ESTIMATE: the neighbours' estimates it carried (system id,
+    kg) and this vehicle's own as the groundstation had it when it relayed them (the
+    echo, kg)."""
 
     entries: tuple[tuple[int, float], ...]
-
-
-class EstimateEcho(NamedTuple):
-    """This vehicle's own estimate as the groundstation last had it (AEROCARRY_ENVELOPE
-    mass_kg), sent in the burst that relays its neighbours'."""
-
-    mass_kg: float
+    own_mass_kg: float
 
 
 class GcsCommand(NamedTuple):
@@ -128,7 +123,7 @@ def unit_quat(q: Array) -> Array | None:
 
 FcEvent = ImuSample | AttitudeSample | FcHeartbeat | FcAck | Refused
 ArmEvent = JointSample | ArmHeartbeat | ArmStatus | UnknownCan | CanErrorFrame | None
-RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMasses | EstimateEcho | GcsCommand | Refused
+RadioEvent = MocapPose | TrajectorySetpoint | NeighbourMasses | GcsCommand | Refused
 FLEET_ENTRIES = 8  # AEROCARRY_FLEET_ESTIMATE's arrays
 
 
@@ -181,17 +176,11 @@ def _fleet(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
         return None
     n = int(msg.count)
     ids, masses = msg.vehicle_id[:n], [float(m) for m in msg.mass_kg[:n]]
-    ok = 1 <= n <= FLEET_ENTRIES and sid not in ids and 0 not in ids
-    ok = ok and all(math.isfinite(m) and abs(m) <= MAX_MASS_KG for m in masses)
-    return NeighbourMasses(tuple(zip(ids, masses, strict=True))) if ok else Refused(msg.get_type())
-
-
-def _envelope(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
-    if msg.target_system != sid:
-        return None
-    m = float(msg.mass_kg)
-    ok = math.isfinite(m) and abs(m) <= MAX_MASS_KG
-    return EstimateEcho(m) if ok else Refused(msg.get_type())
+    own = float(msg.own_mass_kg)
+    ok = 0 <= n <= FLEET_ENTRIES and sid not in ids and 0 not in ids
+    ok = ok and all(math.isfinite(m) and abs(m) <= MAX_MASS_KG for m in [*masses, own])
+    entries = tuple(zip(ids, masses, strict=True))
+    return NeighbourMasses(entries, own) if ok else Refused(msg.get_type())
 
 
 def _command(msg: Any, _t_ns: int, sid: int) -> RadioEvent | None:
@@ -209,7 +198,6 @@ _RADIO = {
     "ATT_POS_MOCAP": _mocap,
     "AEROCARRY_TRAJECTORY": _trajectory,
     "AEROCARRY_FLEET_ESTIMATE": _fleet,
-    "AEROCARRY_ENVELOPE": _envelope,
     "COMMAND_LONG": _command,
     "SETUP_SIGNING": _setup_signing,
 }

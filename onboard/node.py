@@ -46,7 +46,6 @@ from onboard.decode import (
     ArmHeartbeat,
     ArmStatus,
     CanErrorFrame,
-    EstimateEcho,
     FcAck,
     FcHeartbeat,
     GcsCommand,
@@ -312,10 +311,9 @@ class VehicleNode:
                 c.last_setpoint_ns = t_ns
                 self._stream_phase = ev.phase
                 self.mode.stream_phase(ev.phase)
-            elif isinstance(ev, EstimateEcho):
-                self._take_echo(ev.mass_kg)
-            elif isinstance(ev, NeighbourMasses):
+            elif isinstance(ev, NeighbourMasses):  # both sides of (18) from one frame
                 c.neighbour_estimates.update((j, (m, t_ns)) for j, m in ev.entries)
+                self._take_echo(ev.own_mass_kg)
             elif isinstance(ev, GcsCommand):
                 self._gcs_command(ev)
 

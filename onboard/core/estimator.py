@@ -40,10 +40,12 @@ class NeighbourEstimate:
 
 
 class EstimatorState(NamedTuple):
-    """e = q_hat - q (paper order) and m_hat (kg)."""
+    """e = q_hat - q (paper order), m_hat (kg) and z, the consensus's integral (kg; see
+    consensus_step)."""
 
     e: Array
     mass_kg: float
+    consensus_integral_kg: float = 0.0
 
     @staticmethod
     def initial(gains: EstimatorGains, e0: Array | None = None) -> EstimatorState:
@@ -103,6 +105,25 @@ def consensus_rate(
     return rate * weight
 
 
+def consensus_step(
+    gains: EstimatorGains, integral_kg: float, push_kg_s: float, active: bool, dt_s: float
+) -> tuple[float, float]:
+    """(18)'s term in m_hat-dot (kg/s) and the new integral z (kg): proportional and
+    integral consensus. push_kg_s is Gamma_2 w_i times the disagreement; z integrates it,
+    and kappa z (kappa = consensus_integral_rate, 1/s) pushes on: in a steady state the
+    disagreement must vanish, so a bias of one vehicle's own (a force (15) reads as
+    mass) no longer holds the estimates apart by bias / (Gamma_2 lambda) (Freeman, Yang
+    and Lynch 2006, PI average consensus). Every pair's pushes cancel, so do their
+    integrals: the fleet's mean moves as without it. With undelayed estimates
+    V + kappa / (2 Gamma_1 Gamma_2) z^T L^+ z is Appendix A's V with the same
+    derivative (the cross terms cancel, L symmetric). Inactive (no fresh neighbours: a
+    hold, a lost radio), z is held and not applied."""
+    if not active:
+        return 0.0, integral_kg
+    z = integral_kg + dt_s * push_kg_s
+    return push_kg_s + gains.consensus_integral_rate * z, z
+
+
 def _fresh(gains: EstimatorGains, echo: NeighbourEstimate | None) -> bool:
     return echo is not None and 0 <= echo.age_ns <= int(gains.neighbour_max_age_s * 1e9)
 
@@ -113,15 +134,15 @@ def estimator_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     m: float,
     Y: Array,
     U: Array,
-    disagreement_kg: float,
+    consensus_kg_s: float,
     dt_s: float,
     c: float,
     k: float,
     g1: float,
-    g2: float,
 ) -> tuple[Array, float, Array]:
-    """(e+, m+, xi) of one step; see estimator_step."""
-    m = m + dt_s * g2 * disagreement_kg
+    """(e+, m+, xi) of one step, consensus_kg_s (18)'s term (consensus_step); see
+    estimator_step."""
+    m = m + dt_s * consensus_kg_s
     d = c / dt_s + 0.5 * k
     f = ((c / dt_s - 0.5 * k) * e + U - 0.5 * m * Y) / d  # e+ = f - g m+
     g = Y / (2.0 * d)
@@ -148,29 +169,40 @@ def estimator_step(
     """One step of (17)-(18). Returns the new state and xi = C* e-dot + K* e (for (22)).
 
     Y and U as above (8,), neighbour_masses_kg the fresh neighbours' m_hat_j, compared
-    with reference_kg (default: the current m_hat; see disagreement_kg); scale the
-    vehicle's sigma_i (share_scale). The state's e is sigma_i e; xi is unscaled.
+    with reference_kg (default: the current m_hat; see disagreement_kg), at Gamma_2 as
+    configured; scale the vehicle's sigma_i (share_scale). The state's e is sigma_i e;
+    xi is unscaled.
     """
     ref = state.mass_kg if reference_kg is None else reference_kg
+    push = gains.consensus_rate * (float(sum(neighbour_masses_kg)) - len(neighbour_masses_kg) * ref)
+    rate, z = consensus_step(
+        gains, state.consensus_integral_kg, push, bool(neighbour_masses_kg), dt_s
+    )
     e, m, xi = estimator_kernel(
         state.e,
         state.mass_kg,
         Y * scale,
         U * scale,
-        float(sum(neighbour_masses_kg)) - len(neighbour_masses_kg) * ref,
+        rate,
         dt_s,
         gains.c_star,
         gains.k_star,
         gains.learning_rate,
-        gains.consensus_rate,
     )
-    return EstimatorState(e, float(m)), xi / scale
+    return EstimatorState(e, float(m), z), xi / scale
 
 
 def lyapunov(gains: EstimatorGains, states: Sequence[EstimatorState], true_mass_kg: float) -> float:
-    """V of (46)-(47) over all agents (needs the true mass: analysis and tests only)."""
-    return sum(
+    """V of (46)-(47) over all agents, with the integral consensus's term kappa / (2
+    Gamma_1 Gamma_2) z^T L^+ z for every pair compared (L^+ z = z / N; see
+    consensus_step). Needs the true mass: analysis and tests only."""
+    v = sum(
         0.5 * gains.c_star * float(s.e @ s.e)
         + (s.mass_kg - true_mass_kg) ** 2 / (2.0 * gains.learning_rate)
         for s in states
     )
+    if gains.consensus_integral_rate > 0.0 and gains.consensus_rate > 0.0:
+        z = np.array([s.consensus_integral_kg for s in states])
+        k = gains.consensus_integral_rate / (2.0 * gains.learning_rate * gains.consensus_rate)
+        v += k * float(z @ z) / len(states)
+    return v

@@ -24,8 +24,10 @@ from onboard.core.estimator import (
     EstimatorState,
     NeighbourEstimate,
     consensus_rate,
+    consensus_step,
     disagreement_kg,
     estimator_kernel,
+    fresh_neighbours,
     share_scale,
 )
 from onboard.core.state_filter import Measurement, MocapGate, StateFilter
@@ -90,11 +92,10 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     m: float,
     e_local: Array,
     m_local: float,
-    disagreement_kg: float,
+    consensus_kg_s: float,
     c_star: float,
     k_star: float,
     gamma1: float,
-    gamma2: float,
     xi_f: Array,
     xi_f_started: bool,
     delta_hat: Array,
@@ -133,11 +134,11 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     Y = (gen[:, 0] + gen[:, 2] + gen[:, 4]) * (row_mask * share_scale)
     U = (tau_applied - mv(M, qdd) - mv(Q, qd) - W) * (row_mask * share_scale)
     e_new, m_new, xi_scaled = estimator_kernel(
-        e, m, Y, U, disagreement_kg, dt, c_star, k_star, gamma1, gamma2
+        e, m, Y, U, consensus_kg_s, dt, c_star, k_star, gamma1
     )
     xi = xi_scaled / share_scale
     e_local_new, m_local_new, _ = estimator_kernel(
-        e_local, m_local, Y, U, 0.0, dt, c_star, k_star, gamma1, 0.0
+        e_local, m_local, Y, U, 0.0, dt, c_star, k_star, gamma1
     )
     model_force = mv(M, qr_ddot) + mv(Q, qr_dot) + W + m_new * (gen[:, 1] + gen[:, 3] + gen[:, 4])
     tau, xi_f_new, delta_new = torque_kernel(
@@ -195,8 +196,7 @@ def core_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     cpinv_O: Array,
     K1_O: Array,
     R_EO: Array,
-    disagreement_kg: float,
-    gamma2: float,
+    consensus_kg_s: float,
     blend: float,
     dt: float,
     realised: bool,
@@ -231,11 +231,10 @@ def core_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
         scalars[MASS],
         vectors[E_LOCAL],
         scalars[MASS_LOCAL],
-        disagreement_kg,
+        consensus_kg_s,
         consts[C_STAR],
         consts[K_STAR],
         consts[GAMMA1],
-        gamma2,
         vectors[XI_F],
         scalars[STARTED] > 0.5,
         vectors[DELTA_HAT],
@@ -336,9 +335,25 @@ class OnboardCore:
         self.scalars = np.zeros(8)
         self.scalars[MASS] = self.scalars[MASS_LOCAL] = start.mass_kg
         self.scalars[THRUST] = v.total_mass_kg * GRAVITY_M_S2
+        self.consensus_integral_kg = 0.0  # z of consensus_step (kg)
         self._last_t_ns: int | None = None
         self._blend = (0.0, 0.0)  # (dt, blend(dt)): the filter step of (22), cached
         self._oMf, self._ee = self.dynamics.data.oMf, self.dynamics.ee_frame
+
+    def _consensus(
+        self, neighbours: Sequence[NeighbourEstimate], echo: NeighbourEstimate | None, dt: float
+    ) -> float:
+        """(18)'s term in m_hat-dot (kg/s), its integral advanced (consensus_step)."""
+        est = self.vehicle.estimator
+        fresh = bool(neighbours) and bool(fresh_neighbours(est, neighbours))
+        push = 0.0
+        if fresh:
+            rate = consensus_rate(est, echo, self.consensus_weight)
+            push = rate * disagreement_kg(est, neighbours, float(self.scalars[MASS]), echo)
+        out, self.consensus_integral_kg = consensus_step(
+            est, self.consensus_integral_kg, push, fresh, dt
+        )
+        return out
 
     @property
     def mass_estimate_kg(self) -> float:
@@ -381,7 +396,7 @@ class OnboardCore:
         """Estimator, controller and attitude mapping at a given state, dt in s. step()
         calls it with the filter's state and realised=realised_forces; analysis may call
         it with a known state and the commanded force applied (realised=False)."""
-        est, g, sc = self.vehicle.estimator, self.grasp, self.scalars
+        g, sc = self.grasp, self.scalars
         if self._blend[0] != dt:
             self._blend = (dt, self.controller.blend(dt))
         M, C, grav, J, Jdot = self.dynamics.pin_terms(q.take(PERM), qd.take(PERM))
@@ -409,8 +424,7 @@ class OnboardCore:
             g.cpinv_O,
             g.K1_O,
             g.R_EO,
-            disagreement_kg(est, neighbours, float(sc[MASS]), echo),
-            consensus_rate(est, echo, self.consensus_weight),
+            self._consensus(neighbours, echo, dt),
             self._blend[1],
             dt,
             realised,

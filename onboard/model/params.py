@@ -137,6 +137,9 @@ class EstimatorGains:
     # c_ref: the payload share Gamma_1 was tuned at; vehicle i scales its (15)-(18) by
     # c_ref / c_i so that the adaptation does not slow with N (onboard.core.estimator)
     reference_share: Annotated[float, In(1e-3, 1.0)] = 0.5
+    # kappa (1/s): the consensus's integral term (onboard.core.estimator.consensus_step);
+    # 0 is the paper's proportional (18)
+    consensus_integral_rate: Annotated[float, In(0.0, 10.0)] = 0.0
 
 
 @dataclass(frozen=True)

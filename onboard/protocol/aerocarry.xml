@@ -85,10 +85,11 @@
       <field type="float" name="mass_kg" units="kg">Its m-hat.</field>
     </message>
     <message id="43008" name="AEROCARRY_FLEET_ESTIMATE">
-      <description>Groundstation to vehicle: its consensus neighbours' mass estimates (eq. 18) that came in since the last frame, up to 8 in one frame, so that a vehicle's radio carries one such frame a cycle whatever the fleet's size.</description>
+      <description>Groundstation to vehicle, every cycle: its consensus neighbours' mass estimates (eq. 18) that came in since the last frame, up to 8 in one frame, so that a vehicle's radio carries one such frame a cycle whatever the fleet's size, and in the same frame the vehicle's own estimate as the groundstation had it (the echo it compares theirs with, so that both sides of the comparison arrive together).</description>
       <field type="uint64_t" name="time_usec" units="us">Groundstation time.</field>
       <field type="uint8_t" name="target_system">Vehicle system id.</field>
-      <field type="uint8_t" name="count">Entries used (1 to 8).</field>
+      <field type="float" name="own_mass_kg" units="kg">The vehicle's own m-hat as the groundstation last had it (the fleet's mean when it had none).</field>
+      <field type="uint8_t" name="count">Entries used (0 to 8).</field>
       <field type="float[8]" name="mass_kg" units="kg">Each neighbour's m-hat.</field>
       <field type="uint8_t[8]" name="vehicle_id">Each neighbour's system id.</field>
     </message>

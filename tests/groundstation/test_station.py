@@ -244,20 +244,27 @@ def test_estimates_are_relayed_to_the_others_and_averaged(station) -> None:
         assert len(fleet) == 1 and fleet[0].target_system == i + 1 and fleet[0].count == 1
         assert fleet[0].vehicle_id[0] == 2 - i  # the other one's
         assert fleet[0].mass_kg[0] == pytest.approx((0.30, 0.20)[i])
+        assert fleet[0].own_mass_kg == pytest.approx((0.20, 0.30)[i])  # the echo, with them
         assert not [m for m in got if m.get_type() == "AEROCARRY_MASS_ESTIMATE"]
         env = [m for m in got if m.get_type() == "AEROCARRY_ENVELOPE"]
         assert env[0].consensus_mass_kg == pytest.approx(0.25) and env[0].target_system == i + 1
         assert env[0].mass_kg == pytest.approx((0.20, 0.30)[i])  # its own (eq. 43)
 
 
-def test_no_new_estimate_no_fleet_frame(station) -> None:
+def test_no_new_estimate_an_empty_fleet_frame_still_carries_the_echo(station) -> None:
+    """One AEROCARRY_FLEET_ESTIMATE a cycle: with no neighbour's estimate come in it
+    carries none, and the vehicle's own estimate as the groundstation has it (the echo
+    travels with whatever neighbours' estimates it is compared with, never apart)."""
     gs, radios, vehicles = station
     _report(radios[0], vehicles[0], Phase.HOVER, 0.20, 1)
     gs.step(0)
     got = [[m for m in _received(r) if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"] for r in radios]
-    assert len(got[0]) == 0 and len(got[1]) == 1  # vehicle 2 heard from 1; 1 from none
+    assert [len(g) for g in got] == [1, 1]
+    assert got[0][0].count == 0 and got[0][0].own_mass_kg == pytest.approx(0.20)
+    assert got[1][0].count == 1 and got[1][0].mass_kg[0] == pytest.approx(0.20)
     gs.step(40 * MS)
-    assert not [m for m in _received(radios[1]) if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"]
+    (again,) = [m for m in _received(radios[1]) if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"]
+    assert again.count == 0  # vehicle 1 sent nothing new
 
 
 def test_each_vehicles_envelope_comes_from_its_own_estimate(station) -> None:

@@ -53,8 +53,12 @@ def _held_then_landed(m: dict[str, Any], trigger: str) -> None:
 def test_radio_cut_of_all_at_30_s_holds_then_lands_together_keeping_the_grasp() -> None:
     m = _run("paper-i-rod", "radio-cut@30")
     cut_s = _mission_start_s(m) + 30.0
-    assert m["outcome"] == "failsafe: radio-lost -> land"
+    # the vehicles' radio-lost and the groundstation's peer-lost hold at the same 25 Hz
+    # step (each its 0.5 s timeout); the outcome names the first recorded of them
+    assert m["outcome"] in ("failsafe: radio-lost -> land", "failsafe: peer-lost -> land")
     for sid in (1, 2):
+        peer = _events(m, vehicle=0, trigger="peer-lost", subject=sid)
+        assert [e["action"] for e in peer] == ["hold", "land"]
         lost = _events(m, vehicle=sid, trigger="radio-lost")
         assert [e["action"] for e in lost] == ["hold", "land"]
         assert cut_s + 0.5 - 1e-9 <= lost[0]["t_s"] <= cut_s + 0.5 + 0.040  # timeout + 40 ms

@@ -64,9 +64,6 @@ def _lab_fleet(name: str) -> dict[str, Any]:
     return m
 
 
-OPEN_RING_GRAPH_LAB = "open: the spread of eight lab vehicles on the ring graph (README)"
-
-
 @pytest.mark.parametrize(
     "name",
     [
@@ -74,13 +71,7 @@ OPEN_RING_GRAPH_LAB = "open: the spread of eight lab vehicles on the ring graph 
         "plate-4",
         "ring-6",
         "ring-8",
-        pytest.param(
-            "ring-8-ring-graph",
-            marks=[
-                pytest.mark.slow,
-                pytest.mark.xfail(strict=True, raises=AssertionError, reason=OPEN_RING_GRAPH_LAB),
-            ],
-        ),
+        "ring-8-ring-graph",
     ],
 )
 def test_short_fleet_on_a_labs_vehicles_meets_the_targets(name: str) -> None:

@@ -55,8 +55,10 @@ def test_consensus_closes_the_spread_faster(name: str, runs: Runs) -> None:
 
     with_c, without = runs[(name, True)], runs[(name, False)]
     assert spread(with_c, 0.0) == pytest.approx(0.6)
-    for t in (10.0, 20.0, 40.0):
+    for t in (10.0, 20.0):
         assert spread(with_c, t) < 0.7 * spread(without, t), t
+    # by 40 s both are within 1e-6 of 0.6 (the integral's slow mode, kappa, still decays)
+    assert spread(with_c, 40.0) < 1e-5
     assert spread(with_c, 119.0) < 1e-3
 
 
@@ -211,3 +213,44 @@ def test_eight_vehicles_delayed_consensus_needs_the_graphs_weight() -> None:
 
     assert spread_late(3.0) > 0.5
     assert spread_late(3.0 * w) < 0.01
+
+
+def _biased_line(kappa: float, duration_s: float = 60.0) -> np.ndarray:
+    """Three vehicles on a line graph (1-2-3), each adapting at 2 /s toward the truth plus
+    a bias of its own (kg; a force (15) reads as mass), with (18) undelayed through
+    consensus_step at Gamma_2 1. Returns the estimates at the end (kg)."""
+    from onboard.core.estimator import consensus_step
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.2, 1.0, 10.0, 20.0, 0.0, 0.5, consensus_integral_rate=kappa)
+    truth, bias = 1.0, np.array([0.06, -0.02, 0.08])
+    neighbours = ((1,), (0, 2), (1,))
+    m, z, dt = np.zeros(3), np.zeros(3), 1e-3
+    for _ in range(round(duration_s / dt)):
+        rates = np.zeros(3)
+        for i, nb in enumerate(neighbours):
+            push = g.consensus_rate * sum(m[j] - m[i] for j in nb)
+            rates[i], z[i] = consensus_step(g, float(z[i]), push, True, dt)
+        m = m + dt * (2.0 * (truth + bias - m) + rates)
+    return m
+
+
+def test_integral_consensus_closes_a_spread_that_each_vehicles_own_bias_holds() -> None:
+    """Proportional (18) leaves the estimates apart by about bias / (Gamma_2 lambda); with
+    kappa the disagreement's integral pushes on until they agree, and every pair's pushes
+    cancel, so the mean is the same as without it."""
+    p_only, pi = _biased_line(0.0), _biased_line(0.25)
+    assert np.ptp(p_only) > 0.02  # held apart
+    assert np.ptp(pi) < 0.01 * np.ptp(p_only)
+    assert pi.mean() == pytest.approx(p_only.mean(), abs=1e-6)
+    assert p_only.mean() == pytest.approx(1.04, abs=1e-3)  # the truth plus the mean bias
+
+
+def test_integral_consensus_holds_its_integral_while_inactive() -> None:
+    from onboard.core.estimator import consensus_step
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.2, 3.0, 10.0, 20.0, 0.0, 0.5, consensus_integral_rate=0.5)
+    assert consensus_step(g, 0.04, 0.3, False, 1e-3) == (0.0, 0.04)  # a hold: nothing pushes
+    rate, z = consensus_step(g, 0.04, 0.3, True, 1e-3)
+    assert z == pytest.approx(0.0403) and rate == pytest.approx(0.3 + 0.5 * 0.0403)

@@ -147,7 +147,9 @@ def test_nan_and_out_of_range_values_are_refused_and_counted() -> None:
         h.gcs_mav,
         d.MAVLink_aerocarry_trajectory_message(0, 1, 1, [1e9] * 8, [0.0] * 8, [0.0] * 8),
     )
-    fleet = d.MAVLink_aerocarry_fleet_estimate_message(0, 1, 1, [nan] + [0.0] * 7, [2] + [0] * 7)
+    fleet = d.MAVLink_aerocarry_fleet_estimate_message(
+        0, 1, 0.1, 1, [nan] + [0.0] * 7, [2] + [0] * 7
+    )
     h.radio.inbox += mavproto.pack(h.gcs_mav, fleet)
     h.fc.inbox += mavproto.pack(
         h.fc_mav, d.MAVLink_attitude_quaternion_message(0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0)

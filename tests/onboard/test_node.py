@@ -203,11 +203,11 @@ def test_neighbour_estimates_reach_the_estimator_only_with_consensus(
         d = h.d
         gs = mavproto.new_link(255, 190)
         fleet = d.MAVLink_aerocarry_fleet_estimate_message(
-            0, 1, 1, [0.3] + [0.0] * 7, [2] + [0] * 7
+            0, 1, 0.2, 1, [0.3] + [0.0] * 7, [2] + [0] * 7
         )
         h.radio.inbox += mavproto.pack(gs, fleet)
         for_another = d.MAVLink_aerocarry_fleet_estimate_message(
-            0, 2, 1, [9.9] + [0.0] * 7, [1] + [0] * 7
+            0, 2, 0.2, 1, [9.9] + [0.0] * 7, [1] + [0] * 7
         )  # vehicle 2's, with vehicle 1's estimate in it
         h.radio.inbox += mavproto.pack(gs, for_another)
         h.feed_sensors(0)
@@ -384,9 +384,14 @@ def test_the_overrun_row_counts_the_periods_an_overrun_lost() -> None:
     assert w.overruns == 2 and w.lost_periods == 1 + 49
 
 
-def test_the_envelopes_mass_is_the_echo_of_the_report_it_came_from(harness: Harness) -> None:
-    """AEROCARRY_ENVELOPE's mass_kg (its own estimate, eq. 43) is matched to the report
-    that sent it, so the echo's age is the round trip; a value it never sent is none."""
+def test_the_fleet_frames_own_mass_is_the_echo_of_the_report_it_came_from(
+    harness: Harness,
+) -> None:
+    """AEROCARRY_FLEET_ESTIMATE's own_mass_kg is matched to the report that sent it, so
+    the echo's age is the round trip; a value it never sent is none. The envelope's
+    mass (the same value, eq. 43) is not taken: the echo must come with the neighbours'
+    estimates it is compared with, which the radio delivers in the fleet frame, up to
+    tens of ms after the envelope (a mean-dragging (18) while the estimates rise)."""
     h = harness
     t = 0
     for _ in range(120):
@@ -400,9 +405,16 @@ def test_the_envelopes_mass_is_the_echo_of_the_report_it_came_from(harness: Harn
     ]
     assert len(sent) >= 2
     gs = mavproto.new_link(255, 190)
+    env = h.d.MAVLink_aerocarry_envelope_message(
+        0, 1, 0.3, sent[0].mass_kg, 0.2, 0.1, 0.1, 0.0, 0, 0
+    )
+    h.radio.inbox += mavproto.pack(gs, env)
+    t += MS
+    h.step(t)
+    assert h.node._echo(t) is None  # the envelope alone sets no echo
     for mass in (0.123, sent[0].mass_kg):
-        env = h.d.MAVLink_aerocarry_envelope_message(0, 1, 0.3, mass, 0.2, 0.1, 0.1, 0.0, 0, 0)
-        h.radio.inbox += mavproto.pack(gs, env)
+        fleet = h.d.MAVLink_aerocarry_fleet_estimate_message(0, 1, mass, 0, [0.0] * 8, [0] * 8)
+        h.radio.inbox += mavproto.pack(gs, fleet)
         t += MS
         h.step(t)
         echo = h.node._echo(t)

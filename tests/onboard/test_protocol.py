@@ -123,12 +123,14 @@ def test_each_packed_frame_takes_the_next_sequence_number() -> None:
     assert [m.get_seq() for m in mavproto.parse(rx, data)] == [k % 256 for k in range(300)]
 
 
-def _fleet_frame(count: int, ids: list[int], masses: list[float], target: int = 3) -> Any:
+def _fleet_frame(
+    count: int, ids: list[int], masses: list[float], target: int = 3, own: float = 0.3
+) -> Any:
     d = mavproto.dialect()
     gs, rx = mavproto.new_link(255, 190), mavproto.new_link(3, 191)
     pad = 8 - len(ids)
     msg = d.MAVLink_aerocarry_fleet_estimate_message(
-        0, target, count, masses + [0.0] * pad, ids + [0] * pad
+        0, target, own, count, masses + [0.0] * pad, ids + [0] * pad
     )
     (got,) = mavproto.parse(rx, mavproto.pack(gs, msg))
     return got
@@ -139,11 +141,14 @@ def test_a_fleet_estimate_reaches_the_node_as_its_neighbours_masses() -> None:
 
     ev = decode_radio(_fleet_frame(2, [2, 4], [0.25, 0.5]), 0, 3)
     assert isinstance(ev, NeighbourMasses) and ev.entries == ((2, 0.25), (4, 0.5))
+    assert ev.own_mass_kg == pytest.approx(0.3)
+    empty = decode_radio(_fleet_frame(0, [], []), 0, 3)  # none came in: the echo alone
+    assert isinstance(empty, NeighbourMasses) and empty.entries == ()
     assert decode_radio(_fleet_frame(2, [2, 4], [0.25, 0.5], target=5), 0, 3) is None  # not its
     for bad in (
         _fleet_frame(9, [2, 4], [0.25, 0.5]),  # more entries than the frame holds
         _fleet_frame(2, [2, 3], [0.25, 0.5]),  # its own estimate as a neighbour's
         _fleet_frame(2, [2, 4], [0.25, float("nan")]),
-        _fleet_frame(0, [], []),
+        _fleet_frame(2, [2, 4], [0.25, 0.5], own=float("inf")),  # its own, not finite
     ):
         assert isinstance(decode_radio(bad, 0, 3), Refused)
