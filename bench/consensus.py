@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.core.estimator import NeighbourEstimate, consensus_rate
+from onboard.core.estimator import consensus_rate
 from onboard.model.graph import (
     ConsensusGraph,
     Neighbours,
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     # the vehicle file's Gamma_2 as the node holds it to the delay bound (consensus_rate)
     gains = load_vehicle(CONFIG_DIR / "firefly_2dof.toml").estimator
-    gamma2 = consensus_rate(gains, NeighbourEstimate(0.0, round(args.delay_s * 1e9)))
+    gamma2 = consensus_rate(gains, args.delay_s)
     rows = []
     print(f"Gamma_2 = {gamma2:g} /s, estimates {args.delay_s * 1e3:g} ms old")
     head = ("graph", "N", "lambda2(L)", "lambda2(WL)", "rate 1/s", "to 1 %")

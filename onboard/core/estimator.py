@@ -85,9 +85,27 @@ def disagreement_kg(
     return float(sum(fresh)) - len(fresh) * ref
 
 
-def consensus_rate(
-    gains: EstimatorGains, echo: NeighbourEstimate | None, weight: float = 1.0
-) -> float:
+ROUND_TRIP_FILTER_S = 1.0  # the time constant of the round trip's running mean
+
+
+def smoothed_round_trip_s(
+    gains: EstimatorGains, previous_s: float | None, echo: NeighbourEstimate | None, dt_s: float
+) -> float | None:
+    """The echo's round trip (s) as a running mean (ROUND_TRIP_FILTER_S): its age, from the
+    report it echoes to now, rises by a cycle between frames and falls at each. Every
+    vehicle on one radio then holds Gamma_2 to about the same bound: the pushes of a pair
+    stay equal and opposite, so the fleet's mean, and the integral consensus's, stay
+    still (an age-by-age bound made each step's rates differ). None until a fresh echo;
+    unchanged while none is fresh."""
+    if echo is None or not _fresh(gains, echo) or echo.age_ns <= 0:
+        return previous_s
+    age_s = echo.age_ns * 1e-9
+    if previous_s is None:
+        return age_s
+    return previous_s + (age_s - previous_s) * min(1.0, dt_s / ROUND_TRIP_FILTER_S)
+
+
+def consensus_rate(gains: EstimatorGains, round_trip: float | None, weight: float = 1.0) -> float:
     """Gamma_2 (1/s) per neighbour: as configured, or half delayed consensus's bound,
     times the vehicle's weight in the consensus graph (onboard.model.graph).
 
@@ -96,12 +114,12 @@ def consensus_rate(
     d_i) the law is Gamma_2 (2 / lambda_max) D^-1 L, whose largest eigenvalue is 2
     Gamma_2 on any graph, as the paper's two vehicles' (weight 1): the bound is Gamma_2
     <= pi / (4 tau), held to pi / (8 tau) (a gain margin of 2), for any N and graph.
-    tau is the echo's age: its round trip through the radio and the relay on the
-    vehicle's own clock (the neighbours' came in the same burst). Without a fresh
-    echo, Gamma_2 as configured."""
+    tau is round_trip (s, smoothed_round_trip_s): the echo's round trip through the radio and the
+    relay on the vehicle's own clock (the neighbours' came in the same frame). None (no
+    echo yet): Gamma_2 as configured."""
     rate = gains.consensus_rate
-    if echo is not None and _fresh(gains, echo) and echo.age_ns > 0:
-        rate = min(rate, math.pi / (8.0 * echo.age_ns * 1e-9))
+    if round_trip is not None and round_trip > 0.0:
+        rate = min(rate, math.pi / (8.0 * round_trip))
     return rate * weight
 
 

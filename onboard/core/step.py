@@ -29,6 +29,7 @@ from onboard.core.estimator import (
     estimator_kernel,
     fresh_neighbours,
     share_scale,
+    smoothed_round_trip_s,
 )
 from onboard.core.state_filter import Measurement, MocapGate, StateFilter
 from onboard.jit import jit, mm, mv
@@ -336,6 +337,7 @@ class OnboardCore:
         self.scalars[MASS] = self.scalars[MASS_LOCAL] = start.mass_kg
         self.scalars[THRUST] = v.total_mass_kg * GRAVITY_M_S2
         self.consensus_integral_kg = 0.0  # z of consensus_step (kg)
+        self.round_trip_s: float | None = None  # the echo's, a running mean (smoothed_round_trip_s)
         self._last_t_ns: int | None = None
         self._blend = (0.0, 0.0)  # (dt, blend(dt)): the filter step of (22), cached
         self._oMf, self._ee = self.dynamics.data.oMf, self.dynamics.ee_frame
@@ -347,8 +349,9 @@ class OnboardCore:
         est = self.vehicle.estimator
         fresh = bool(neighbours) and bool(fresh_neighbours(est, neighbours))
         push = 0.0
+        self.round_trip_s = smoothed_round_trip_s(est, self.round_trip_s, echo, dt)
         if fresh:
-            rate = consensus_rate(est, echo, self.consensus_weight)
+            rate = consensus_rate(est, self.round_trip_s, self.consensus_weight)
             push = rate * disagreement_kg(est, neighbours, float(self.scalars[MASS]), echo)
         out, self.consensus_integral_kg = consensus_step(
             est, self.consensus_integral_kg, push, fresh, dt

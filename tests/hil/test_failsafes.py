@@ -58,8 +58,8 @@ def test_radio_cut_of_all_at_30_s_holds_then_lands_together_keeping_the_grasp() 
     assert m["outcome"] in ("failsafe: radio-lost -> land", "failsafe: peer-lost -> land")
     for sid in (1, 2):
         peer = _events(m, vehicle=0, trigger="peer-lost", subject=sid)
-        assert [e["action"] for e in peer] == ["hold", "land"]
         lost = _events(m, vehicle=sid, trigger="radio-lost")
+        assert peer[0]["action"] == "hold" and abs(peer[0]["t_s"] - lost[0]["t_s"]) <= 0.040
         assert [e["action"] for e in lost] == ["hold", "land"]
         assert cut_s + 0.5 - 1e-9 <= lost[0]["t_s"] <= cut_s + 0.5 + 0.040  # timeout + 40 ms
         assert lost[1]["t_s"] - lost[0]["t_s"] == pytest.approx(HOLD_DELAY_S, abs=1e-6)

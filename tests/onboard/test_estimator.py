@@ -143,9 +143,25 @@ def test_consensus_rate_is_held_within_the_delay_bound() -> None:
 
     g = EstimatorGains(0.2, 3.0, 10.0, 20.0, 0.0, 0.5)
     assert consensus_rate(g, None) == 3.0
-    assert consensus_rate(g, NeighbourEstimate(0.3, 80_000_000)) == 3.0
-    assert consensus_rate(g, NeighbourEstimate(0.3, 400_000_000)) == pytest.approx(math.pi / 3.2)
-    assert consensus_rate(g, NeighbourEstimate(0.3, 700_000_000)) == 3.0  # stale: no echo
+    assert consensus_rate(g, 0.08) == 3.0
+    assert consensus_rate(g, 0.4) == pytest.approx(math.pi / 3.2)
+
+
+def test_the_round_trip_is_a_running_mean_of_the_echos_age() -> None:
+    """The age rises a cycle between frames and falls at each: the bound follows its
+    mean over about a second, not each step's age, so that every vehicle's rate is about
+    the same; a stale echo leaves it as it was."""
+    from onboard.core.estimator import smoothed_round_trip_s
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.2, 3.0, 10.0, 20.0, 0.0, 0.5)
+    assert smoothed_round_trip_s(g, None, None, 1e-3) is None
+    rt = smoothed_round_trip_s(g, None, NeighbourEstimate(0.3, 80_000_000), 1e-3)
+    assert rt == pytest.approx(0.08)
+    for k in range(5000):  # a 40 ms sawtooth from 80 to 120 ms: its mean is 100 ms
+        rt = smoothed_round_trip_s(g, rt, NeighbourEstimate(0.3, (80 + k % 40) * 1_000_000), 1e-3)
+    assert rt == pytest.approx(0.0995, abs=0.003)
+    assert smoothed_round_trip_s(g, rt, NeighbourEstimate(0.3, 700_000_000), 1e-3) == rt
 
 
 def test_a_delay_beyond_the_bound_sets_the_estimates_swinging_and_the_held_rate_does_not(
