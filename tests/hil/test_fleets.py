@@ -4,9 +4,8 @@ the full ones with -m slow), and their mass error is no worse than twice the two
 vehicles' on the same hover. CI flies the eight vehicles on the ring graph only (the
 sparser graph, the harder case for the spread): ring-8-short with every pair
 neighbours is a slow test. On a lab's vehicles (NAME-lab-short: drawn plants, the
-lab's sensors, a calibration hover first) all four meet every threshold in CI; eight
-on the ring graph miss the spread (README, "On a lab's vehicles"), held to that known
-failure by a slow test."""
+lab's sensors, a calibration hover first) all five, eight on the ring graph among
+them, meet every threshold in CI (README, "On a lab's vehicles")."""
 
 from __future__ import annotations
 
