@@ -76,13 +76,18 @@ def disagreement_kg(
     consensus). Compared with the current m_hat it drags the mean by about
     Gamma_2 * delay.
     """
-    if not neighbours:
-        return 0.0
-    fresh = fresh_neighbours(gains, neighbours)
-    if not fresh:
+    fresh = fresh_neighbours(gains, neighbours) if neighbours else []
+    return fresh_disagreement_kg(gains, fresh, mass_kg, echo)
+
+
+def fresh_disagreement_kg(
+    gains: EstimatorGains, fresh_kg: Sequence[float], mass_kg: float, echo: NeighbourEstimate | None
+) -> float:
+    """disagreement_kg of neighbours' masses already found fresh (fresh_neighbours)."""
+    if not fresh_kg:
         return 0.0
     ref = echo.mass_kg if echo is not None and _fresh(gains, echo) else mass_kg
-    return float(sum(fresh)) - len(fresh) * ref
+    return float(sum(fresh_kg)) - len(fresh_kg) * ref
 
 
 ROUND_TRIP_FILTER_S = 1.0  # the time constant of the round trip's running mean

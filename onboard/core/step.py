@@ -25,8 +25,8 @@ from onboard.core.estimator import (
     NeighbourEstimate,
     consensus_rate,
     consensus_step,
-    disagreement_kg,
     estimator_kernel,
+    fresh_disagreement_kg,
     fresh_neighbours,
     share_scale,
     smoothed_round_trip_s,
@@ -347,14 +347,14 @@ class OnboardCore:
     ) -> float:
         """(18)'s term in m_hat-dot (kg/s), its integral advanced (consensus_step)."""
         est = self.vehicle.estimator
-        fresh = bool(neighbours) and bool(fresh_neighbours(est, neighbours))
+        fresh = fresh_neighbours(est, neighbours) if neighbours else []
         push = 0.0
         self.round_trip_s = smoothed_round_trip_s(est, self.round_trip_s, echo, dt)
         if fresh:
             rate = consensus_rate(est, self.round_trip_s, self.consensus_weight)
-            push = rate * disagreement_kg(est, neighbours, float(self.scalars[MASS]), echo)
+            push = rate * fresh_disagreement_kg(est, fresh, float(self.scalars[MASS]), echo)
         out, self.consensus_integral_kg = consensus_step(
-            est, self.consensus_integral_kg, push, fresh, dt
+            est, self.consensus_integral_kg, push, bool(fresh), dt
         )
         return out
 

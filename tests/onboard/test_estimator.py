@@ -10,6 +10,7 @@ from onboard.core.estimator import (
     NeighbourEstimate,
     estimator_step,
     fresh_neighbours,
+    lyapunov,
 )
 from onboard.model.params import Setup
 from tests.onboard.synthetic_plant import Run, simulate
@@ -270,3 +271,26 @@ def test_integral_consensus_holds_its_integral_while_inactive() -> None:
     assert consensus_step(g, 0.04, 0.3, False, 1e-3) == (0.0, 0.04)  # a hold: nothing pushes
     rate, z = consensus_step(g, 0.04, 0.3, True, 1e-3)
     assert z == pytest.approx(0.0403) and rate == pytest.approx(0.3 + 0.5 * 0.0403)
+
+
+def test_the_integral_consensus_term_keeps_v_from_rising() -> None:
+    """Two agreeing vehicles at the true mass whose integrals are apart: kappa z moves
+    their estimates away from the truth, so V without the integral's term rises; with
+    kappa / (2 Gamma_1 Gamma_2) z^T L^+ z (lyapunov) it does not (no excitation: the
+    consensus alone acts)."""
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.2, 3.0, 10.0, 20.0, 0.0, 0.5, consensus_integral_rate=0.5)
+    bare = EstimatorGains(0.2, 3.0, 10.0, 20.0, 0.0, 0.5)  # the same V without the term
+    truth, zero = 0.3, np.zeros(8)
+    s = [EstimatorState(zero, truth, 0.02), EstimatorState(zero, truth, -0.02)]
+    with_term, without = [lyapunov(g, s, truth)], [lyapunov(bare, s, truth)]
+    for _ in range(3000):
+        s = [estimator_step(g, s[i], zero, zero, [s[1 - i].mass_kg], 1e-3)[0] for i in range(2)]
+        with_term.append(lyapunov(g, s, truth))
+        without.append(lyapunov(bare, s, truth))
+    assert without[0] == 0.0 and max(without) > 0.03 * with_term[0]  # it rises from 0
+    # the explicit consensus step adds O(dt^2) at the start, where z pushes and the
+    # estimates have yet to part: never more than 1e-4 of V, against 3 % without
+    assert max(with_term) <= (1.0 + 1e-4) * with_term[0]
+    assert with_term[-1] < 0.5 * with_term[0]
