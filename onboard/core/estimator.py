@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -31,9 +30,9 @@ from onboard.model.frames import Array
 from onboard.model.params import N_DOF, EstimatorGains
 
 
-@dataclass(frozen=True)
-class NeighbourEstimate:
-    """A neighbour's payload-mass estimate as received, and how old it is."""
+class NeighbourEstimate(NamedTuple):
+    """A neighbour's payload-mass estimate as received, and how old it is (a tuple: the
+    node makes one per neighbour each 1 kHz step)."""
 
     mass_kg: float
     age_ns: int
@@ -77,17 +76,39 @@ def disagreement_kg(
     Gamma_2 * delay.
     """
     fresh = fresh_neighbours(gains, neighbours) if neighbours else []
-    return fresh_disagreement_kg(gains, fresh, mass_kg, echo)
-
-
-def fresh_disagreement_kg(
-    gains: EstimatorGains, fresh_kg: Sequence[float], mass_kg: float, echo: NeighbourEstimate | None
-) -> float:
-    """disagreement_kg of neighbours' masses already found fresh (fresh_neighbours)."""
-    if not fresh_kg:
+    if not fresh:
         return 0.0
     ref = echo.mass_kg if echo is not None and _fresh(gains, echo) else mass_kg
-    return float(sum(fresh_kg)) - len(fresh_kg) * ref
+    return float(sum(fresh)) - len(fresh) * ref
+
+
+def consensus_term(
+    gains: EstimatorGains,
+    neighbours: Sequence[NeighbourEstimate],
+    echo: NeighbourEstimate | None,
+    mass_kg: float,
+    round_trip_s: float | None,
+    integral_kg: float,
+    weight: float,
+    dt_s: float,
+) -> tuple[float, float, float | None]:
+    """One step of (18)'s term on the 1 kHz path, the neighbours looked at once:
+    disagreement_kg at Gamma_2 w_i held to the round trip's bound (consensus_rate,
+    smoothed_round_trip_s), and its integral (consensus_step). Returns the term in
+    m_hat-dot (kg/s), the new integral (kg) and the new round trip (s)."""
+    max_age_ns = int(gains.neighbour_max_age_s * 1e9)
+    total_kg, n = 0.0, 0
+    for nb in neighbours:
+        if 0 <= nb.age_ns <= max_age_ns:
+            total_kg += nb.mass_kg
+            n += 1
+    round_trip_s = smoothed_round_trip_s(gains, round_trip_s, echo, dt_s)
+    if n == 0:
+        return 0.0, integral_kg, round_trip_s
+    ref = echo.mass_kg if echo is not None and 0 <= echo.age_ns <= max_age_ns else mass_kg
+    push = consensus_rate(gains, round_trip_s, weight) * (total_kg - n * ref)
+    term, z = consensus_step(gains, integral_kg, push, True, dt_s)
+    return term, z, round_trip_s
 
 
 ROUND_TRIP_FILTER_S = 1.0  # the time constant of the round trip's running mean

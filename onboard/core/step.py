@@ -23,13 +23,9 @@ from onboard.core.controller import (
 from onboard.core.estimator import (
     EstimatorState,
     NeighbourEstimate,
-    consensus_rate,
-    consensus_step,
+    consensus_term,
     estimator_kernel,
-    fresh_disagreement_kg,
-    fresh_neighbours,
     share_scale,
-    smoothed_round_trip_s,
 )
 from onboard.core.state_filter import Measurement, MocapGate, StateFilter
 from onboard.jit import jit, mm, mv
@@ -345,16 +341,16 @@ class OnboardCore:
     def _consensus(
         self, neighbours: Sequence[NeighbourEstimate], echo: NeighbourEstimate | None, dt: float
     ) -> float:
-        """(18)'s term in m_hat-dot (kg/s), its integral advanced (consensus_step)."""
-        est = self.vehicle.estimator
-        fresh = fresh_neighbours(est, neighbours) if neighbours else []
-        push = 0.0
-        self.round_trip_s = smoothed_round_trip_s(est, self.round_trip_s, echo, dt)
-        if fresh:
-            rate = consensus_rate(est, self.round_trip_s, self.consensus_weight)
-            push = rate * fresh_disagreement_kg(est, fresh, float(self.scalars[MASS]), echo)
-        out, self.consensus_integral_kg = consensus_step(
-            est, self.consensus_integral_kg, push, bool(fresh), dt
+        """(18)'s term in m_hat-dot (kg/s), its integral and the round trip advanced."""
+        out, self.consensus_integral_kg, self.round_trip_s = consensus_term(
+            self.vehicle.estimator,
+            neighbours,
+            echo,
+            float(self.scalars[MASS]),
+            self.round_trip_s,
+            self.consensus_integral_kg,
+            self.consensus_weight,
+            dt,
         )
         return out
 

@@ -148,6 +148,44 @@ def test_consensus_rate_is_held_within_the_delay_bound() -> None:
     assert consensus_rate(g, 0.4) == pytest.approx(math.pi / 3.2)
 
 
+@pytest.mark.parametrize(
+    ("ages_ms", "echo_ms", "round_trip_s"),
+    [
+        ((60, 60, 60), 60, None),  # every estimate fresh, no round trip yet
+        ((60, 600, 60), 60, 0.2),  # one stale neighbour; the bound holds Gamma_2
+        ((60, 60, 60), 600, 0.05),  # a stale echo: the current estimate is compared
+        ((600, 600, 600), 60, 0.05),  # none fresh: nothing pushes, z is held
+        ((), None, None),
+    ],
+)
+def test_the_one_pass_consensus_term_is_the_laws_composition(
+    ages_ms: tuple[int, ...], echo_ms: int | None, round_trip_s: float | None
+) -> None:
+    """consensus_term, the 1 kHz path's one pass over the neighbours, gives bit for bit
+    what disagreement_kg, consensus_rate, smoothed_round_trip_s and consensus_step give
+    one after another."""
+    from onboard.core.estimator import (
+        consensus_rate,
+        consensus_step,
+        consensus_term,
+        disagreement_kg,
+        fresh_neighbours,
+        smoothed_round_trip_s,
+    )
+    from onboard.model.params import EstimatorGains
+
+    g = EstimatorGains(0.2, 6.0, 10.0, 20.0, 0.0, 0.5, consensus_integral_rate=0.25)
+    nb = [NeighbourEstimate(0.3 + 0.01 * k, a * 1_000_000) for k, a in enumerate(ages_ms)]
+    echo = None if echo_ms is None else NeighbourEstimate(0.27, echo_ms * 1_000_000)
+    dt, mass, z, weight = 1e-3, 0.25, 0.004, 0.6
+    got = consensus_term(g, nb, echo, mass, round_trip_s, z, weight, dt)
+    rt = smoothed_round_trip_s(g, round_trip_s, echo, dt)
+    fresh = bool(fresh_neighbours(g, nb))
+    push = consensus_rate(g, rt, weight) * disagreement_kg(g, nb, mass, echo) if fresh else 0.0
+    assert got == (*consensus_step(g, z, push, fresh, dt), rt)
+    assert (got[1] == z) == (not fresh)
+
+
 def test_the_round_trip_is_a_running_mean_of_the_echos_age() -> None:
     """The age rises a cycle between frames and falls at each: the bound follows its
     mean over about a second, not each step's age, so that every vehicle's rate is about
