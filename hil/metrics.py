@@ -23,6 +23,22 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+def _integral_sums(
+    vehicles: list[VehicleSeries], idx: np.ndarray, end_hover: int
+) -> dict[str, float]:
+    """consensus_integral_sum_kg and _max_kg (see compute), where every row has each z."""
+    z = [v.consensus_integral_kg for v in vehicles]
+    if not all(len(x) > int(idx[-1]) for x in z):  # a series written without them
+        return {}
+    z_sum = np.array(z).T[idx].sum(axis=1)
+    if not np.isfinite(z_sum).all():  # the radio's view (real time) carries no z
+        return {}
+    return {
+        "consensus_integral_sum_kg": float(z_sum[end_hover - idx[0]]),
+        "consensus_integral_sum_max_kg": float(np.abs(z_sum).max()),
+    }
+
+
 def compute(
     series: Series,
     payload_mass_kg: float,
@@ -38,6 +54,10 @@ def compute(
     over the transport only. consensus_free_spread_max_pct: the largest spread of the
     consensus-free estimates over the transport, % of their mean (the figure the
     estimates-disagree row holds the fleet on beyond its own_spread_max).
+    consensus_integral_sum_kg: the vehicles' consensus integrals z summed at the end of
+    the hover, each z the integral of its vehicle's consensus push: where every pair's
+    pushes cancel, as (18) with the echo makes them, 0, and the fleet's mean moves as
+    without consensus; _max_kg its largest magnitude over the mission. Lockstep only.
     """
     t_m = np.array(series.mission_t_s)
     flying = np.isfinite(t_m)
@@ -58,6 +78,8 @@ def compute(
     out["consensus_spread_hover_rms_pct"] = (
         float(np.sqrt(np.mean(spread[hover] ** 2))) if hover.any() else float("nan")
     )
+
+    out.update(_integral_sums(series.vehicles, idx, end_hover))
 
     transport = t_m[idx] > hover_s
     own = np.array([v.local_mass_kg for v in series.vehicles]).T[idx]

@@ -38,13 +38,15 @@ class PlanView(NamedTuple):
 
 
 class VehicleView(NamedTuple):
-    """One vehicle's filtered state q (paper order), mass estimate (kg), thrust (N) and
-    consensus-free mass estimate (kg)."""
+    """One vehicle's filtered state q (paper order), mass estimate (kg), thrust (N),
+    consensus-free mass estimate (kg) and the integral consensus's z (kg; NaN where the
+    radio does not carry it)."""
 
     q: Array
     mass_estimate_kg: float
     thrust_n: float
     local_mass_kg: float
+    consensus_integral_kg: float
 
 
 class ProgramsView(Protocol):
@@ -165,7 +167,13 @@ class InProcessPrograms:
         out = self.nodes[i].output
         if out is None:
             return None
-        return VehicleView(out.q, out.mass_estimate_kg, out.attitude.thrust_n, out.local_mass_kg)
+        return VehicleView(
+            out.q,
+            out.mass_estimate_kg,
+            out.attitude.thrust_n,
+            out.local_mass_kg,
+            out.consensus_integral_kg,
+        )
 
 
 class RadioTap:
@@ -234,7 +242,7 @@ class RadioTap:
             if msg.get_type() == "AEROCARRY_STATE" and msg.get_srcSystem() == i + 1:
                 q = np.array(msg.q, dtype=np.float64)
                 m, own = float(msg.mass_estimate_kg), float(msg.local_mass_kg)
-                self._vehicles[i] = VehicleView(q, m, math.nan, own)
+                self._vehicles[i] = VehicleView(q, m, math.nan, own, math.nan)
             elif msg.get_type() == "AEROCARRY_FAILSAFE":
                 self._failsafe(msg, t_ns)
 

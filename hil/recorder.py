@@ -29,6 +29,7 @@ class VehicleSeries:
     q_est: list[Array] = field(default_factory=list)
     mass_estimate_kg: list[float] = field(default_factory=list)
     local_mass_kg: list[float] = field(default_factory=list)  # consensus-free (Gamma_2 0)
+    consensus_integral_kg: list[float] = field(default_factory=list)  # z (NaN: not known)
     x_e_m: list[float] = field(default_factory=list)  # true end effector, body frame
     z_e_m: list[float] = field(default_factory=list)
     x_e_plan_m: list[float] = field(default_factory=list)
@@ -117,6 +118,7 @@ class Recorder:
             vs.q_est.append(out.q if out is not None else np.full(8, nan))
             vs.mass_estimate_kg.append(out.mass_estimate_kg if out is not None else nan)
             vs.local_mass_kg.append(out.local_mass_kg if out is not None else nan)
+            vs.consensus_integral_kg.append(out.consensus_integral_kg if out is not None else nan)
             vs.thrust_n.append(out.thrust_n if out is not None else nan)
             p_BE = tr.R_WB.T @ (tr.p_WE_m - tr.p_WB_m)
             vs.x_e_m.append(float(p_BE[0]))

@@ -357,7 +357,13 @@ def serve(rx_fd: int, tx_fd: int, mem_fd: int, spin_s: float) -> None:
                 view = (
                     None
                     if o is None
-                    else (o.q.tobytes(), o.mass_estimate_kg, o.attitude.thrust_n, o.local_mass_kg)
+                    else (
+                        o.q.tobytes(),
+                        o.mass_estimate_kg,
+                        o.attitude.thrust_n,
+                        o.local_mass_kg,
+                        o.consensus_integral_kg,
+                    )
                 )
                 events = h.node.failsafe.events
                 new = events[seen[i] :]
@@ -383,6 +389,9 @@ def serve(rx_fd: int, tx_fd: int, mem_fd: int, spin_s: float) -> None:
         conn.close()
 
 
+OutputView = tuple[bytes, float, float, float, float]  # q, m_hat, thrust, own m_hat, z
+
+
 class _Thrust(NamedTuple):
     thrust_n: float
 
@@ -393,6 +402,7 @@ class RemoteOutput(NamedTuple):
     q: np.ndarray
     mass_estimate_kg: float
     local_mass_kg: float
+    consensus_integral_kg: float
     attitude: _Thrust
 
 
@@ -409,7 +419,7 @@ class RemoteNode:
     state each step; its frame counts and calibration after the run."""
 
     def __init__(self) -> None:
-        self._view: tuple[bytes, float, float, float] | None = None
+        self._view: OutputView | None = None
         self._output: RemoteOutput | None = None
         self.failsafe = RemoteMonitor()
         self.frames: dict[str, int] = {}
@@ -422,10 +432,10 @@ class RemoteNode:
             return None
         if self._output is None:
             q = np.frombuffer(view[0], dtype=np.float64).copy()
-            self._output = RemoteOutput(q, view[1], view[3], _Thrust(view[2]))
+            self._output = RemoteOutput(q, view[1], view[3], view[4], _Thrust(view[2]))
         return self._output
 
-    def took(self, view: tuple[bytes, float, float, float] | None) -> None:
+    def took(self, view: OutputView | None) -> None:
         self._view, self._output = view, None
 
 

@@ -66,6 +66,7 @@ class OnboardOutput(NamedTuple):
     tau: Array  # (8,) generalised force of (21)
     mass_estimate_kg: float
     local_mass_kg: float  # m_hat of (17) without (18)'s consensus: its own view
+    consensus_integral_kg: float  # z of the integral consensus (consensus_step)
     q: Array  # (8,) filtered state
     qdot: Array  # (8,)
     s: Array  # (8,) sliding variable
@@ -436,6 +437,7 @@ class OnboardCore:
             tau=tau,
             mass_estimate_kg=m_hat,
             local_mass_kg=m_local,
+            consensus_integral_kg=self.consensus_integral_kg,
             q=q,
             qdot=qd,
             s=s,

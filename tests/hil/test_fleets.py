@@ -27,6 +27,9 @@ def _check_fleet(m: dict[str, Any], n_vehicles: int) -> None:
     assert m["links_overflow"] == 0  # every radio within its 115200 baud
     radios = [v for k, v in m["links"].items() if k.startswith("radio")]
     assert len(radios) == 2 * n_vehicles and max(v["use_pct"] for v in radios) < 90.0
+    # every pair's consensus pushes cancel (the echo compared, not the current estimate):
+    # their integrals sum to nothing, and the fleet's mean is the estimators' own
+    assert m["consensus_integral_sum_max_kg"] <= 0.01 * m["payload_mass_kg"], m
 
 
 SHORT = [pytest.param(f, marks=pytest.mark.slow) if f == "ring-8" else f for f in FLEETS]

@@ -35,8 +35,9 @@ def _row(series: Series, k: int) -> None:
             getattr(vs, name).append(np.full(2, -k - i / 10))
         vs.q_est.append(np.arange(8.0) + k)
         vs.rotor_rpm.append(np.full(6, 1000.0 + k))
-        for name in ("mass_estimate_kg", "local_mass_kg", "x_e_m", "z_e_m", "x_e_plan_m",
-                     "z_e_plan_m", "x_bar_m", "z_bar_m", "h_x", "h_z", "thrust_n"):  # fmt: skip
+        for name in ("mass_estimate_kg", "local_mass_kg", "consensus_integral_kg", "x_e_m",
+                     "z_e_m", "x_e_plan_m", "z_e_plan_m", "x_bar_m", "z_bar_m", "h_x", "h_z",
+                     "thrust_n"):  # fmt: skip
             getattr(vs, name).append(k + 0.5 * i)
 
 
