@@ -21,6 +21,7 @@ from groundstation.coordination import end_effector_target
 from groundstation.planner import VehiclePlanner
 from groundstation.trajectory import PaperTrajectory
 from onboard.core.controller import Setpoint
+from onboard.core.estimator import NeighbourEstimate
 from onboard.core.state_filter import MocapPose
 from onboard.core.step import OnboardCore
 from onboard.failsafe import Monitor, Trigger, VehicleObservation, vehicle_conditions
@@ -67,6 +68,18 @@ def benchmarks() -> dict[str, Callable[[], object]]:
         clock_m["t_ns"] += 1_000_000
         return core_m.step(clock_m["t_ns"], (pose,), sp)
 
+    ring = resolve_setup("ring-8")  # every pair neighbours: seven estimates and the echo
+    core_n = OnboardCore(ring, 0, q0)
+    clock_n = {"t_ns": 0}
+
+    def onboard_step_with_neighbours() -> object:
+        """A ring-8 vehicle's step with its seven neighbours' estimates and its echo, 40 ms
+        old, as the node hands them over each step."""
+        clock_n["t_ns"] += 1_000_000
+        mass = core_n.mass_estimate_kg
+        nb = [NeighbourEstimate(mass + 0.01 * j, 40_000_000) for j in range(7)]
+        return core_n.step(clock_n["t_ns"], (), sp, nb, NeighbourEstimate(mass, 40_000_000))
+
     traj = PaperTrajectory()
     tick = {"k": 0}
 
@@ -105,6 +118,7 @@ def benchmarks() -> dict[str, Callable[[], object]]:
         "onboard_step": onboard_step,
         "failsafe_rows": failsafe_rows,
         "onboard_step_with_mocap": onboard_step_with_mocap,
+        "onboard_step_with_neighbours": onboard_step_with_neighbours,
         "planner_step": planner_step,
         "vehicle_terms": vehicle_terms,
         "payload_forces": payload_step,
@@ -264,6 +278,10 @@ def main() -> int:
 
         results["campaign"] = report()
     if not args.no_realtime:
+        from bench.cold_step import report as cold_report
+
+        print("OnboardCore.step in the daemon's loop, alone, 2 x 10 s: ...", file=sys.stderr)
+        results["cold_step"] = cold_report(10.0)
         results["realtime_daemon_loops"] = _realtime()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
