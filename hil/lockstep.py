@@ -33,7 +33,6 @@ from hil.workers import (
     blocks,
     check_workers,
     make_node,
-    node_frames,
 )
 from onboard.links.transport import Link
 from onboard.links.uri import open_link
@@ -220,7 +219,7 @@ class Lockstep:
 
     def node_frames(self) -> list[dict[str, int]]:
         """metrics.json `frames_received.onboard`: each node's counts (after the run)."""
-        return [n.frames if isinstance(n, RemoteNode) else node_frames(n) for n in self.nodes]
+        return [n.frames if isinstance(n, RemoteNode) else n.frame_counts() for n in self.nodes]
 
     def close(self) -> None:
         if self.workers is not None:

@@ -36,7 +36,7 @@ from hil.faults import Fault
 from onboard.calibration import Calibration, HoverCalibrator
 from onboard.errors import ConfigError
 from onboard.failsafe import Action, FailsafeEvent
-from onboard.links.transport import Link
+from onboard.links.transport import BufferLink, Link
 from onboard.model.params import Setup
 from onboard.node import NodeConfig, VehicleNode
 from onboard.protocol.signing import Signing
@@ -48,7 +48,6 @@ __all__ = [
     "blocks",
     "check_workers",
     "make_node",
-    "node_frames",
 ]
 
 SPIN_S = 0.002  # a process spins this long for its peer's answer, then sleeps
@@ -97,23 +96,6 @@ def make_node(
         signing=Signing(spec.fleet_key, link_id=i + 1, known_link_ids=frozenset(range(n + 1))),
         arm_bus_reopen=arm_bus_reopen,
     )
-
-
-def node_frames(node: VehicleNode) -> dict[str, int]:
-    """metrics.json `frames_received.onboard[i]`: what vehicle i's node took and refused."""
-    c = node.counters
-    return {
-        "flight_controller": c.fc_frames,
-        "radio": c.radio_frames,
-        "can": c.can_frames,
-        "can_unknown": c.can_unknown,
-        "can_error_frames": c.can_error_frames,
-        "can_failures": c.can_failures,
-        "can_reopened": c.can_reopened,
-        "mocap_rejected": node.core.filter.rejected if node.core else 0,
-        "refused": c.refused,
-        "signing_rejected": node.signing.rejected if node.signing else 0,
-    }
 
 
 def check_workers(workers: int, realtime: bool, faults: Sequence[Fault], n_vehicles: int) -> None:
@@ -170,23 +152,6 @@ def _message(f: Frame, channel: str, is_rx: bool) -> can.Message:
         data=f[6],
         is_rx=is_rx,
     )
-
-
-class BufferLink(Link):
-    """A worker node's end of a link: receives the bytes the main process took for this
-    step; keeps each send (one packet) for the main process to send on."""
-
-    def __init__(self, name: str) -> None:
-        super().__init__(name)
-        self.inbox = b""
-        self.outbox: list[bytes] = []
-
-    def _send(self, data: bytes) -> None:
-        self.outbox.append(data)
-
-    def _receive(self) -> bytes:
-        data, self.inbox = self.inbox, b""
-        return data
 
 
 class BufferCanBus(LockstepCanBus):
@@ -341,7 +306,7 @@ def serve(rx_fd: int, tx_fd: int, mem_fd: int, spin_s: float) -> None:
             if kind == "stop":
                 return
             if kind == "finish":
-                reports = {i: (node_frames(h.node), h.node.calibrator) for i, h in hosted.items()}
+                reports = {i: (h.node.frame_counts(), h.node.calibrator) for i, h in hosted.items()}
                 conn.send_bytes(pickle.dumps(("reports", reports), protocol=5))
                 return
             t_ns, inputs = payload

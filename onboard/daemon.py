@@ -348,12 +348,7 @@ class Daemon:
             "stop_reason": self.stop_reason,
             "fc_mode": px4.mode_name(n.fc_mode),
             "fc_armed": n.fc_armed,
-            "frames": {
-                "flight_controller": n.counters.fc_frames,
-                "radio": n.counters.radio_frames,
-                "can": n.counters.can_frames,
-            },
-            "signing_rejected": self.signing.rejected if self.signing else 0,
+            "frames": n.frame_counts(),
             "failsafe_events": [
                 {"t_s": e.t_ns * 1e-9, "trigger": e.trigger.label, "action": e.action.label}
                 for e in n.failsafe.events

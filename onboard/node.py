@@ -212,6 +212,23 @@ class VehicleNode:
     def overruns(self) -> int:
         return self.window.overruns
 
+    def frame_counts(self) -> dict[str, int]:
+        """What the node took and refused on each link: the bench's `metrics.json`
+        (`frames_received.onboard[i]`) and the daemon's summary (`frames`)."""
+        c = self.counters
+        return {
+            "flight_controller": c.fc_frames,
+            "radio": c.radio_frames,
+            "can": c.can_frames,
+            "can_unknown": c.can_unknown,
+            "can_error_frames": c.can_error_frames,
+            "can_failures": c.can_failures,
+            "can_reopened": c.can_reopened,
+            "mocap_rejected": self.core.filter.rejected if self.core else 0,
+            "refused": c.refused,
+            "signing_rejected": self.signing.rejected if self.signing else 0,
+        }
+
     def period_stats_us(self) -> tuple[float, float, float]:
         """Median, 99th percentile and largest step period (us) since the last health
         report (1 Hz)."""

@@ -11,7 +11,7 @@ from types import TracebackType
 
 from onboard.errors import LinkError
 
-__all__ = ["Link", "LinkError", "LinkStats"]
+__all__ = ["BufferLink", "Link", "LinkError", "LinkStats"]
 
 
 @dataclass
@@ -83,3 +83,21 @@ class Link(ABC):
 
     def _close(self) -> None:  # noqa: B027 (a transport with nothing to free)
         """Free what the transport holds."""
+
+
+class BufferLink(Link):
+    """A link whose far end is its owner, in memory: receive() gives what the owner put
+    in inbox; each send (one packet) is kept in outbox for it. A lockstep worker's
+    ends of its nodes' links (hil.workers); the tests' ends of a program's links."""
+
+    def __init__(self, name: str = "buffer") -> None:
+        super().__init__(name)
+        self.inbox = b""
+        self.outbox: list[bytes] = []
+
+    def _send(self, data: bytes) -> None:
+        self.outbox.append(data)
+
+    def _receive(self) -> bytes:
+        data, self.inbox = self.inbox, b""
+        return data

@@ -140,9 +140,9 @@ def test_the_live_table_has_a_row_per_vehicle(i_rod) -> None:
     from groundstation.fly import status_table
     from groundstation.station import GroundStation
     from groundstation.trajectory import PaperTrajectory
-    from tests.links import Pipe
+    from onboard.links.transport import BufferLink
 
-    gs = GroundStation(i_rod, [Pipe(), Pipe()], [1, 2], PaperTrajectory(2.0, 2.0))
+    gs = GroundStation(i_rod, [BufferLink(), BufferLink()], [1, 2], PaperTrajectory(2.0, 2.0))
     gs.step(0)
     lines = status_table(gs).splitlines()
     assert "m-hat kg" in lines[0] and "margin m" in lines[0] and "loop p99 us" in lines[0]

@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from groundstation.mission import load_mission
 from groundstation.station import GroundStation
 from groundstation.trajectory import PaperTrajectory
+from onboard.links.transport import BufferLink
 from onboard.model.params import resolve_setup
 from tests.hostile import GCS_MESSAGES, MOCAP_MESSAGES, load_mutated, mavlink_inputs
-from tests.links import Pipe
 
 EXAMPLES = int(os.environ.get("AEROCARRY_FUZZ_EXAMPLES", "2000"))
 FUZZ = settings(
@@ -33,7 +33,7 @@ MISSION = Path(__file__).resolve().parents[2] / "groundstation" / "configs"
 
 class Station:
     def __init__(self) -> None:
-        self.radios = [Pipe(), Pipe()]
+        self.radios = [BufferLink(), BufferLink()]
         self.gs = GroundStation(
             resolve_setup("paper-i-rod"),
             self.radios,
@@ -46,7 +46,7 @@ class Station:
         self.gs.step(self.t)
         self.t += 40 * MS
         for r in self.radios:
-            r.sent.clear()
+            r.outbox.clear()
 
     def assert_plan_sane(self) -> None:
         for plan in self.gs.state.last_plan:

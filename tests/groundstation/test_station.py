@@ -12,23 +12,23 @@ import pytest
 from groundstation.station import GroundStation, MocapBridge, MocapFrame
 from groundstation.trajectory import PaperTrajectory
 from onboard.failsafe import Action, Trigger
+from onboard.links.transport import BufferLink
 from onboard.mode import Phase
 from onboard.model.params import Setup, resolve_setup
 from onboard.protocol import mavlink as mavproto
-from tests.links import Pipe
 
 MS = 1_000_000
 
 
 @pytest.fixture
 def station(i_rod: Setup):
-    radios = [Pipe(), Pipe()]
+    radios = [BufferLink(), BufferLink()]
     gs = GroundStation(i_rod, radios, [1, 2], PaperTrajectory(hover_s=2.0, transport_s=2.0))
     vehicles = [mavproto.new_link(1, 191), mavproto.new_link(2, 191)]
     return gs, radios, vehicles
 
 
-def _report(radio: Pipe, mav, phase: int, mass_kg: float, sid: int, q=None) -> None:
+def _report(radio: BufferLink, mav, phase: int, mass_kg: float, sid: int, q=None) -> None:
     d = mavproto.dialect()
     q = [0.0] * 8 if q is None else list(q)
     radio.inbox += mavproto.pack(
@@ -37,14 +37,14 @@ def _report(radio: Pipe, mav, phase: int, mass_kg: float, sid: int, q=None) -> N
     radio.inbox += mavproto.pack(mav, d.MAVLink_aerocarry_mass_estimate_message(0, sid, mass_kg))
 
 
-def _received(radio: Pipe) -> list[Any]:
+def _received(radio: BufferLink) -> list[Any]:
     rx = mavproto.new_link(0, 0)
-    out = [m for data in radio.sent for m in mavproto.parse(rx, data)]
-    radio.sent.clear()
+    out = [m for data in radio.outbox for m in mavproto.parse(rx, data)]
+    radio.outbox.clear()
     return out
 
 
-def _status(radio: Pipe, mav, phase: int, **fields: int) -> None:
+def _status(radio: BufferLink, mav, phase: int, **fields: int) -> None:
     d = mavproto.dialect()
     f = {"fc_armed": 0, "fc_age_ms": 4, "arm_age_ms": 50, "arm_error": 0, "mocap_age_ms": 40}
     f["calibrated"] = 1
@@ -77,7 +77,7 @@ def _see(gs: GroundStation, t_ns: int) -> None:
     )
 
 
-def _commands(radio: Pipe) -> list[Any]:
+def _commands(radio: BufferLink) -> list[Any]:
     return [m for m in _received(radio) if m.get_type() == "COMMAND_LONG"]
 
 
@@ -428,7 +428,7 @@ def test_a_vehicles_radio_traffic_does_not_grow_with_the_fleet() -> None:
     for name in ("paper-i-rod", "plate-4", "ring-8"):
         setup = resolve_setup(name)
         n = setup.n_vehicles
-        radios = [Pipe() for _ in range(n)]
+        radios = [BufferLink() for _ in range(n)]
         gs = GroundStation(
             setup, radios, list(range(1, n + 1)), PaperTrajectory.for_setup(setup, 2.0, 2.0)
         )
@@ -437,7 +437,7 @@ def test_a_vehicles_radio_traffic_does_not_grow_with_the_fleet() -> None:
         gs.step(0)
         sizes = []
         for i, radio in enumerate(radios):
-            size = sum(len(b) for b in radio.sent)
+            size = sum(len(b) for b in radio.outbox)
             fleet = [m for m in _received(radio) if m.get_type() == "AEROCARRY_FLEET_ESTIMATE"]
             assert len(fleet) == 1 and fleet[0].count == n - 1
             others = [j + 1 for j in range(n) if j != i]
@@ -453,7 +453,7 @@ def test_a_vehicles_radio_traffic_does_not_grow_with_the_fleet() -> None:
 
 def test_estimates_go_along_the_graphs_edges_only() -> None:
     setup = resolve_setup("ring-8-ring-graph")
-    radios = [Pipe() for _ in range(8)]
+    radios = [BufferLink() for _ in range(8)]
     gs = GroundStation(setup, radios, list(range(1, 9)), PaperTrajectory.for_setup(setup, 2.0, 2.0))
     for i, radio in enumerate(radios):
         _report(radio, mavproto.new_link(i + 1, 191), Phase.HOVER, 0.1 + 0.01 * i, i + 1)

@@ -123,7 +123,7 @@ def test_realtime_short_scenario_meets_the_lockstep_thresholds(tmp_path: Path) -
         for key in ("period_error_p50_us", "period_error_p99_us", "period_error_max_us"):
             assert loop[key] >= 0.0
         assert loop["period_error_p50_us"] <= loop["period_error_p99_us"]
-        assert d["exit_code"] == 0 and d["signing_rejected"] == 0
+        assert d["exit_code"] == 0 and d["frames"]["signing_rejected"] == 0
         assert d["frames"]["flight_controller"] > 200 * mission_s  # 250 Hz telemetry
         assert d["frames"]["can"] > 300 * mission_s  # 200 Hz state + current
         assert d["frames"]["radio"] > 50 * mission_s  # 25 Hz x (trajectory, envelope, ...)

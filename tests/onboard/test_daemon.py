@@ -216,6 +216,10 @@ def test_sigterm_holds_then_lands_then_exits_cleanly(tmp_path: Path) -> None:
     assert d.MAV_CMD_NAV_LAND in kinds and kinds.index(d.MAV_CMD_NAV_LAND) > 0
     summary = json.loads(out.decode().strip().splitlines()[-1])
     assert summary["stop_reason"] == "SIGTERM" and summary["loop"]["steps"] > 100
+    # the same counts as the bench's frames_received.onboard (VehicleNode.frame_counts)
+    assert {"refused", "signing_rejected", "mocap_rejected", "can_reopened"} <= set(
+        summary["frames"]
+    )
     assert (tmp_path / "log" / "loop.json").exists()
     assert (tmp_path / "log" / "bag" / "metadata.yaml").exists()
 

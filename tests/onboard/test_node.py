@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from onboard.calibration import Calibration
+from onboard.links.transport import BufferLink
 from onboard.mode import FcRequest, Phase
 from onboard.model.frames import quat_wxyz_from_euler
 from onboard.model.params import Setup
 from onboard.node import NodeConfig, VehicleNode
 from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
-from tests.links import Pipe
 from tests.onboard.synthetic_plant import q_start
 
 MS = 1_000_000
@@ -28,7 +28,7 @@ class Harness:
     def __init__(
         self, setup: Setup, consensus: bool = True, calibration: Calibration | None = None
     ) -> None:
-        self.fc, self.radio = Pipe(), Pipe()
+        self.fc, self.radio = BufferLink(), BufferLink()
         ch = f"node-test-{next(_ids)}"
         self.bus = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
         self.bridge = can.Bus(interface="virtual", channel=ch, receive_own_messages=False)
@@ -94,13 +94,13 @@ class Harness:
         return self.node.step(t_ns)
 
     def fc_frames(self) -> list[Any]:
-        msgs = [m for data in self.fc.sent for m in mavproto.parse(self.rx, data)]
-        self.fc.sent.clear()
+        msgs = [m for data in self.fc.outbox for m in mavproto.parse(self.rx, data)]
+        self.fc.outbox.clear()
         return msgs
 
     def radio_frames(self) -> list[Any]:
-        msgs = [m for data in self.radio.sent for m in mavproto.parse(self.rx, data)]
-        self.radio.sent.clear()
+        msgs = [m for data in self.radio.outbox for m in mavproto.parse(self.rx, data)]
+        self.radio.outbox.clear()
         return msgs
 
     def gcs_command(self, command: int, *params: float) -> None:
@@ -232,7 +232,7 @@ def test_loop_health_reports_the_periods_it_was_stepped_at(harness: Harness) -> 
     assert h.node.overruns == 1
     health = [
         m
-        for data in h.radio.sent
+        for data in h.radio.outbox
         for m in mavproto.parse(h.rx, data)
         if m.get_type() == "AEROCARRY_LOOP_HEALTH"
     ]
@@ -399,7 +399,7 @@ def test_the_fleet_frames_own_mass_is_the_echo_of_the_report_it_came_from(
         h.step(t)
     sent = [
         m
-        for data in h.radio.sent
+        for data in h.radio.outbox
         for m in mavproto.parse(h.rx, data)
         if m.get_type() == "AEROCARRY_MASS_ESTIMATE"
     ]
