@@ -51,6 +51,7 @@ TARGETS: tuple[tuple[str, str, str, Any], ...] = (
     ("mass_error_pct", "%", "<= 5", lambda v: v <= 5.0),
     ("consensus_spread_pct", "%", "<= 1", lambda v: v <= 1.0),
     ("consensus_free_spread_max_pct", "%", "", None),  # the disagree row's own_spread_max
+    ("consensus_integral_sum_kg", "kg", "", None),  # 0 when every pair's pushes cancel
     ("track_rms_pos_m", "m", "<= 0.05", lambda v: v <= 0.05),
     ("track_max_pos_m", "m", "", None),
     ("track_rms_att_deg", "deg", "<= 3", lambda v: v <= 3.0),
