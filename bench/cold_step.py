@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -25,9 +26,8 @@ from onboard.runtime import MonotonicClock, RealtimeLoop, request_realtime
 PERIOD_NS = 1_000_000
 
 
-def in_loop(seconds: float, spin_ns: int) -> dict[str, float]:
-    """onboard_step in RealtimeLoop for seconds: the work's p50 and p99 (us)."""
-    step = benchmarks()["onboard_step"]
+def in_loop(step: Callable[[], object], seconds: float, spin_ns: int) -> dict[str, float]:
+    """step (onboard_step) in RealtimeLoop for seconds: the work's p50 and p99 (us)."""
     for _ in range(200):  # warm, as the daemon's warm_up does
         step()
     clock = MonotonicClock()
@@ -49,14 +49,15 @@ def in_loop(seconds: float, spin_ns: int) -> dict[str, float]:
 
 def report(seconds: float) -> dict[str, dict[str, float]]:
     """The three ways, printed as a table."""
-    hot = np.concatenate([_time(benchmarks()["onboard_step"], 2000, 200) for _ in range(3)])
+    step = benchmarks()["onboard_step"]
+    hot = np.concatenate([_time(step, 2000, 200) for _ in range(3)])
     rows = {
         "back to back (the micro benchmark)": {
             "work_p50_us": float(np.median(hot)),
             "work_p99_us": float(np.percentile(hot, 99)),
         },
-        "1 kHz loop, spinning the whole period": in_loop(seconds, PERIOD_NS),
-        "1 kHz loop, sleep then spin 150 us (the daemon's)": in_loop(seconds, 150_000),
+        "1 kHz loop, spinning the whole period": in_loop(step, seconds, PERIOD_NS),
+        "1 kHz loop, sleep then spin 150 us (the daemon's)": in_loop(step, seconds, 150_000),
     }
     print(f"{'OnboardCore.step':52s} {'p50 (us)':>9} {'p99 (us)':>9}")
     for name, r in rows.items():

@@ -75,11 +75,27 @@ def disagreement_kg(
     consensus). Compared with the current m_hat it drags the mean by about
     Gamma_2 * delay.
     """
-    fresh = fresh_neighbours(gains, neighbours) if neighbours else []
-    if not fresh:
-        return 0.0
-    ref = echo.mass_kg if echo is not None and _fresh(gains, echo) else mass_kg
-    return float(sum(fresh)) - len(fresh) * ref
+    return _disagreement(gains, neighbours, mass_kg, echo)[0]
+
+
+def _disagreement(
+    gains: EstimatorGains,
+    neighbours: Sequence[NeighbourEstimate],
+    mass_kg: float,
+    echo: NeighbourEstimate | None,
+) -> tuple[float, int]:
+    """disagreement_kg, and how many neighbours were fresh, the neighbours looked at
+    once (the 1 kHz path's consensus_term needs both)."""
+    max_age_ns = int(gains.neighbour_max_age_s * 1e9)
+    total_kg, n = 0.0, 0
+    for nb in neighbours:
+        if 0 <= nb.age_ns <= max_age_ns:
+            total_kg += nb.mass_kg
+            n += 1
+    if n == 0:
+        return 0.0, 0
+    ref = echo.mass_kg if echo is not None and 0 <= echo.age_ns <= max_age_ns else mass_kg
+    return total_kg - n * ref, n
 
 
 def consensus_term(
@@ -96,17 +112,11 @@ def consensus_term(
     disagreement_kg at Gamma_2 w_i held to the round trip's bound (consensus_rate,
     smoothed_round_trip_s), and its integral (consensus_step). Returns the term in
     m_hat-dot (kg/s), the new integral (kg) and the new round trip (s)."""
-    max_age_ns = int(gains.neighbour_max_age_s * 1e9)
-    total_kg, n = 0.0, 0
-    for nb in neighbours:
-        if 0 <= nb.age_ns <= max_age_ns:
-            total_kg += nb.mass_kg
-            n += 1
+    d_kg, n = _disagreement(gains, neighbours, mass_kg, echo)
     round_trip_s = smoothed_round_trip_s(gains, round_trip_s, echo, dt_s)
     if n == 0:
         return 0.0, integral_kg, round_trip_s
-    ref = echo.mass_kg if echo is not None and 0 <= echo.age_ns <= max_age_ns else mass_kg
-    push = consensus_rate(gains, round_trip_s, weight) * (total_kg - n * ref)
+    push = consensus_rate(gains, round_trip_s, weight) * d_kg
     term, z = consensus_step(gains, integral_kg, push, True, dt_s)
     return term, z, round_trip_s
 
