@@ -15,6 +15,7 @@ from onboard.model.frames import Array
 from onboard.model.params import VehicleParams
 from onboard.protocol import arm_can
 from onboard.protocol import mavlink as mavproto
+from onboard.protocol.arm_can import ArmCodec
 
 __all__ = [
     "ArmDecoder",
@@ -214,7 +215,13 @@ class ArmDecoder:
     torque ((ARM_CURRENT - calibrated offset) x torque constant, N m) for the joint
     samples."""
 
-    def __init__(self, vehicle: VehicleParams, current_offset_a: Array | None = None) -> None:
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        codec: ArmCodec | None = None,
+        current_offset_a: Array | None = None,
+    ) -> None:
+        self.codec = ArmCodec() if codec is None else codec
         self.torque_constant_nm_per_a = vehicle.arm.servo_torque_constant_nm_per_a
         self.current_offset_a = np.zeros(2) if current_offset_a is None else current_offset_a
         self.servo_torque_nm: Array | None = None
@@ -223,7 +230,7 @@ class ArmDecoder:
     def decode(self, frame: can.Message, t_ns: int) -> ArmEvent:
         if frame.is_error_frame:
             return CanErrorFrame()
-        decoded = arm_can.decode(frame.arbitration_id, bytes(frame.data))
+        decoded = self.codec.decode(frame.arbitration_id, bytes(frame.data))
         if decoded is None:
             return UnknownCan(frame.arbitration_id)
         name, s = decoded

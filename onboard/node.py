@@ -141,7 +141,7 @@ class VehicleNode:
             signing.attach(self.radio_mav)
         self.mode = ModeMachine()
         self.max_thrust_n = max_collective_thrust_n(setup.vehicle.hexacopter)
-        self._arm = ArmDecoder(setup.vehicle)
+        self._arm = ArmDecoder(setup.vehicle)  # its codec is the frames in C (arm_can)
         self.calibrator: HoverCalibrator | None = None  # a calibration hover's (the GCS asks)
         self._use_calibration(config.calibration)
         self.core: OnboardCore | None = None
@@ -664,7 +664,7 @@ class VehicleNode:
     def _command_arm(self, t_ns: int, out: OnboardOutput) -> None:
         if not self.schedule.arm_goal.due(t_ns):
             return
-        fid, data = arm_can.encode(
+        fid, data = self._arm.codec.encode(
             arm_can.GOAL,
             {
                 "goal_position_1": float(out.arm_goal_rad[0]),

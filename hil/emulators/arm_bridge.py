@@ -53,6 +53,7 @@ class ArmBridgeEmulator:
         """sensing: the servos' registers' resolution, current noise and offsets (None:
         exact values plus the Gaussian noise above)."""
         self.bus = bus
+        self.codec = arm_can.ArmCodec()  # the frames in C
         self.rng = rng
         self.torque_constant = vehicle.arm.servo_torque_constant_nm_per_a
         self.state_period_ns = round(1e9 / state_hz)
@@ -81,14 +82,14 @@ class ArmBridgeEmulator:
         self._enable_id = arm_can.frame_id(arm_can.TORQUE_ENABLE)
 
     def _send(self, name: str, signals: dict[str, float]) -> None:
-        fid, data = arm_can.encode(name, signals)
+        fid, data = self.codec.encode(name, signals)
         self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
 
     def receive(self) -> bool:
         """Take every frame waiting on the bus; whether a new goal arrived."""
         new_goal = False
         while (msg := self.bus.recv(timeout=0.0)) is not None:
-            decoded = arm_can.decode(msg.arbitration_id, bytes(msg.data))
+            decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
             if decoded is None:
                 continue
             name, s = decoded

@@ -16,19 +16,15 @@ Without a C compiler, or with AEROCARRY_MAVLINK_C=0, everything is pymavlink's.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import shutil
-import subprocess
-import tempfile
-import warnings
 from collections.abc import Sequence
-from functools import cache
+from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from onboard.protocol import cbuild
 from onboard.protocol import mavlink as mavproto
 
 SOURCE = Path(__file__).with_name("c") / "fc_frames.c"
@@ -136,52 +132,15 @@ def _frame(row: list[float]) -> CFrame:
     return obj
 
 
-def _digest() -> str:
-    """The C frames' identity in the cache: the dialect's, the C source and the compiler."""
-    key = mavproto.xml_digest().encode() + SOURCE.read_bytes() + os.environ.get("CC", "cc").encode()
-    return hashlib.sha256(key).hexdigest()[:16]
-
-
-def build(out_so: Path) -> None:
-    """Generate the dialect's C library and compile fc_frames.c against it into out_so."""
-    cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None:
-        raise FileNotFoundError(f"no C compiler {cc!r} on PATH (set CC)")
-    with tempfile.TemporaryDirectory() as tmp:
-        include = Path(tmp) / "include"
-        mavproto.generate(include, language="C")
-        out_so.parent.mkdir(parents=True, exist_ok=True)
-        partial = out_so.with_suffix(f".{os.getpid()}.tmp")
-        cmd = [
-            cc,
-            "-O2",
-            "-shared",
-            "-fPIC",
-            "-w",
-            "-I",
-            str(include),
-            str(SOURCE),
-            "-o",
-            str(partial),
-        ]
-        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if done.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed:\n{done.stderr}")
-        partial.replace(out_so)
-
-
 @cache
 def library() -> ctypes.PyDLL | None:
     """The compiled frames (None: pymavlink only, AEROCARRY_MAVLINK_C=0 or no compiler)."""
     if os.environ.get("AEROCARRY_MAVLINK_C", "1") == "0":
         return None
-    so = mavproto.cache_dir() / "mavlink" / _digest() / "fc_frames.so"
-    try:
-        if not so.exists():
-            build(so)
-        lib = ctypes.PyDLL(str(so))  # holds the GIL: the pack functions share channel 0
-    except (OSError, RuntimeError) as exc:
-        warnings.warn(f"MAVLink C frames unavailable, pymavlink only: {exc}", stacklevel=2)
+    key = cbuild.digest(mavproto.xml_digest().encode(), SOURCE.read_bytes())
+    so = mavproto.cache_dir() / "mavlink" / key / "fc_frames.so"
+    lib = cbuild.load(so, partial(mavproto.generate, language="C"), SOURCE, "MAVLink")
+    if lib is None:
         return None
     lib.fc_parser_size.restype = ctypes.c_int
     lib.fc_parse.restype = ctypes.c_int

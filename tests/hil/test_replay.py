@@ -5,7 +5,9 @@ flight, vehicle 1):
   angles, the IMU's specific force turned to W and its Euler rates by solving
   T(Phi) Phi-dot = omega) as they were before they were compiled;
 - the bytes on its flight-controller link both ways, parsed and packed by the C frames
-  (onboard.protocol.fc_codec) and by pymavlink."""
+  (onboard.protocol.fc_codec) and by pymavlink;
+- the CAN frames on every arm bus both ways, encoded and decoded by the C frames
+  (onboard.protocol.arm_can.ArmCodec) and by cantools."""
 
 from __future__ import annotations
 
@@ -33,7 +35,9 @@ from onboard.core.state_filter import (
 from onboard.core.step import OnboardCore
 from onboard.model.frames import euler_rate_matrix
 from onboard.model.params import GRAVITY_M_S2
+from onboard.protocol import arm_can
 from onboard.protocol import mavlink as mavproto
+from onboard.protocol.arm_can import ArmCodec
 from onboard.protocol.fc_codec import FIELDS, FcCodec, library
 
 
@@ -47,6 +51,7 @@ class Recording:
         self.core: OnboardCore | None = None
         self.down: list[bytes] = []
         self.up: list[bytes] = []
+        self.can: list[tuple[str, dict[str, float]]] = []  # every arm bus: what was encoded
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +79,14 @@ def recording() -> Recording:
             rec.down.append(frames)
         return frames, rpm
 
+    can_encode = ArmCodec.encode
+
+    def encode(self: ArmCodec, name: str, signals: dict[str, float]) -> tuple[int, bytes]:
+        rec.can.append((name, dict(signals)))
+        return can_encode(self, name, signals)
+
     OnboardCore.step = step  # type: ignore[method-assign,assignment]
+    ArmCodec.encode = encode  # type: ignore[method-assign]
     FlightControllerEmulator.receive = receive  # type: ignore[method-assign]
     FlightControllerEmulator.tick = tick  # type: ignore[method-assign,assignment]
     try:
@@ -83,6 +95,7 @@ def recording() -> Recording:
         OnboardCore.step = original  # type: ignore[method-assign]
         FlightControllerEmulator.receive = fc_receive  # type: ignore[method-assign]
         FlightControllerEmulator.tick = fc_tick  # type: ignore[method-assign]
+        ArmCodec.encode = can_encode  # type: ignore[method-assign]
     return rec
 
 
@@ -235,3 +248,20 @@ def test_c_frames_pack_the_recorded_bytes(recording: Recording) -> None:
             assert packed == bytes(msg.get_msgbuf()), kind
             n += 1
     assert n > 1000
+
+
+@pytest.mark.skipif(arm_can.library() is None, reason="no C compiler: the C frames are not built")
+def test_c_can_frames_are_cantools_frames_on_a_recorded_run(recording: Recording) -> None:
+    """Every CAN frame of the run (the goals, the joints' states and currents, the
+    status and heartbeats), encoded by the C frames, is cantools' bytes, and decodes
+    to cantools' values."""
+    c, ref = ArmCodec(), ArmCodec(use_c=False)
+    assert (c.backend, ref.backend) == ("c", "cantools")
+    counts: dict[str, int] = {}
+    for name, signals in recording.can:
+        frame = c.encode(name, signals)
+        assert frame == ref.encode(name, signals), (name, signals)
+        assert c.decode(*frame) == ref.decode(*frame), (name, frame)
+        counts[name] = counts.get(name, 0) + 1
+    assert counts.keys() >= {arm_can.GOAL, arm_can.STATE, arm_can.CURRENT, arm_can.STATUS}
+    assert min(counts[k] for k in (arm_can.GOAL, arm_can.STATE, arm_can.CURRENT)) > 500
