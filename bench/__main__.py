@@ -27,6 +27,8 @@ from onboard.core.step import OnboardCore
 from onboard.failsafe import Monitor, Trigger, VehicleObservation, vehicle_conditions
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces
 from onboard.model.params import resolve_setup
+from onboard.protocol import arm_can
+from onboard.protocol.arm_can import ArmCodec
 
 TARGETS_US = {"onboard_step": 30.0, "planner_step": 500.0}  # issue 14: onboard_step <= 30 us
 
@@ -114,6 +116,10 @@ def benchmarks() -> dict[str, Callable[[], object]]:
         tick_fs["t_ns"] += 10_000_000
         return monitor.update(vehicle_conditions(fs, obs, since, tick_fs["t_ns"]), tick_fs["t_ns"])
 
+    goal = dict.fromkeys(arm_can.signal_names(arm_can.GOAL), 0.123)
+    c_can, py_can = ArmCodec(), ArmCodec(use_c=False)
+    state = c_can.encode(arm_can.STATE, {k.replace("goal", "present"): v for k, v in goal.items()})
+
     return {
         "onboard_step": onboard_step,
         "failsafe_rows": failsafe_rows,
@@ -122,6 +128,12 @@ def benchmarks() -> dict[str, Callable[[], object]]:
         "planner_step": planner_step,
         "vehicle_terms": vehicle_terms,
         "payload_forces": payload_step,
+        # the arm's CAN frames (ARM_GOAL out, ARM_STATE in: 200 Hz each), by the C
+        # frames (the codec's backend: "c" where a compiler is) and by cantools
+        f"arm_goal_encode_{c_can.backend}": lambda: c_can.encode(arm_can.GOAL, goal),
+        "arm_goal_encode_cantools": lambda: py_can.encode(arm_can.GOAL, goal),
+        f"arm_state_decode_{c_can.backend}": lambda: c_can.decode(*state),
+        "arm_state_decode_cantools": lambda: py_can.decode(*state),
     }
 
 

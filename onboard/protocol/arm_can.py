@@ -52,6 +52,11 @@ def frame_id(name: str) -> int:
     return int(database().get_message_by_name(name).frame_id)
 
 
+def signal_names(name: str) -> list[str]:
+    """Message name's signals, in the DBC's order."""
+    return [str(s.name) for s in database().get_message_by_name(name).signals]
+
+
 @cache
 def _ranges(name: str) -> tuple[Any, dict[str, tuple[float, float]]]:
     msg = database().get_message_by_name(name)

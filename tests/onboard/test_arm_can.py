@@ -62,13 +62,9 @@ def test_values_out_of_range_and_infinite_are_held_to_the_dbc_range() -> None:
         assert c.decode(*frame) == (arm_can.GOAL, {k: sign * v for k, v in held.items()})
 
 
-def names_of(message: str) -> list[str]:
-    return [s.name for s in arm_can.database().get_message_by_name(message).signals]
-
-
 def test_nan_and_bad_names_raise_as_cantools_does() -> None:
     c, ref = _codecs()
-    signals = dict.fromkeys(names_of(arm_can.GOAL), 0.1)
+    signals = dict.fromkeys(arm_can.signal_names(arm_can.GOAL), 0.1)
     signals["goal_position_2"] = math.nan
     for codec in (c, ref):
         with pytest.raises(ValueError):
