@@ -100,8 +100,9 @@ MAX_MASS_KG = 1e3
 
 
 def sane(x: Array, limit: float) -> bool:
-    """Every value finite and within +-limit."""
-    return bool(np.all(np.isfinite(x)) and np.all(np.abs(x) <= limit))
+    """Every value finite and within +-limit, a finite limit (NaN fails every
+    comparison; in floats: NumPy's four reductions cost 5 us on a radio frame)."""
+    return all(abs(v) <= limit for v in x.tolist())
 
 
 def _within3(x: float, y: float, z: float, limit: float) -> bool:
