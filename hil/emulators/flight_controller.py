@@ -179,8 +179,9 @@ class FlightControllerEmulator:
         for msg in self.codec.parse(data):
             kind = msg.get_type()
             if kind == "SET_ATTITUDE_TARGET" and msg.target_system in (0, self.system_id):
-                q_ned = np.array(msg.q, dtype=np.float64)
-                q = mavproto.quat_from_ned(q_ned / np.linalg.norm(q_ned))
+                w, x, y, z = q_ned = np.array(msg.q, dtype=np.float64)
+                norm = math.sqrt(w * w + x * x + y * y + z * z)  # not np.linalg.norm: 3 us
+                q = mavproto.quat_from_ned(q_ned / norm)
                 self._R_sp = rotation_from_quat_wxyz(q)
                 self._thrust = min(max(float(msg.thrust), 0.0), 1.0)
                 self._setpoint_t_ns = t_ns
