@@ -69,10 +69,11 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m bench
 
-# the lockstep bench against the number of vehicles (N = 2 to 8): realtime factor, cost
-# per simulated ms, peak memory, a linear fit; out/bench/scale.png
+# the lockstep bench against the number of vehicles (N = 2 to 8), in one process and
+# with --workers 2: realtime factor, cost per simulated ms, peak memory, a linear fit;
+# out/bench/scale.png
 bench-scale: $(STAMP)
-	$(PY) -m bench.scale
+	$(PY) -m bench.scale --workers 2
 
 # a lockstep run against `hil run --workers N` (N = 1, 2, 4, 8 up to the CPUs): the
 # realtime factor and start-up, medians of interleaved rounds; .bench/workers.json

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import resource
 import time
 from pathlib import Path
 from typing import Any
@@ -36,11 +37,13 @@ def _fly(scenario: str, duration_s: float, workers: int, out: Any) -> None:
     t1 = time.perf_counter()
     result = bench.run()
     t2 = time.perf_counter()
-    out.put({"sim_s": result.sim_s, "run_s": t2 - t1, "start_s": t1 - t0})
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    out.put({"sim_s": result.sim_s, "run_s": t2 - t1, "start_s": t1 - t0, "peak_mb": peak_mb})
 
 
 def measure(scenario: str, duration_s: float, workers: int) -> dict[str, float]:
-    """One run in a fresh process: sim_s, run_s (its wall time), start_s (building it)."""
+    """One run in a fresh process: sim_s, run_s (its wall time), start_s (building it),
+    peak_mb (the process's resident peak; the workers' are their own)."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     p = ctx.Process(target=_fly, args=(scenario, duration_s, workers, q))
