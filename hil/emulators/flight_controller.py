@@ -25,7 +25,8 @@ from onboard.core.allocation import Allocator, allocate_kernel, max_collective_t
 from onboard.jit import jit
 from onboard.model.frames import (
     Array,
-    quat_multiply,
+    quat_from_rotation_kernel,
+    quat_multiply_kernel,
     quat_wxyz_from_rotation,
     rotation_from_quat_wxyz,
     rotation_zyx,
@@ -339,25 +340,20 @@ class FlightControllerEmulator:
         est = self._estimate
         if est is None:  # truth plus white noise
             noise = rng.normal(0.0, 1.0, 9)
-            q = quat_multiply(
-                quat_wxyz_from_rotation(truth.R_WB), _small_quat(noise[:3] * n.attitude_rad)
-            )
-            rate = gyro = truth.omega_B_rad_s + noise[3:6] * n.gyro_rad_s
-            acc = truth.specific_force_B_m_s2 + noise[6:9] * n.accel_m_s2
+            sd = (n.attitude_rad, n.gyro_rad_s, n.accel_m_s2)
+            sent = noisy_telemetry_kernel(
+                truth.R_WB, truth.omega_B_rad_s, truth.specific_force_B_m_s2, noise, *sd
+            ).tolist()
+            q_ned, r_frd, a_frd = sent[:4], sent[4:7], sent[7:]
+            g_frd = r_frd  # the rate is the gyro's
         else:  # its estimate, and the raw IMU sample it came from
-            q, rate = quat_wxyz_from_rotation(est.R_WB), est.omega_B_rad_s
-            gyro, acc = est.gyro_B_rad_s, est.accel_B_m_s2
-        q_ned = mavproto.quat_to_ned(q)
-        g_frd = mavproto.vec_to_ned(gyro)
-        a_frd = mavproto.vec_to_ned(acc)
-        r_frd = mavproto.vec_to_ned(rate)
+            q_ned = mavproto.quat_to_ned(quat_wxyz_from_rotation(est.R_WB)).tolist()
+            r_frd = mavproto.vec_to_ned(est.omega_B_rad_s).tolist()
+            g_frd = mavproto.vec_to_ned(est.gyro_B_rad_s).tolist()
+            a_frd = mavproto.vec_to_ned(est.accel_B_m_s2).tolist()
         codec, out = self.codec, self._out
-        out.append(
-            codec.pack_attitude_quaternion(
-                t_ms, q_ned.tolist(), r_frd.tolist(), [1.0, 0.0, 0.0, 0.0]
-            )
-        )
-        imu = [*a_frd.tolist(), *g_frd.tolist(), 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 25.0]
+        out.append(codec.pack_attitude_quaternion(t_ms, q_ned, r_frd, [1.0, 0.0, 0.0, 0.0]))
+        imu = [*a_frd, *g_frd, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 25.0]
         out.append(codec.pack_highres_imu(t_ns // 1000, imu, 0b111111, 0))
 
     # -- what ground stations read (PX4's estimator output: position from mocap) ----
@@ -423,7 +419,29 @@ class FlightControllerEmulator:
         self._send(d.MAVLink_extended_sys_state_message(d.MAV_VTOL_STATE_UNDEFINED, landed))
 
 
-def _small_quat(v: Array) -> Array:
-    """The unit quaternion of a small rotation vector v (rad), to first order."""
-    q = np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]])
-    return q / math.sqrt(float(q @ q))
+@jit
+def noisy_telemetry_kernel(
+    R_WB: Array,
+    omega_B: Array,
+    f_B: Array,
+    noise: Array,
+    attitude_sd_rad: float,
+    gyro_sd_rad_s: float,
+    accel_sd_m_s2: float,
+) -> Array:
+    """What the emulator sends of truth plus white noise (noise: 9 standard normal
+    draws): the attitude quaternion (MAVLink's NED, FRD), the body rates and the
+    specific force (FRD), (10,). The attitude error is the unit quaternion of the small
+    rotation vector noise[:3] sd, to first order (np.dot: NumPy's norm's bits)."""
+    v = noise[:3] * attitude_sd_rad
+    dq = np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]])
+    dq = dq / math.sqrt(np.dot(dq, dq))
+    q = quat_multiply_kernel(quat_from_rotation_kernel(R_WB), dq)
+    rate = omega_B + noise[3:6] * gyro_sd_rad_s
+    acc = f_B + noise[6:9] * accel_sd_m_s2
+    out = np.empty(10)
+    out[0], out[1], out[2], out[3] = q[0], q[1], -q[2], -q[3]
+    # FLU -> FRD, zeros as vec_to_ned's matrix product gives them
+    out[4], out[5], out[6] = rate[0] + 0.0, -rate[1] + 0.0, -rate[2] + 0.0
+    out[7], out[8], out[9] = acc[0] + 0.0, -acc[1] + 0.0, -acc[2] + 0.0
+    return out

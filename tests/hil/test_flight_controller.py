@@ -8,9 +8,19 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil.emulators.flight_controller import FlightControllerEmulator, attitude_kernel
+from hil.emulators.flight_controller import (
+    FlightControllerEmulator,
+    attitude_kernel,
+    noisy_telemetry_kernel,
+)
 from hil.plants.mujoco_plant import MujocoPlant
-from onboard.model.frames import euler_zyx, quat_wxyz_from_euler, rotation_from_quat_wxyz
+from onboard.model.frames import (
+    euler_zyx,
+    quat_multiply,
+    quat_wxyz_from_euler,
+    quat_wxyz_from_rotation,
+    rotation_from_quat_wxyz,
+)
 from onboard.model.params import GRAVITY_M_S2, Setup
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
@@ -236,3 +246,24 @@ def test_with_its_own_imu_the_loops_and_telemetry_run_on_its_estimate(
         torques[name] = float(np.sin(np.radians(30.0 + 60.0 * np.arange(6))) @ force)  # ~roll
     assert abs(rolls["truth"]) < 0.5 and abs(rolls["imu"]) == pytest.approx(2.9, abs=0.4)
     assert abs(torques["imu"]) > 10 * abs(torques["truth"]) + 0.01
+
+
+def test_noisy_telemetry_kernel_is_the_numpy_composition_bit_for_bit() -> None:
+    """The compiled telemetry (truth plus white noise) against the NumPy functions it
+    replaced: the small-rotation quaternion, quat_multiply, quat_to_ned, vec_to_ned."""
+    rng = np.random.default_rng(11)
+    sd = (0.4, 0.003, 0.05)  # a large attitude noise: its normalisation matters
+    for _ in range(20_000):
+        q_WB = rng.normal(size=4)
+        R = rotation_from_quat_wxyz(q_WB / np.linalg.norm(q_WB))
+        omega, f, noise = rng.normal(size=3), rng.normal(size=3) * 9.0, rng.normal(size=9)
+        v = noise[:3] * sd[0]
+        dq = np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]])
+        q = quat_multiply(quat_wxyz_from_rotation(R), dq / math.sqrt(float(dq @ dq)))
+        want = [
+            *mavproto.quat_to_ned(q).tolist(),
+            *mavproto.vec_to_ned(omega + noise[3:6] * sd[1]).tolist(),
+            *mavproto.vec_to_ned(f + noise[6:9] * sd[2]).tolist(),
+        ]
+        got = noisy_telemetry_kernel(R, omega, f, noise, *sd).tolist()
+        assert got == want
