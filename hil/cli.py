@@ -608,7 +608,9 @@ def parser() -> argparse.ArgumentParser:
         metavar="N",
         help="lockstep: step the vehicles' onboard nodes in N processes, this one and N - 1 "
         "workers, 1 to the number of vehicles; the same results with any N (default "
-        "%(default)s; see README, Performance)",
+        "%(default)s). A worker takes about 1.5 s to start; on two cores, 2 is faster "
+        "from four vehicles up (ring-8: about 1.1x real time against 0.9x; see README, "
+        "Performance)",
     )
     r.set_defaults(func=cmd_run)
     x = sub.add_parser(
