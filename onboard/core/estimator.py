@@ -53,12 +53,6 @@ class EstimatorState(NamedTuple):
         return EstimatorState(e.copy(), gains.initial_mass_kg)
 
 
-def fresh_neighbours(gains: EstimatorGains, neighbours: Sequence[NeighbourEstimate]) -> list[float]:
-    """The neighbours' masses young enough to use (age <= neighbour_max_age_s)."""
-    max_age_ns = int(gains.neighbour_max_age_s * 1e9)
-    return [n.mass_kg for n in neighbours if 0 <= n.age_ns <= max_age_ns]
-
-
 def disagreement_kg(
     gains: EstimatorGains,
     neighbours: Sequence[NeighbourEstimate],

@@ -8,8 +8,8 @@ import pytest
 from onboard.core.estimator import (
     EstimatorState,
     NeighbourEstimate,
+    disagreement_kg,
     estimator_step,
-    fresh_neighbours,
     lyapunov,
 )
 from onboard.model.params import Setup
@@ -93,11 +93,11 @@ def test_no_excitation_no_update() -> None:
 def test_stale_neighbours_are_ignored() -> None:
     from onboard.model.params import EstimatorGains
 
-    g = EstimatorGains(0.05, 0.05, 10.0, 20.0, 0.1, 0.5)
-    got = fresh_neighbours(
-        g, [NeighbourEstimate(0.2, 100_000_000), NeighbourEstimate(0.9, 600_000_000)]
-    )
-    assert got == [0.2]
+    g = EstimatorGains(0.05, 0.05, 10.0, 20.0, 0.1, 0.5)  # 0.5 s the oldest used
+    nb = [NeighbourEstimate(0.2, 100_000_000), NeighbourEstimate(0.9, 600_000_000)]
+    assert disagreement_kg(g, nb, 0.1) == pytest.approx(0.2 - 0.1)
+    assert disagreement_kg(g, nb[1:], 0.1) == 0.0  # none fresh: no term
+    assert disagreement_kg(g, [NeighbourEstimate(0.9, -1)], 0.1) == 0.0  # from the future
 
 
 def test_delayed_consensus_compared_with_the_echo_leaves_the_fleet_mean_alone(
@@ -169,7 +169,6 @@ def test_the_one_pass_consensus_term_is_the_laws_composition(
         consensus_step,
         consensus_term,
         disagreement_kg,
-        fresh_neighbours,
         smoothed_round_trip_s,
     )
     from onboard.model.params import EstimatorGains
@@ -180,7 +179,7 @@ def test_the_one_pass_consensus_term_is_the_laws_composition(
     dt, mass, z, weight = 1e-3, 0.25, 0.004, 0.6
     got = consensus_term(g, nb, echo, mass, round_trip_s, z, weight, dt)
     rt = smoothed_round_trip_s(g, round_trip_s, echo, dt)
-    fresh = bool(fresh_neighbours(g, nb))
+    fresh = any(0 <= a <= 500 for a in ages_ms)  # neighbour_max_age_s 0.5
     push = consensus_rate(g, rt, weight) * disagreement_kg(g, nb, mass, echo) if fresh else 0.0
     assert got == (*consensus_step(g, z, push, fresh, dt), rt)
     assert (got[1] == z) == (not fresh)
