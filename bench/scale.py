@@ -46,8 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=Path(".bench/scale.json"), help="the figures")
     args = p.parse_args(argv)
     workers = sorted(set(args.workers or [1]) | {1})
-    if workers[-1] > 8:
-        p.error(f"--workers {workers[-1]}: at most 8 (the largest fleet's vehicles)")
+    if workers[0] < 1 or workers[-1] > 8:
+        bad = workers[0] if workers[0] < 1 else workers[-1]
+        p.error(f"--workers {bad}: 1 to 8 (the largest fleet's vehicles)")
     rows: list[dict[str, Any]] = []
     head = ("scenario", "N", "workers", "realtime x", "us/sim ms", "per vehicle", "peak MB")
     print("{:<20} {:>2} {:>7} {:>10} {:>10} {:>11} {:>8}".format(*head))
