@@ -16,12 +16,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hil.errors import CalibrationFailed, FmuInterfaceError
-from hil.faults import KINDS, check_faults, parse_fault
+from hil.faults import KINDS, Fault, check_faults, parse_fault
 from hil.operator import ACTIONS, parse_operator
 from hil.plants import PLANTS, PlantStopped
 from hil.plants.fmu_plant import FmuOptions
 from hil.sensors import SENSOR_PROFILES
-from hil.workers import check_workers
+from hil.workers import auto_workers, check_workers
 from onboard.cli import run_command
 from onboard.config import finite_number
 from onboard.errors import ConfigError
@@ -64,8 +64,10 @@ TARGETS: tuple[tuple[str, str, str, Any], ...] = (
     ("radio_loss_pct", "%", "", None),
     ("sim_s", "s", "", None),
     ("wall_s", "s", "", None),
-    ("realtime_factor", "x", ">= 5", lambda v: v >= 5.0),
+    ("realtime_factor", "x", ">= 5", lambda v: v >= 5.0),  # two vehicles; a fleet: FLEET_RTF
 )
+# the issue's lockstep target for a fleet (ring-8's: faster than real time)
+FLEET_RTF: tuple[str, str, str, Any] = ("realtime_factor", "x", ">= 1", lambda v: v >= 1.0)
 
 
 def cmd_check(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
@@ -206,8 +208,11 @@ def _fmt(v: Any) -> str:
 
 
 def summary_table(m: dict[str, Any]) -> str:
-    """The run's figures against the issue's targets."""
-    rows = [("mass_estimate_kg", "kg", "", None), *TARGETS]
+    """The run's figures against the issue's targets (the realtime factor's: 5x for two
+    vehicles, 1x for more)."""
+    fleet = len(m.get("mass_estimate_kg") or ()) > 2
+    rows = [("mass_estimate_kg", "kg", "", None)]
+    rows += [FLEET_RTF if fleet and row[0] == FLEET_RTF[0] else row for row in TARGETS]
     lines = [f"{'metric':29s} {'value':>18s}  {'unit':5s} {'target':9s} ok"]
     for key, unit, target, check in rows:
         v = m.get(key)
@@ -358,6 +363,18 @@ def _fly(
         raise ConfigError(f"--plant fmu: {exc}") from None
 
 
+def workers_option(text: str, realtime: bool, faults: Sequence[Fault], n_vehicles: int) -> int:
+    """--workers: a number of processes, or auto (hil.workers.auto_workers)."""
+    if text == "auto":
+        return auto_workers(n_vehicles, realtime, faults)
+    try:
+        workers = int(text)
+    except ValueError:
+        raise ConfigError(f"--workers: {text!r} is not a whole number or auto") from None
+    check_workers(workers, realtime, faults, n_vehicles)
+    return workers
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from hil.plant_side import RunOptions
     from hil.scenarios import get_scenario
@@ -381,7 +398,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     faults = tuple(parse_fault(text) for text in args.fault)
     n_vehicles = scenario.setup().n_vehicles
     check_faults(faults, args.realtime, args.plant, n_vehicles)
-    check_workers(args.workers, args.realtime, faults, n_vehicles)
+    workers = workers_option(args.workers, args.realtime, faults, n_vehicles)
     scenario, calibrations = calibration_option(args.calibration, scenario)
     options = RunOptions(
         seed=args.seed,
@@ -394,9 +411,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         mismatch=mismatch_option(args.mismatch),
         sensors=None if args.sensors is None else SENSOR_PROFILES[args.sensors],
         calibrations=calibrations,
-        workers=args.workers,
+        workers=workers,
     )
     label = f"{scenario.name}{' (no consensus)' if args.no_consensus else ''}"
+    label += f" ({workers} processes)" if workers > 1 else ""
     progress = None if args.quiet else Progress(label)
     try:
         result = _fly(args, scenario, options, out, progress)
@@ -603,14 +621,13 @@ def parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--workers",
-        type=int,
-        default=1,
-        metavar="N",
+        default="auto",
+        metavar="N|auto",
         help="lockstep: step the vehicles' onboard nodes in N processes, this one and N - 1 "
-        "workers, 1 to the number of vehicles; the same results with any N (default "
-        "%(default)s). A worker takes about 1.5 s to start; on two cores, 2 is faster "
-        "from four vehicles up (ring-8: about 1.1x real time against 0.9x; see README, "
-        "Performance)",
+        "workers, 1 to the number of vehicles; the same results with any N. auto (the "
+        "default): 2 for four vehicles or more where two CPUs are free to this process, "
+        "else 1 (a worker takes about 1.5 s to start; on two cores ring-8 flies at about "
+        "1.1x real time with 2, 0.9x with 1; see README, Performance)",
     )
     r.set_defaults(func=cmd_run)
     x = sub.add_parser(

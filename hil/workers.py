@@ -42,9 +42,11 @@ from onboard.node import NodeConfig, VehicleNode
 from onboard.protocol.signing import Signing
 
 __all__ = [
+    "AUTO_MIN_VEHICLES",
     "NodeSpec",
     "RemoteNode",
     "Workers",
+    "auto_workers",
     "blocks",
     "check_workers",
     "make_node",
@@ -113,6 +115,19 @@ def check_workers(workers: int, realtime: bool, faults: Sequence[Fault], n_vehic
             f"{where} with --fault can-bus-off: the fault acts on the node's own bus, in "
             "this process; run it with --workers 1"
         )
+
+
+AUTO_MIN_VEHICLES = 4  # from here a second process pays on two cores (README, Performance)
+
+
+def auto_workers(n_vehicles: int, realtime: bool, faults: Sequence[Fault]) -> int:
+    """`hil run --workers auto`: 2 for AUTO_MIN_VEHICLES or more in lockstep where this
+    process may run on two CPUs, else 1 (and 1 where workers are refused: --realtime,
+    can-bus-off). Two is what was measured; more is left to --workers N."""
+    refused = realtime or any(f.kind == "can-bus-off" for f in faults)
+    if refused or n_vehicles < AUTO_MIN_VEHICLES or available_cpus() < 2:
+        return 1
+    return 2
 
 
 def blocks(n_vehicles: int, workers: int) -> list[range]:

@@ -66,6 +66,7 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         (["run", "--scenario", "ring-6-short", "--plant", "fmu"], "carries 1 to 4 vehicles"),
         (["run", "--workers", "3"], "--workers 3: must be in [1, 2]"),
         (["run", "--workers", "0"], "--workers 0: must be in [1, 2]"),
+        (["run", "--workers", "two"], "--workers: 'two' is not a whole number or auto"),
         (["run", "--workers", "2", "--realtime"], "--workers 2: lockstep only"),
         (["run", "--workers", "2", "--fault", "can-bus-off@3"], "run it with --workers 1"),
     ],
@@ -218,3 +219,16 @@ def test_run_refuses_a_bad_setup_file_before_anything_starts(
 def test_run_refuses_a_setup_that_is_no_file(capsys: pytest.CaptureFixture[str]) -> None:
     assert hil_main(["run", "--setup", "no/such/rod.toml"]) == 2
     assert "--setup: no/such/rod.toml: no such setup file" in capsys.readouterr().err
+
+
+def test_the_summary_holds_two_vehicles_to_5x_and_a_fleet_to_1x() -> None:
+    from hil.cli import summary_table
+
+    def rtf_row(masses: list[float], rtf: float) -> list[str]:
+        table = summary_table({"mass_estimate_kg": masses, "realtime_factor": rtf})
+        (row,) = [line for line in table.splitlines() if line.startswith("realtime_factor")]
+        return row.split()
+
+    assert rtf_row([0.3, 0.3], 3.0)[-2:] == ["5", "NO"]
+    assert rtf_row([0.3] * 8, 1.03)[-2:] == ["1", "yes"]
+    assert rtf_row([0.3] * 8, 0.9)[-2:] == ["1", "NO"]

@@ -10,12 +10,13 @@ from typing import Any
 import numpy as np
 import pytest
 
+import hil.workers
 from hil.faults import parse_fault
 from hil.lockstep import Lockstep
 from hil.plant_side import RunOptions
 from hil.run import run_scenario, without_wall_clock
 from hil.scenarios import get_scenario
-from hil.workers import NodeSpec, WorkerError, Workers, blocks, check_workers
+from hil.workers import NodeSpec, WorkerError, Workers, auto_workers, blocks, check_workers
 from onboard.errors import ConfigError
 
 
@@ -43,6 +44,21 @@ def test_a_number_of_workers_a_run_cannot_use_is_refused() -> None:
     with pytest.raises(ConfigError, match="can-bus-off"):
         check_workers(2, False, (parse_fault("can-bus-off@3"),), 2)
     check_workers(1, True, (parse_fault("can-bus-off@3"),), 2)  # one process: anything goes
+
+
+def test_auto_is_two_processes_from_four_vehicles_where_two_cpus_are_free(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """`hil run --workers auto` (the default): what was measured to pay, and 1 wherever
+    workers are refused, so that auto never refuses a run."""
+    monkeypatch.setattr(hil.workers, "available_cpus", lambda: 2)
+    assert [auto_workers(n, False, ()) for n in (1, 2, 3, 4, 6, 8)] == [1, 1, 1, 2, 2, 2]
+    assert auto_workers(8, True, ()) == 1  # --realtime: a daemon per node already
+    assert auto_workers(8, False, (parse_fault("can-bus-off@3"),)) == 1
+    for n in (4, 8):
+        check_workers(auto_workers(n, False, ()), False, (), n)
+    monkeypatch.setattr(hil.workers, "available_cpus", lambda: 1)
+    assert auto_workers(8, False, ()) == 1
 
 
 def _series(bench: Lockstep) -> dict[str, Any]:
