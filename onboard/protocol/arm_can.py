@@ -139,7 +139,8 @@ class ArmCodec:
         self.backend = "cantools" if self.lib is None else "c"
         self._layouts = _layouts()
         self._by_id = {lay.frame_id: lay for lay in self._layouts.values()}
-        self._values = (ctypes.c_double * 8)()
+        most = max(len(lay.signals) for lay in self._layouts.values())
+        self._values = (ctypes.c_double * most)()  # a message's signals, either way
         self._values_p = ctypes.addressof(self._values)
         self._out = ctypes.create_string_buffer(8)
         self._out_p = ctypes.addressof(self._out)
