@@ -216,13 +216,8 @@ class ArmDecoder:
     torque ((ARM_CURRENT - calibrated offset) x torque constant, N m) for the joint
     samples."""
 
-    def __init__(
-        self,
-        vehicle: VehicleParams,
-        codec: ArmCodec | None = None,
-        current_offset_a: Array | None = None,
-    ) -> None:
-        self.codec = ArmCodec() if codec is None else codec
+    def __init__(self, vehicle: VehicleParams, current_offset_a: Array | None = None) -> None:
+        self.codec = ArmCodec()  # the frames in C; the node encodes its goals with it too
         self.torque_constant_nm_per_a = vehicle.arm.servo_torque_constant_nm_per_a
         self.current_offset_a = np.zeros(2) if current_offset_a is None else current_offset_a
         self.servo_torque_nm: Array | None = None

@@ -141,7 +141,7 @@ class VehicleNode:
             signing.attach(self.radio_mav)
         self.mode = ModeMachine()
         self.max_thrust_n = max_collective_thrust_n(setup.vehicle.hexacopter)
-        self._arm = ArmDecoder(setup.vehicle)  # its codec is the frames in C (arm_can)
+        self._arm = ArmDecoder(setup.vehicle)
         self.calibrator: HoverCalibrator | None = None  # a calibration hover's (the GCS asks)
         self._use_calibration(config.calibration)
         self.core: OnboardCore | None = None

@@ -10,7 +10,6 @@ or with AEROCARRY_CAN_C=0, ArmCodec is cantools' Python.
 from __future__ import annotations
 
 import ctypes
-import os
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -47,28 +46,44 @@ def database() -> Any:
     return cantools.database.load_file(str(DBC), database_format="dbc")
 
 
+class _Layout:
+    """One message of the DBC as both codecs use it: its id, its signals in the DBC's
+    order, each one's (minimum, maximum), and {scale, offset, minimum, maximum} for
+    arm_frames.c."""
+
+    def __init__(self, msg: Any) -> None:
+        self.msg = msg
+        self.name = str(msg.name)
+        self.frame_id = int(msg.frame_id)
+        self.signals = tuple(str(s.name) for s in msg.signals)
+        self.ranges = {str(s.name): (float(s.minimum), float(s.maximum)) for s in msg.signals}
+        self.conv = np.array(
+            [[s.scale, s.offset, s.minimum, s.maximum] for s in msg.signals], dtype=np.float64
+        )
+        self.conv_p = self.conv.ctypes.data
+
+
 @cache
+def _layouts() -> dict[str, _Layout]:
+    return {str(m.name): _Layout(m) for m in database().messages}
+
+
 def frame_id(name: str) -> int:
-    return int(database().get_message_by_name(name).frame_id)
+    return _layouts()[name].frame_id
 
 
 def signal_names(name: str) -> list[str]:
     """Message name's signals, in the DBC's order."""
-    return [str(s.name) for s in database().get_message_by_name(name).signals]
-
-
-@cache
-def _ranges(name: str) -> tuple[Any, dict[str, tuple[float, float]]]:
-    msg = database().get_message_by_name(name)
-    return msg, {s.name: (float(s.minimum), float(s.maximum)) for s in msg.signals}
+    return list(_layouts()[name].signals)
 
 
 def encode(name: str, signals: dict[str, float]) -> tuple[int, bytes]:
     """(arbitration id, data) of message `name`; values are held to the DBC's ranges
     (a raw value out of range would wrap around), then scaled."""
-    msg, ranges = _ranges(name)
+    lay = _layouts()[name]
+    ranges = lay.ranges
     held = {k: min(max(v, ranges[k][0]), ranges[k][1]) for k, v in signals.items()}
-    return int(msg.frame_id), bytes(msg.encode(held, scaling=True, strict=False))
+    return lay.frame_id, bytes(lay.msg.encode(held, scaling=True, strict=False))
 
 
 def decode(arbitration_id: int, data: bytes) -> tuple[str, dict[str, float]] | None:
@@ -98,10 +113,14 @@ def _write_c_source(include: Path) -> None:
 def library() -> ctypes.PyDLL | None:
     """The compiled frames (None: cantools' Python only, AEROCARRY_CAN_C=0 or no
     compiler)."""
-    if os.environ.get("AEROCARRY_CAN_C", "1") == "0":
-        return None
-    key = cbuild.digest(DBC.read_bytes(), SOURCE.read_bytes(), cantools.__version__.encode())
-    lib = cbuild.load(cache_dir() / "can" / key / "arm_frames.so", _write_c_source, SOURCE, "CAN")
+    lib = cbuild.library(
+        "AEROCARRY_CAN_C",
+        cache_dir() / "can",
+        (DBC.read_bytes(), cantools.__version__.encode()),
+        _write_c_source,
+        SOURCE,
+        "CAN",
+    )
     if lib is None:
         return None
     vp = ctypes.c_void_p
@@ -109,25 +128,6 @@ def library() -> ctypes.PyDLL | None:
     lib.arm_decode.argtypes = [ctypes.c_uint32, ctypes.c_char_p, ctypes.c_size_t, vp]
     lib.arm_encode.restype = lib.arm_decode.restype = ctypes.c_int
     return lib
-
-
-class _Layout:
-    """One message's signals in the DBC's order and their {scale, offset, minimum,
-    maximum} for arm_frames.c."""
-
-    def __init__(self, msg: Any) -> None:
-        self.name = str(msg.name)
-        self.frame_id = int(msg.frame_id)
-        self.signals = tuple(str(s.name) for s in msg.signals)
-        self.conv = np.array(
-            [[s.scale, s.offset, s.minimum, s.maximum] for s in msg.signals], dtype=np.float64
-        )
-        self.conv_p = self.conv.ctypes.data
-
-
-@cache
-def _layouts() -> dict[str, _Layout]:
-    return {str(m.name): _Layout(m) for m in database().messages}
 
 
 class ArmCodec:

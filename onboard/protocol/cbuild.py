@@ -39,12 +39,21 @@ def compile_shared(source: Path, include: Path, out_so: Path) -> None:
     partial.replace(out_so)
 
 
-def load(
-    so: Path, generate: Callable[[Path], None], source: Path, what: str
+def library(
+    switch: str,
+    cache: Path,
+    inputs: tuple[bytes, ...],
+    generate: Callable[[Path], None],
+    source: Path,
+    what: str,
 ) -> ctypes.PyDLL | None:
-    """The library at so, built first if missing: generate(include_dir) writes the
-    generator's C there, then source is compiled against it. None (with a warning
-    naming what falls back) when it cannot be built or loaded."""
+    """The library of source, in cache/<digest of inputs, source, compiler>/, built
+    first if missing: generate(include_dir) writes the generator's C there, then source
+    is compiled against it. None when the environment's switch is "0", and (with a
+    warning naming what falls back) when it cannot be built or loaded."""
+    if os.environ.get(switch, "1") == "0":
+        return None
+    so = cache / digest(*inputs, source.read_bytes()) / f"{source.stem}.so"
     try:
         if not so.exists():
             with tempfile.TemporaryDirectory() as tmp:

@@ -16,7 +16,6 @@ Without a C compiler, or with AEROCARRY_MAVLINK_C=0, everything is pymavlink's.
 from __future__ import annotations
 
 import ctypes
-import os
 from collections.abc import Sequence
 from functools import cache, partial
 from pathlib import Path
@@ -135,11 +134,14 @@ def _frame(row: list[float]) -> CFrame:
 @cache
 def library() -> ctypes.PyDLL | None:
     """The compiled frames (None: pymavlink only, AEROCARRY_MAVLINK_C=0 or no compiler)."""
-    if os.environ.get("AEROCARRY_MAVLINK_C", "1") == "0":
-        return None
-    key = cbuild.digest(mavproto.xml_digest().encode(), SOURCE.read_bytes())
-    so = mavproto.cache_dir() / "mavlink" / key / "fc_frames.so"
-    lib = cbuild.load(so, partial(mavproto.generate, language="C"), SOURCE, "MAVLink")
+    lib = cbuild.library(
+        "AEROCARRY_MAVLINK_C",
+        mavproto.cache_dir() / "mavlink",
+        (mavproto.xml_digest().encode(),),
+        partial(mavproto.generate, language="C"),
+        SOURCE,
+        "MAVLink",
+    )
     if lib is None:
         return None
     lib.fc_parser_size.restype = ctypes.c_int
