@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out
 
-.PHONY: test test-slow fuzz lint lock demo bench bench-scale bench-workers campaign-demo clean
+.PHONY: test test-slow fuzz lint lock demo bench bench-scale bench-workers bench-instructions campaign-demo clean
 
 # the versions in constraints.txt (make lock rewrites it), so that a fresh machine
 # installs what the baselines were written with
@@ -79,6 +79,12 @@ bench-scale: $(STAMP)
 # realtime factor and start-up, medians of interleaved rounds; .bench/workers.json
 bench-workers: $(STAMP)
 	$(PY) -m bench.workers --rounds 3
+
+# instructions and simulated cache misses per 1 ms tick of paper-i-rod in lockstep,
+# counted by valgrind's callgrind (repeatable where the wall clock is not; about
+# 2 minutes); .bench/instructions.json
+bench-instructions: $(STAMP)
+	$(PY) -m bench.instructions
 
 # a small Monte Carlo sweep on a 2-worker local Dask cluster (4 runs, a few minutes):
 # out/campaign/demo/summary.md, plots/ and campaign.parquet; rerun it to resume

@@ -1,6 +1,8 @@
 """What waiting does to a step: `OnboardCore.step` timed back to back, and in the
 daemon's own 1 kHz loop (onboard.runtime.RealtimeLoop on the monotonic clock) with
-its default wait (sleep, then spin the last 150 us) and spinning the whole period.
+its default wait (sleep, then spin the last 150 us) and spinning the whole period,
+and back to back with other memory touched between the steps (1 to 4 MiB, as the
+rest of a lockstep tick or another process on the core would).
 
     python -m bench.cold_step [--seconds S] [--fifo P]
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -24,6 +27,24 @@ from bench.__main__ import _time, benchmarks
 from onboard.runtime import MonotonicClock, RealtimeLoop, request_realtime
 
 PERIOD_NS = 1_000_000
+TOUCHED_KIB = (1024, 2048, 4096)  # memory touched between steps, the evicting rows
+
+
+def touched_between(step: Callable[[], object], kib: int, n: int = 3000) -> dict[str, float]:
+    """step back to back, with kib KiB of other memory read and written before each: the
+    step's p50 and p99 (us) once that has pushed its code and data out of the caches."""
+    other = np.ones(kib * 1024 // 8)
+    for _ in range(200):
+        step()
+    clock = time.perf_counter_ns
+    out = np.empty(n)
+    for k in range(n):
+        other += 1.0
+        t0 = clock()
+        step()
+        out[k] = clock() - t0
+    out /= 1000.0
+    return {"work_p50_us": float(np.median(out)), "work_p99_us": float(np.percentile(out, 99))}
 
 
 def in_loop(step: Callable[[], object], seconds: float, spin_ns: int) -> dict[str, float]:
@@ -59,6 +80,8 @@ def report(seconds: float) -> dict[str, dict[str, float]]:
         "1 kHz loop, spinning the whole period": in_loop(step, seconds, PERIOD_NS),
         "1 kHz loop, sleep then spin 150 us (the daemon's)": in_loop(step, seconds, 150_000),
     }
+    for kib in TOUCHED_KIB:
+        rows[f"back to back, {kib // 1024} MiB touched between steps"] = touched_between(step, kib)
     print(f"{'OnboardCore.step':52s} {'p50 (us)':>9} {'p99 (us)':>9}")
     for name, r in rows.items():
         print(f"{name:52s} {r['work_p50_us']:9.1f} {r['work_p99_us']:9.1f}")
