@@ -45,6 +45,7 @@ from onboard.node import GCS_SYSTEM_ID
 from onboard.periodic import Periodic
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
+from onboard.protocol.fc_codec import FcCodec
 from onboard.protocol.signing import Signing
 
 COMMAND_PERIOD_NS = 200_000_000
@@ -222,7 +223,7 @@ class GroundStation:
         self.state = StationState(
             capacity_kg=fleet_capacity_kg(setup, self.rules.max_thrust_fraction)
         )
-        self._mocap_mav = mavproto.new_link(GCS_SYSTEM_ID, 190)
+        self._mocap = FcCodec(mavproto.new_link(GCS_SYSTEM_ID, 190))  # the bridge's frames
         self.dt_s = 1.0 / setup.vehicle.planner.rate_hz
         self._landing: LandingTrajectory | None = None
         self._last_object: ObjectSample = obj0
@@ -234,7 +235,7 @@ class GroundStation:
     def on_mocap(self, data: bytes, t_ns: int | None = None) -> None:
         """Frames from the mocap bridge: ATT_POS_MOCAP sent on behalf of each tracked
         vehicle (source system = the vehicle's), NED, time of capture; t_ns: arrival."""
-        for msg in mavproto.parse(self._mocap_mav, data):
+        for msg in self._mocap.parse(data):
             if msg.get_type() != "ATT_POS_MOCAP":
                 continue
             sid = msg.get_srcSystem()
@@ -759,17 +760,24 @@ class GroundStation:
         return rows
 
 
-def _mocap_message(d: Any, pose: MocapFrame) -> Any:
+UNKNOWN_COVARIANCE = (float("nan"),) + (0.0,) * 20  # ATT_POS_MOCAP: NaN first, unknown
+
+
+def _mocap_fields(pose: MocapFrame) -> tuple[int, list[float], float, float, float]:
+    """ATT_POS_MOCAP's time_usec, q and x, y, z (NED) of a pose."""
     q = mavproto.quat_to_ned(quat_wxyz_from_rotation(pose.R_W))
     p = mavproto.vec_to_ned(pose.p_W_m)
-    return d.MAVLink_att_pos_mocap_message(
+    return (
         pose.t_capture_ns // 1000,
         [float(x) for x in q],
         float(p[0]),
         float(p[1]),
         float(p[2]),
-        [float("nan")] + [0.0] * 20,
     )
+
+
+def _mocap_message(d: Any, pose: MocapFrame) -> Any:
+    return d.MAVLink_att_pos_mocap_message(*_mocap_fields(pose), list(UNKNOWN_COVARIANCE))
 
 
 MOCAP_COMPONENT_ID = 197  # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY: the mocap bridge
@@ -780,10 +788,11 @@ class MocapBridge:
     vehicle, from that vehicle's system id (component MOCAP_COMPONENT_ID)."""
 
     def __init__(self) -> None:
-        self._links: dict[int, Any] = {}
+        self._links: dict[int, FcCodec] = {}
 
     def frame(self, pose: MocapFrame, system_id: int) -> bytes:
-        mav = self._links.get(system_id)
-        if mav is None:
-            mav = self._links[system_id] = mavproto.new_link(system_id, MOCAP_COMPONENT_ID)
-        return mavproto.pack(mav, _mocap_message(mavproto.dialect(), pose))
+        codec = self._links.get(system_id)
+        if codec is None:
+            mav = mavproto.new_link(system_id, MOCAP_COMPONENT_ID)
+            codec = self._links[system_id] = FcCodec(mav)
+        return codec.pack_att_pos_mocap(*_mocap_fields(pose), UNKNOWN_COVARIANCE)

@@ -135,7 +135,8 @@ class VehicleNode:
         self.fc_mav = mavproto.new_link(config.system_id, 191)  # onboard computer component
         self.fc_codec = FcCodec(self.fc_mav)  # the hot frames in C (onboard.protocol.fc_codec)
         self.radio_mav = mavproto.new_link(config.system_id, 191)
-        self.mocap_mav = mavproto.new_link(config.system_id, 191)  # the direct mocap link
+        # the direct mocap link, its ATT_POS_MOCAP in C
+        self.mocap_codec = FcCodec(mavproto.new_link(config.system_id, 191))
         self.signing = signing
         if signing is not None:
             signing.attach(self.radio_mav)
@@ -315,7 +316,7 @@ class VehicleNode:
         if msgs:
             c.last_radio_ns = t_ns
         if self.mocap is not None:  # a wired link of its own, not signed
-            msgs += mavproto.parse(self.mocap_mav, self.mocap.receive())
+            msgs += self.mocap_codec.parse(self.mocap.receive())
         for msg in msgs:
             c.radio_frames += 1
             ev = decode_radio(msg, t_ns, sid)

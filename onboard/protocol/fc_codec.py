@@ -1,9 +1,11 @@
-"""The flight-controller link's hot frames through mavgen's C library.
+"""The hot frames of the flight-controller and mocap links through mavgen's C library.
 
 At 250 Hz each way, HIGHRES_IMU, ATTITUDE_QUATERNION and SET_ATTITUDE_TARGET are
-most of the link's frames, and pymavlink spends 10 to 20 us on each. mavgen also
-emits C for the dialect (the library PX4 and ArduPilot are built with);
-`c/fc_frames.c` frames, checks and unpacks those three with it, and packs them.
+most of the flight-controller link's frames, and pymavlink spends 10 to 20 us on
+each; the mocap bridge sends an ATT_POS_MOCAP per vehicle at 100 Hz, whose 21-float
+covariance pymavlink packs and unpacks field by field. mavgen also emits C for the
+dialect (the library PX4 and ArduPilot are built with); `c/fc_frames.c` frames,
+checks and unpacks those four with it, and packs them.
 Built with the C compiler ($CC, default cc) on first use and cached beside the
 generated Python dialect; loaded with ctypes. The frames are the same bytes: the
 same XML, the same library's rules (tests/onboard/test_fc_codec.py holds both
@@ -27,7 +29,7 @@ from onboard.protocol import cbuild
 from onboard.protocol import mavlink as mavproto
 
 SOURCE = Path(__file__).with_name("c") / "fc_frames.c"
-REC = 24  # doubles per record (fc_frames.c)
+REC = 40  # doubles per record (fc_frames.c)
 MAX_PACKET = 280  # MAVLINK_MAX_PACKET_LEN
 _u8, _u16, _u32, _u64, _f32 = (
     ctypes.c_uint8,
@@ -74,6 +76,15 @@ FIELDS: dict[int, tuple[str, tuple[Field, ...]]] = {
             ("type_mask", 1, True),
             ("q", 4, False),
             *_floats("body_roll_rate", "body_pitch_rate", "body_yaw_rate", "thrust"),
+        ),
+    ),
+    138: (
+        "ATT_POS_MOCAP",
+        (
+            ("time_usec", 1, True),
+            ("q", 4, False),
+            *_floats("x", "y", "z"),
+            ("covariance", 21, False),
         ),
     ),
 }
@@ -162,6 +173,7 @@ def library() -> ctypes.PyDLL | None:
          [_u8, _u8, _u8, _u32, _u8, _u8, _u8, _F32P, _f32, _f32, _f32, _f32, _U8P]),
         ("fc_pack_attitude_quaternion", [_u8, _u8, _u8, _u32, _F32P, _F32P, _F32P, _U8P]),
         ("fc_pack_highres_imu", [_u8, _u8, _u8, _u64, _F32P, _u16, _u8, _U8P]),
+        ("fc_pack_att_pos_mocap", [_u8, _u8, _u8, _u64, _F32P, _f32, _f32, _f32, _F32P, _U8P]),
     ):  # fmt: skip
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = ctypes.c_int, args
@@ -184,7 +196,7 @@ class FcCodec:
             self._out_p = ctypes.addressof(self._out)
             self._bad = ctypes.c_int(0)
             self._bad_p = ctypes.addressof(self._bad)
-            self._f32 = np.zeros(16, dtype=np.float32)  # float arguments, by address
+            self._f32 = np.zeros(32, dtype=np.float32)  # float arguments, by address
             self._f32_p = self._f32.ctypes.data
             self._grow(4096)
 
@@ -287,4 +299,27 @@ class FcCodec:
             *self._ids(), self._next_seq(), time_usec, self._f32_p, fields_updated, imu_id,
             self._out_p,
         )  # fmt: skip
+        return ctypes.string_at(self._out_p, n)
+
+    def pack_att_pos_mocap(
+        self,
+        time_usec: int,
+        q: Sequence[float],
+        x: float,
+        y: float,
+        z: float,
+        covariance: Sequence[float],
+    ) -> bytes:
+        """q (w, x, y, z) and x, y, z in NED, as the mocap bridge sends them."""
+        if self.lib is None:
+            msg = mavproto.dialect().MAVLink_att_pos_mocap_message(
+                time_usec, list(q), x, y, z, list(covariance)
+            )
+            return mavproto.pack(self.mav, msg)
+        f = self._f32
+        f[:4], f[4:25] = q, covariance
+        p = self._f32_p
+        n = self.lib.fc_pack_att_pos_mocap(
+            *self._ids(), self._next_seq(), time_usec, p, x, y, z, p + 16, self._out_p
+        )
         return ctypes.string_at(self._out_p, n)

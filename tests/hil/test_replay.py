@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from groundstation.station import GroundStation
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.lockstep import Lockstep
 from hil.plant_side import RunOptions
@@ -51,6 +52,7 @@ class Recording:
         self.core: OnboardCore | None = None
         self.down: list[bytes] = []
         self.up: list[bytes] = []
+        self.mocap: list[bytes] = []  # what the mocap bridge sent the groundstation
         self.can: list[tuple[str, dict[str, float]]] = []  # every arm bus: what was encoded
 
 
@@ -85,8 +87,15 @@ def recording() -> Recording:
         rec.can.append((name, dict(signals)))
         return can_encode(self, name, signals)
 
+    on_mocap = GroundStation.on_mocap
+
+    def mocap(self: GroundStation, data: bytes, t_ns: int | None = None) -> None:
+        rec.mocap.append(data)
+        on_mocap(self, data, t_ns)
+
     OnboardCore.step = step  # type: ignore[method-assign,assignment]
     ArmCodec.encode = encode  # type: ignore[method-assign]
+    GroundStation.on_mocap = mocap  # type: ignore[method-assign]
     FlightControllerEmulator.receive = receive  # type: ignore[method-assign]
     FlightControllerEmulator.tick = tick  # type: ignore[method-assign,assignment]
     try:
@@ -96,6 +105,7 @@ def recording() -> Recording:
         FlightControllerEmulator.receive = fc_receive  # type: ignore[method-assign]
         FlightControllerEmulator.tick = fc_tick  # type: ignore[method-assign]
         ArmCodec.encode = can_encode  # type: ignore[method-assign]
+        GroundStation.on_mocap = on_mocap  # type: ignore[method-assign]
     return rec
 
 
@@ -193,28 +203,41 @@ def test_compiled_filter_equals_numpy_on_a_recorded_run(recording: Recording) ->
     assert np.abs(off.X - got.X).max() > 1e-6
 
 
+def _comparable(value: Any) -> Any:
+    """A field's value with NaN as the string "nan" (NaN != NaN, and ATT_POS_MOCAP's
+    covariance starts with one), lists as lists."""
+    if isinstance(value, (list, tuple)):
+        return [_comparable(v) for v in value]
+    return "nan" if isinstance(value, float) and math.isnan(value) else value
+
+
 def _fields(msg: Any) -> dict[str, Any]:
     """A decoded frame's type, ids and fields (pymavlink's or the C frames')."""
     names = [n for n, _, _ in FIELDS[msg.get_msgId()][1]] if msg.get_msgId() in FIELDS else []
     names = names or list(msg.get_fieldnames())
     head = (msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq())
-    return {"head": head, **{n: getattr(msg, n) for n in names}}
+    return {"head": head, **{n: _comparable(getattr(msg, n)) for n in names}}
 
 
 @pytest.mark.skipif(library() is None, reason="no C compiler: the C frames are not built")
-@pytest.mark.parametrize("direction", ["down", "up"])
+@pytest.mark.parametrize("direction", ["down", "up", "mocap"])
 def test_c_frames_parse_as_pymavlink_on_a_recorded_run(
     recording: Recording, direction: str
 ) -> None:
     """Every frame of the link, as the flight controller sent it (down: HIGHRES_IMU,
     ATTITUDE_QUATERNION, HEARTBEAT, ...) or received it (up: SET_ATTITUDE_TARGET,
-    COMMAND_LONG, ...), decodes to the same types, ids and field values both ways."""
+    COMMAND_LONG, ...), and every frame the mocap bridge sent the groundstation
+    (ATT_POS_MOCAP), decodes to the same types, ids and field values both ways."""
     chunks = getattr(recording, direction)
     c, ref = FcCodec(mavproto.new_link(9, 1)), FcCodec(mavproto.new_link(9, 1), use_c=False)
     assert c.backend == "c" and ref.backend == "pymavlink"
     got = [_fields(m) for chunk in chunks for m in c.parse(chunk)]
     want = [_fields(m) for chunk in chunks for m in ref.parse(chunk)]
-    hot = {"down": {"HIGHRES_IMU", "ATTITUDE_QUATERNION"}, "up": {"SET_ATTITUDE_TARGET"}}
+    hot = {
+        "down": {"HIGHRES_IMU", "ATTITUDE_QUATERNION"},
+        "up": {"SET_ATTITUDE_TARGET"},
+        "mocap": {"ATT_POS_MOCAP"},
+    }
     assert hot[direction] <= {f["head"][0] for f in got}
     assert len(got) == len(want) > 500
     assert got == want
@@ -225,11 +248,11 @@ def test_c_frames_pack_the_recorded_bytes(recording: Recording) -> None:
     """Each hot frame of the run, decoded by pymavlink and packed again by the C frames
     with its own sequence number and ids, is the same bytes."""
     ref = FcCodec(mavproto.new_link(9, 1), use_c=False)
-    n = 0
-    for chunk in recording.down + recording.up:
+    n, kinds = 0, set()
+    for chunk in recording.down + recording.up + recording.mocap:
         for msg in ref.parse(chunk):
             kind = msg.get_type()
-            if kind not in {"HIGHRES_IMU", "ATTITUDE_QUATERNION", "SET_ATTITUDE_TARGET"}:
+            if kind not in {f[0] for f in FIELDS.values()}:
                 continue
             c = FcCodec(mavproto.new_link(msg.get_srcSystem(), msg.get_srcComponent()))
             c.mav.seq = msg.get_seq()
@@ -240,6 +263,10 @@ def test_c_frames_pack_the_recorded_bytes(recording: Recording) -> None:
                 q = [msg.q1, msg.q2, msg.q3, msg.q4]
                 rates = [msg.rollspeed, msg.pitchspeed, msg.yawspeed]
                 packed = c.pack_attitude_quaternion(msg.time_boot_ms, q, rates, msg.repr_offset_q)
+            elif kind == "ATT_POS_MOCAP":
+                packed = c.pack_att_pos_mocap(
+                    msg.time_usec, msg.q, msg.x, msg.y, msg.z, msg.covariance
+                )
             else:
                 packed = c.pack_set_attitude_target(
                     msg.time_boot_ms, msg.target_system, msg.target_component, msg.type_mask,
@@ -247,7 +274,9 @@ def test_c_frames_pack_the_recorded_bytes(recording: Recording) -> None:
                 )  # fmt: skip
             assert packed == bytes(msg.get_msgbuf()), kind
             n += 1
+            kinds.add(kind)
     assert n > 1000
+    assert kinds == {f[0] for f in FIELDS.values()}  # every hot frame, mocap's too
 
 
 @pytest.mark.skipif(arm_can.library() is None, reason="no C compiler: the C frames are not built")

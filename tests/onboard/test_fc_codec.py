@@ -3,6 +3,8 @@ reads, a bad CRC, a message pymavlink handles, and the fallback without them."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from onboard.protocol import mavlink as mavproto
@@ -57,3 +59,19 @@ def test_off_by_environment(monkeypatch: pytest.MonkeyPatch) -> None:
         assert FcCodec(mavproto.new_link(1, 1)).backend == "pymavlink"
     finally:
         library.cache_clear()
+
+
+def test_att_pos_mocap_the_same_bytes_both_ways_and_nan_kept() -> None:
+    """The mocap bridge's frame: C and pymavlink pack the same bytes, with the unknown
+    covariance's NaN, and the C frames decode it back with pymavlink's field names."""
+    c, py = FcCodec(mavproto.new_link(3, 197)), FcCodec(mavproto.new_link(3, 197), use_c=False)
+    cov = [float("nan")] + [0.0] * 20
+    args = (123_456_789, [0.5, 0.5, -0.5, 0.5], 1.25, -0.5, -2.0, cov)
+    a, b = c.pack_att_pos_mocap(*args), py.pack_att_pos_mocap(*args)
+    assert a == b
+    assert c.mav.seq == py.mav.seq == 1
+    (m,) = FcCodec(mavproto.new_link(2, 1)).parse(a)
+    assert type(m).__name__ == "ATT_POS_MOCAP"  # the C frame, not pymavlink's
+    assert (m.time_usec, m.x, m.y, m.z, m.get_srcSystem()) == (123_456_789, 1.25, -0.5, -2.0, 3)
+    assert m.q == [0.5, 0.5, -0.5, 0.5]
+    assert math.isnan(m.covariance[0]) and m.covariance[1:] == [0.0] * 20

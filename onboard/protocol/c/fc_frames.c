@@ -1,12 +1,13 @@
-/* The flight-controller link's hot frames in C, with mavgen's C library for the
- * aerocarry dialect (generated from aerocarry.xml beside the Python one): framing,
- * CRC and the fields of HIGHRES_IMU, ATTITUDE_QUATERNION and SET_ATTITUDE_TARGET,
- * and packing of those three. Every other frame is handed back whole for pymavlink.
+/* The hot frames in C, with mavgen's C library for the aerocarry dialect (generated
+ * from aerocarry.xml beside the Python one): framing, CRC and the fields of the
+ * flight-controller link's HIGHRES_IMU, ATTITUDE_QUATERNION and SET_ATTITUDE_TARGET
+ * and the mocap bridge's ATT_POS_MOCAP, and packing of those four. Every other frame
+ * is handed back whole for pymavlink.
  * onboard/protocol/fc_codec.py builds this on first use and calls it with ctypes. */
 #include <string.h>
 #include "aerocarry/mavlink.h"
 
-#define REC 24 /* doubles per record: id, sysid, compid, seq, then fields */
+#define REC 40 /* doubles per record: id, sysid, compid, seq, then fields */
 
 typedef struct {
     mavlink_message_t rx;
@@ -62,6 +63,15 @@ int fc_parse(fc_parser_t *p, const uint8_t *buf, int n, double *rec, int max_rec
                           m.q[0], m.q[1], m.q[2], m.q[3], m.body_roll_rate,
                           m.body_pitch_rate, m.body_yaw_rate, m.thrust};
             memcpy(o + 4, f, sizeof f);
+        } else if (msg.msgid == MAVLINK_MSG_ID_ATT_POS_MOCAP) {
+            mavlink_att_pos_mocap_t m;
+            mavlink_msg_att_pos_mocap_decode(&msg, &m);
+            o[4] = (double)m.time_usec;
+            for (int j = 0; j < 4; j++) o[5 + j] = m.q[j];
+            o[9] = m.x;
+            o[10] = m.y;
+            o[11] = m.z;
+            for (int j = 0; j < 21; j++) o[12 + j] = m.covariance[j];
         } else {
             if (used + MAVLINK_MAX_PACKET_LEN > raw_cap) { /* not with raw_cap >= n + 280 */
                 (*bad)++;
@@ -115,5 +125,14 @@ int fc_pack_highres_imu(uint8_t sysid, uint8_t compid, uint8_t seq, uint64_t tim
     mavlink_msg_highres_imu_pack(sysid, compid, &msg, time_usec, f[0], f[1], f[2], f[3], f[4],
                                  f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12],
                                  fields_updated, id);
+    return finish(&msg, out);
+}
+
+int fc_pack_att_pos_mocap(uint8_t sysid, uint8_t compid, uint8_t seq, uint64_t time_usec,
+                          const float *q, float x, float y, float z, const float *covariance,
+                          uint8_t *out) {
+    mavlink_message_t msg;
+    set_seq(seq);
+    mavlink_msg_att_pos_mocap_pack(sysid, compid, &msg, time_usec, q, x, y, z, covariance);
     return finish(&msg, out);
 }
