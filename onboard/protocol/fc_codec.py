@@ -20,6 +20,7 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Sequence
 from functools import cache, partial
+from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -90,15 +91,16 @@ FIELDS: dict[int, tuple[str, tuple[Field, ...]]] = {
 }
 
 
-class CFrame:
-    """A hot frame as the C library decoded it: pymavlink's field names, and the
-    getters the programs use."""
+class CFrame(list):  # type: ignore[type-arg]
+    """A hot frame as the C library decoded it: its record (fc_frames.c: message id,
+    system, component, sequence, then the fields in FIELDS' order), read by pymavlink's
+    field names (each a property over operator.itemgetter: no Python code per field),
+    and the getters the programs use."""
 
+    __slots__ = ()
     TYPE = ""
     MSG_ID = 0
-
-    def __init__(self, src_system: int, src_component: int, seq: int) -> None:
-        self._src = (src_system, src_component, seq)
+    INTEGERS: tuple[int, ...] = ()  # the record's integer fields (pymavlink gives ints)
 
     def get_type(self) -> str:
         return self.TYPE
@@ -107,39 +109,40 @@ class CFrame:
         return self.MSG_ID
 
     def get_srcSystem(self) -> int:
-        return self._src[0]
+        return int(self[1])
 
     def get_srcComponent(self) -> int:
-        return self._src[1]
+        return int(self[2])
 
     def get_seq(self) -> int:
-        return self._src[2]
+        return int(self[3])
 
     def __repr__(self) -> str:
         fields = ", ".join(f"{n}={getattr(self, n)!r}" for n, _, _ in FIELDS[self.MSG_ID][1])
         return f"{self.TYPE} {{{fields}}}"
 
 
-_CLASSES = {
-    msg_id: type(name, (CFrame,), {"TYPE": name, "MSG_ID": msg_id})
-    for msg_id, (name, _) in FIELDS.items()
-}
+def _frame_class(msg_id: int, name: str, fields: tuple[Field, ...]) -> type[CFrame]:
+    """A message's CFrame: one property per field, a value or a slice of the record."""
+    attrs: dict[str, Any] = {"__slots__": (), "TYPE": name, "MSG_ID": msg_id}
+    integers, k = [], 4
+    for field, width, integer in fields:
+        attrs[field] = property(itemgetter(k if width == 1 else slice(k, k + width)))
+        integers += [k] if integer else []
+        k += width
+    attrs["INTEGERS"] = tuple(integers)
+    return type(name, (CFrame,), attrs)
 
 
-_INTEGERS = {msg_id: [n for n, _, i in fields if i] for msg_id, (_, fields) in FIELDS.items()}
+_CLASSES = {msg_id: _frame_class(msg_id, name, fields) for msg_id, (name, fields) in FIELDS.items()}
 
 
 def _frame(row: list[float]) -> CFrame:
     """A record (fc_frames.c) as a CFrame."""
-    msg_id = int(row[0])
-    obj = _CLASSES[msg_id](int(row[1]), int(row[2]), int(row[3]))
-    values, k = obj.__dict__, 4
-    for name, width, _ in FIELDS[msg_id][1]:
-        values[name] = row[k] if width == 1 else row[k : k + width]
-        k += width
-    for name in _INTEGERS[msg_id]:
-        values[name] = int(values[name])
-    return obj
+    cls = _CLASSES[int(row[0])]
+    for k in cls.INTEGERS:
+        row[k] = int(row[k])
+    return cls(row)
 
 
 @cache

@@ -204,11 +204,14 @@ def test_compiled_filter_equals_numpy_on_a_recorded_run(recording: Recording) ->
 
 
 def _comparable(value: Any) -> Any:
-    """A field's value with NaN as the string "nan" (NaN != NaN, and ATT_POS_MOCAP's
-    covariance starts with one), lists as lists."""
+    """A field's type and value, NaN as the string "nan" (NaN != NaN, and ATT_POS_MOCAP's
+    covariance starts with one), lists as lists: an int field must stay an int."""
     if isinstance(value, (list, tuple)):
         return [_comparable(v) for v in value]
-    return "nan" if isinstance(value, float) and math.isnan(value) else value
+    return (
+        type(value).__name__,
+        "nan" if isinstance(value, float) and math.isnan(value) else value,
+    )
 
 
 def _fields(msg: Any) -> dict[str, Any]:
