@@ -227,7 +227,12 @@ def main(argv: list[str] | None = None) -> int:
         print("bench.instructions: valgrind is not on PATH (Debian: apt install valgrind)",
               file=sys.stderr)  # fmt: skip
         return 2
-    shim()  # built before valgrind starts, and errors said plainly
+    try:
+        shim()  # built before valgrind starts, and its errors said plainly
+    except (OSError, RuntimeError) as exc:
+        why = f"cannot build {SHIM.name} against valgrind's header valgrind/callgrind.h"
+        print(f"bench.instructions: {why}: {exc}", file=sys.stderr)
+        return 2
     with tempfile.TemporaryDirectory() as tmp:
         out, result = Path(tmp) / "callgrind.out", Path(tmp) / "result.json"
         cmd = [
