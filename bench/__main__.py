@@ -211,6 +211,24 @@ def _realtime() -> dict[str, object]:
     return rt
 
 
+def _instructions() -> dict[str, object]:
+    """bench.instructions' count of a paper-i-rod tick (the noise-free before and after),
+    or why it was not counted."""
+    import shutil
+    import tempfile
+
+    from bench import instructions
+
+    if shutil.which("valgrind") is None:
+        print("instructions per tick: skipped, valgrind is not on PATH", file=sys.stderr)
+        return {"skipped": "valgrind is not on PATH"}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "instructions.json"
+        if instructions.main(["--json", str(out)]) != 0:
+            return {"skipped": "bench.instructions failed (its error is above)"}
+        return dict(json.loads(out.read_text()))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     ap.add_argument(
@@ -243,6 +261,12 @@ def main() -> int:
         action="store_true",
         help="skip the 60 s real-time daemon-loop run (about 70 s)",
     )
+    ap.add_argument(
+        "--no-instructions",
+        action="store_true",
+        help="skip the lockstep tick's instruction count under valgrind (about 2 minutes; "
+        "skipped with a note where valgrind is missing)",
+    )
     args = ap.parse_args()
     results: dict[str, object] = {}
     print(
@@ -253,6 +277,8 @@ def main() -> int:
     results.update(_micro(args.rounds, args.n))
     if not args.no_hil:
         results["hil_paper_i_rod"] = _lockstep()
+    if not args.no_instructions:
+        results["instructions"] = _instructions()
     if not args.no_fmu:
         from bench.fmu_plant import plant_step_us, realtime_factors
 
