@@ -2,6 +2,11 @@
 run, counted by valgrind's callgrind: figures the shared VM's noise does not move.
 
     python -m bench.instructions [--scenario NAME] [--skip-s S] [--window-s S]
+                                 [--against REV]
+
+--against REV counts a git revision's tree too (in a temporary worktree, its
+compiled kernels warmed natively first) and prints the difference: a before and
+after in one command.
 
 The run is the ordinary lockstep bench in one process, under callgrind with its
 instrumentation off until skip_s of simulated time (the pre-flight and the take-off
@@ -30,8 +35,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from onboard.protocol import cbuild
-
+ROOT = Path(__file__).resolve().parents[1]
 SHIM = Path(__file__).with_name("c") / "callgrind_window.c"
 CACHE = Path(".bench") / "callgrind"
 EVENTS = ("Ir", "I1mr", "D1mr", "D1mw", "DLmr", "DLmw")  # reported, of callgrind's
@@ -50,12 +54,14 @@ GROUPS = (
 )
 
 
-def shim() -> ctypes.CDLL:
+def shim() -> Path:
     """The client requests' library, built once with cc against valgrind's header."""
+    from onboard.protocol import cbuild
+
     so = CACHE / cbuild.digest(SHIM.read_bytes()) / "callgrind_window.so"
     if not so.exists():
         cbuild.compile_shared(SHIM, Path("/usr/include"), so)
-    return ctypes.CDLL(str(so))
+    return so.resolve()
 
 
 def cache_options() -> list[str]:
@@ -80,13 +86,15 @@ def cache_options() -> list[str]:
     return list(out.values()) if len(out) == 3 else []
 
 
-def child(scenario: str, skip_s: float, window_s: float, result: Path) -> None:
-    """The lockstep run, instrumented for the window only; the window's ticks to result."""
+def child(scenario: str, skip_s: float, window_s: float, result: Path, so: Path) -> None:
+    """The lockstep run of the tree on sys.path, instrumented for the window only (the
+    shim so's requests); the window's ticks to result. Imports only hil's public names,
+    so it runs against older trees too."""
     from hil.lockstep import Lockstep
     from hil.plant_side import RunOptions
     from hil.scenarios import get_scenario
 
-    lib = shim()
+    lib = ctypes.CDLL(str(so))
     bench = Lockstep(get_scenario(scenario), RunOptions(seed=0, duration_s=skip_s + window_s))
     side, sense = bench.side, bench.side.sense
     start_ns, end_ns = round(skip_s * 1e9), round((skip_s + window_s) * 1e9)
@@ -205,6 +213,55 @@ def report(summary: dict[str, Any], scenario: str) -> None:
         print(f"  {name:52s} {g['Ir']:10,.0f} {share:5.1f}% {g['I1mr']:10,.0f}")
 
 
+def count(tree: Path, scenario: str, skip_s: float, window_s: float, so: Path) -> dict[str, Any]:
+    """The window's summary for the tree at `tree` (this script run as a file, the tree
+    on PYTHONPATH), its kernels first warmed by a native run; RuntimeError if not counted."""
+    valgrind = shutil.which("valgrind")
+    assert valgrind is not None
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "count_window.py"  # alone in its folder: nothing it shadows
+        shutil.copy(Path(__file__), script)
+        out, result = Path(tmp) / "callgrind.out", Path(tmp) / "result.json"
+        args = [
+            str(script), "--child", str(result), "--shim", str(so), "--scenario", scenario,
+            "--skip-s", str(skip_s), "--window-s", str(window_s),
+        ]  # fmt: skip
+        env = {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0"}
+        for cmd in (
+            [sys.executable, *args],  # native: numba's cache, the C frames built
+            [valgrind, "--tool=callgrind", "--instr-atstart=no", "--cache-sim=yes",
+             *cache_options(), f"--callgrind-out-file={out}", sys.executable, *args],
+        ):  # fmt: skip
+            done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
+            if done.returncode != 0 or not result.exists():
+                raise RuntimeError(f"{' '.join(cmd[:3])} ... in {tree}:\n{done.stderr[-3000:]}")
+        run = json.loads(result.read_text())
+        if not run["under_valgrind"] or run["ticks"] == 0:
+            raise RuntimeError(f"nothing counted in {tree}: {run}")
+        summary = summarise(out, run["ticks"])
+    summary.update(scenario=scenario, outcome=run["outcome"], cache=cache_options())
+    return summary
+
+
+def compare(before: dict[str, Any], after: dict[str, Any], label: str) -> None:
+    """The per-tick differences, after against before."""
+    print(f"{label}, per tick: before -> after (change)")
+    for e in EVENTS:
+        a, b = before["per_tick"].get(e), after["per_tick"].get(e)
+        if a:
+            print(f"  {e:52s} {a:10,.0f} -> {b:10,.0f} ({100 * (b / a - 1):+.2f} %)")
+    for name, g in after["by_group_per_tick"].items():
+        a = before["by_group_per_tick"].get(name, {}).get("Ir", 0.0)
+        print(f"  {name:52s} {a:10,.0f} -> {g['Ir']:10,.0f} ({g['Ir'] - a:+,.0f})")
+
+
+def _worktree(rev: str, where: Path) -> None:
+    cmd = ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"--against {rev}: {done.stderr.strip()}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m bench.instructions",
@@ -214,51 +271,65 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="paper-i-rod", help="lockstep scenario (paper-i-rod)")
     ap.add_argument("--skip-s", type=float, default=3.0, help="simulated s before counting (3)")
     ap.add_argument("--window-s", type=float, default=2.0, help="simulated s counted (2)")
+    ap.add_argument("--against", metavar="REV", help="also count this git revision; the change")
     ap.add_argument("--json", default=".bench/instructions.json", help="results file")
     ap.add_argument("--child", metavar="RESULT", help=argparse.SUPPRESS)
+    ap.add_argument("--shim", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if not 0.5 <= args.window_s <= 60.0 or not 0.0 <= args.skip_s <= 600.0:
         ap.error("--window-s must be in [0.5, 60] and --skip-s in [0, 600] (simulated s)")
     if args.child:
-        child(args.scenario, args.skip_s, args.window_s, Path(args.child))
+        child(args.scenario, args.skip_s, args.window_s, Path(args.child), Path(args.shim))
         return 0
-    valgrind = shutil.which("valgrind")
-    if valgrind is None:
+    if shutil.which("valgrind") is None:
         print("bench.instructions: valgrind is not on PATH (Debian: apt install valgrind)",
               file=sys.stderr)  # fmt: skip
         return 2
     try:
-        shim()  # built before valgrind starts, and its errors said plainly
+        so = shim()  # built before valgrind starts, and its errors said plainly
     except (OSError, RuntimeError) as exc:
         why = f"cannot build {SHIM.name} against valgrind's header valgrind/callgrind.h"
         print(f"bench.instructions: {why}: {exc}", file=sys.stderr)
         return 2
-    with tempfile.TemporaryDirectory() as tmp:
-        out, result = Path(tmp) / "callgrind.out", Path(tmp) / "result.json"
-        cmd = [
-            valgrind, "--tool=callgrind", "--instr-atstart=no", "--cache-sim=yes",
-            *cache_options(), f"--callgrind-out-file={out}",
-            sys.executable, "-m", "bench.instructions", "--child", str(result),
-            "--scenario", args.scenario, "--skip-s", str(args.skip_s),
-            "--window-s", str(args.window_s),
-        ]  # fmt: skip
-        print(f"under callgrind (about a minute per simulated second): {' '.join(cmd[:6])} ...",
-              file=sys.stderr)  # fmt: skip
-        env = {**os.environ, "PYTHONHASHSEED": "0"}  # the same dicts' layout each run
-        done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
-        if done.returncode != 0 or not result.exists():
-            print(done.stderr[-3000:], file=sys.stderr)
-            return 1
-        run = json.loads(result.read_text())
-        if not run["under_valgrind"] or run["ticks"] == 0:
-            print(f"bench.instructions: nothing counted ({run})", file=sys.stderr)
-            return 1
-        summary = summarise(out, run["ticks"])
-    summary.update(scenario=args.scenario, outcome=run["outcome"], cache=cache_options())
+    if args.against:  # before two minutes of counting, not after
+        known = [
+            "git",
+            "-C",
+            str(ROOT),
+            "rev-parse",
+            "--verify",
+            "--quiet",
+            f"{args.against}^{{commit}}",
+        ]
+        if subprocess.run(known, capture_output=True).returncode != 0:
+            print(f"bench.instructions: --against {args.against}: not a commit of {ROOT}",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+    window = (args.scenario, args.skip_s, args.window_s, so)
+    more = ", then the other tree: 6 to 10 more (its kernels compile)" if args.against else ""
+    print(f"under callgrind: about 2 minutes{more} ...", file=sys.stderr)
+    try:
+        summary = count(ROOT, *window)
+        results: dict[str, Any] = summary
+        if args.against:
+            with tempfile.TemporaryDirectory() as tmp:
+                tree = Path(tmp) / "tree"
+                _worktree(args.against, tree)
+                try:
+                    before = count(tree, *window)
+                finally:
+                    subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                                    str(tree)], capture_output=True)  # fmt: skip
+            results = {"before": {"rev": args.against, **before}, "after": summary}
+    except RuntimeError as exc:
+        print(f"bench.instructions: {exc}", file=sys.stderr)
+        return 1
     report(summary, args.scenario)
+    if args.against:
+        compare(before, summary, f"{args.against} -> this tree")
     path = Path(args.json)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(summary, indent=2) + "\n")
+    path.write_text(json.dumps(results, indent=2) + "\n")
     return 0
 
 
