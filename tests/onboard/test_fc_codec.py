@@ -75,3 +75,37 @@ def test_att_pos_mocap_the_same_bytes_both_ways_and_nan_kept() -> None:
     assert (m.time_usec, m.x, m.y, m.z, m.get_srcSystem()) == (123_456_789, 1.25, -0.5, -2.0, 3)
     assert m.q == [0.5, 0.5, -0.5, 0.5]
     assert math.isnan(m.covariance[0]) and m.covariance[1:] == [0.0] * 20
+
+
+def _untrimmed_command_ack() -> bytes:
+    """A COMMAND_ACK as a sender that does not trim MAVLink 2 payloads sends it: the
+    zero extension fields on the wire, the CRC over them (pymavlink trims, so the frame
+    is rebuilt from its payload)."""
+    d, mav = mavproto.dialect(), mavproto.new_link(1, 1)
+    msg = d.MAVLink_command_ack_message(400, 0)
+    trimmed = mavproto.pack(mav, msg)
+    full = d.MAVLink_command_ack_message.unpacker.size
+    payload = trimmed[10 : 10 + trimmed[1]].ljust(full, b"\0")
+    head = bytes([0xFD, full]) + trimmed[2:10]
+    crc = d.x25crc(head[1:] + payload)
+    crc.accumulate(bytes([msg.crc_extra]))
+    return head + payload + crc.crc.to_bytes(2, "little")
+
+
+def test_an_untrimmed_frame_reaches_pymavlink_whole() -> None:
+    """A frame not in C goes to pymavlink as it came: re-serialising it would trim the
+    payload and keep the untrimmed one's CRC."""
+    frame = _untrimmed_command_ack()
+    (ref,) = mavproto.parse(mavproto.new_link(2, 1), frame)  # pymavlink takes it
+    c = FcCodec(mavproto.new_link(2, 1))
+    (m,) = c.parse(frame)
+    assert (
+        (m.get_type(), m.command, m.result)
+        == ("COMMAND_ACK", 400, 0)
+        == (
+            ref.get_type(),
+            ref.command,
+            ref.result,
+        )
+    )
+    assert getattr(c.mav, "bad_frames", 0) == 0

@@ -16,9 +16,36 @@ typedef struct {
 
 int fc_parser_size(void) { return (int)sizeof(fc_parser_t); }
 
+/* A parsed frame's bytes as they came. mavlink_msg_to_send_buffer would trim a MAVLink
+ * 2 payload's trailing zeros and keep the checksum of the untrimmed payload: a frame
+ * from a sender that does not trim would reach pymavlink with a bad CRC. */
+static int as_received(uint8_t *buf, const mavlink_message_t *msg) {
+    if (msg->magic == MAVLINK_STX_MAVLINK1) return mavlink_msg_to_send_buffer(buf, msg);
+    int n = 0;
+    buf[n++] = msg->magic;
+    buf[n++] = msg->len;
+    buf[n++] = msg->incompat_flags;
+    buf[n++] = msg->compat_flags;
+    buf[n++] = msg->seq;
+    buf[n++] = msg->sysid;
+    buf[n++] = msg->compid;
+    buf[n++] = msg->msgid & 0xFF;
+    buf[n++] = (msg->msgid >> 8) & 0xFF;
+    buf[n++] = (msg->msgid >> 16) & 0xFF;
+    memcpy(buf + n, _MAV_PAYLOAD(msg), msg->len);
+    n += msg->len;
+    buf[n++] = (uint8_t)(msg->checksum & 0xFF);
+    buf[n++] = (uint8_t)(msg->checksum >> 8);
+    if (msg->incompat_flags & MAVLINK_IFLAG_SIGNED) {
+        memcpy(buf + n, msg->signature, MAVLINK_SIGNATURE_BLOCK_LEN);
+        n += MAVLINK_SIGNATURE_BLOCK_LEN;
+    }
+    return n;
+}
+
 /* Feed n bytes. For each whole frame with a good CRC, one record in rec (max_rec of
  * them): the hot messages' fields in the order fc_codec.py names them; any other
- * message as rec[4] = offset and rec[5] = length of its frame, re-serialised into raw
+ * message as rec[4] = offset and rec[5] = length of its frame, as it came, into raw
  * (raw_cap bytes: n + MAVLINK_MAX_PACKET_LEN always holds them; max_rec = n / 12 + 1
  * records always suffice). Frames with a bad CRC are counted in *bad. Returns the
  * records written. */
@@ -77,7 +104,7 @@ int fc_parse(fc_parser_t *p, const uint8_t *buf, int n, double *rec, int max_rec
                 (*bad)++;
                 continue;
             }
-            int len = mavlink_msg_to_send_buffer(raw + used, &msg);
+            int len = as_received(raw + used, &msg);
             o[4] = used;
             o[5] = len;
             used += len;
