@@ -33,12 +33,18 @@ from onboard.protocol.arm_can import ArmCodec
 TARGETS_US = {"onboard_step": 30.0, "planner_step": 500.0}  # issue 14: onboard_step <= 30 us
 
 
-def _time(fn: Callable[[], object], n: int, warmup: int) -> np.ndarray:
+def _time(
+    fn: Callable[[], object], n: int, warmup: int, between: Callable[[], object] | None = None
+) -> np.ndarray:
+    """n calls of fn timed one by one (us), after warmup untimed; between, if given, runs
+    untimed before each timed call."""
     for _ in range(warmup):
         fn()
     out = np.empty(n)
     clock = time.perf_counter_ns
     for k in range(n):
+        if between is not None:
+            between()
         t0 = clock()
         fn()
         out[k] = clock() - t0
@@ -214,18 +220,14 @@ def _realtime() -> dict[str, object]:
 def _instructions() -> dict[str, object]:
     """bench.instructions' count of a paper-i-rod tick (the noise-free before and after),
     or why it was not counted."""
-    import shutil
     import tempfile
 
     from bench import instructions
 
-    if shutil.which("valgrind") is None:
-        print("instructions per tick: skipped, valgrind is not on PATH", file=sys.stderr)
-        return {"skipped": "valgrind is not on PATH"}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "instructions.json"
-        if instructions.main(["--json", str(out)]) != 0:
-            return {"skipped": "bench.instructions failed (its error is above)"}
+        if instructions.main(["--json", str(out)]) != 0:  # it says why (no valgrind, ...)
+            return {"skipped": "bench.instructions did not count (its reason is above)"}
         return dict(json.loads(out.read_text()))
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -34,16 +33,11 @@ def touched_between(step: Callable[[], object], kib: int, n: int = 3000) -> dict
     """step back to back, with kib KiB of other memory read and written before each: the
     step's p50 and p99 (us) once that has pushed its code and data out of the caches."""
     other = np.ones(kib * 1024 // 8)
-    for _ in range(200):
-        step()
-    clock = time.perf_counter_ns
-    out = np.empty(n)
-    for k in range(n):
-        other += 1.0
-        t0 = clock()
-        step()
-        out[k] = clock() - t0
-    out /= 1000.0
+
+    def touch() -> None:
+        np.add(other, 1.0, out=other)
+
+    out = _time(step, n, 200, between=touch)
     return {"work_p50_us": float(np.median(out)), "work_p99_us": float(np.percentile(out, 99))}
 
 

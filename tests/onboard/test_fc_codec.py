@@ -99,13 +99,6 @@ def test_an_untrimmed_frame_reaches_pymavlink_whole() -> None:
     (ref,) = mavproto.parse(mavproto.new_link(2, 1), frame)  # pymavlink takes it
     c = FcCodec(mavproto.new_link(2, 1))
     (m,) = c.parse(frame)
-    assert (
-        (m.get_type(), m.command, m.result)
-        == ("COMMAND_ACK", 400, 0)
-        == (
-            ref.get_type(),
-            ref.command,
-            ref.result,
-        )
-    )
+    got = (m.get_type(), m.command, m.result)
+    assert got == ("COMMAND_ACK", 400, 0) == (ref.get_type(), ref.command, ref.result)
     assert getattr(c.mav, "bad_frames", 0) == 0
