@@ -47,7 +47,7 @@ GROUPS = (
     ("Pinocchio and its bindings", r"pinocchio|boost_python|eigenpy"),
     ("numba's dispatch and runtime", r"numba|_dispatcher|_nrt_python|_helperlib"),
     ("ctypes and libffi", r"_ctypes|libffi"),
-    ("our C frames (MAVLink, CAN)", r"fc_frames|arm_frames"),
+    ("our C frames (MAVLink, CAN)", r"mav_frames|fc_frames|arm_frames"),
     ("libc (malloc, memcpy) and libm", r"libc\.so|libm\.so|ld-linux"),
     ("hashing (signing)", r"libcrypto|_hashlib|_sha"),
     ("compiled kernels and other unnamed code (numba's JIT)", r"^\?*$"),

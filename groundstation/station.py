@@ -45,7 +45,7 @@ from onboard.node import GCS_SYSTEM_ID
 from onboard.periodic import Periodic
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
-from onboard.protocol.fc_codec import FcCodec
+from onboard.protocol.mav_codec import MavCodec
 from onboard.protocol.signing import Signing
 
 COMMAND_PERIOD_NS = 200_000_000
@@ -88,7 +88,7 @@ class VehicleLink:
 
     system_id: int
     radio: Link
-    mav: Any
+    mav: Any  # its radio's MAVLink object (ids, sequence, signing)
     phase: int = Phase.PREFLIGHT
     mass_estimate_kg: float | None = None
     local_mass_kg: float | None = None  # AEROCARRY_STATE's consensus-free estimate
@@ -109,6 +109,10 @@ class VehicleLink:
     reported_ns: int | None = None
     failsafe: str = ""  # its latest failsafe, "trigger -> action"
     calibration: Any = None  # the newest AEROCARRY_CALIBRATION (a calibration hover's)
+    codec: MavCodec = field(init=False)  # mav's hot frames in C
+
+    def __post_init__(self) -> None:
+        self.codec = MavCodec(self.mav)
 
 
 class Stage(StrEnum):
@@ -223,7 +227,7 @@ class GroundStation:
         self.state = StationState(
             capacity_kg=fleet_capacity_kg(setup, self.rules.max_thrust_fraction)
         )
-        self._mocap = FcCodec(mavproto.new_link(GCS_SYSTEM_ID, 190))  # the bridge's frames
+        self._mocap = MavCodec(mavproto.new_link(GCS_SYSTEM_ID, 190))  # the bridge's frames
         self.dt_s = 1.0 / setup.vehicle.planner.rate_hz
         self._landing: LandingTrajectory | None = None
         self._last_object: ObjectSample = obj0
@@ -296,7 +300,7 @@ class GroundStation:
         (kg, the float32 sent; the latest of each)."""
         relays: dict[int, float] = {}
         for i, v in enumerate(self.vehicles):
-            for msg in mavproto.parse(v.mav, v.radio.receive()):
+            for msg in v.codec.parse(v.radio.receive()):
                 v.frames_in += 1
                 if msg.get_srcSystem() == v.system_id:  # its own frames, not relayed ones
                     seq = msg.get_seq()
@@ -660,69 +664,79 @@ class GroundStation:
         st.last_plan = plans
         t_us = t_ns // 1000
         for i, (v, plan, m) in enumerate(zip(self.vehicles, plans, masses, strict=True)):
-            sp = plan.setpoint
+            sp, pack = plan.setpoint, v.codec.pack
             # the consensus's frame first: its round trip bounds Gamma_2 (README,
             # "Consensus on delayed estimates")
-            frames = [
-                *self._fleet_frames(t_us, v.system_id, self.neighbours[i], relays, m),
-                *commands[i],
-                d.MAVLink_aerocarry_trajectory_message(
-                    t_us, v.system_id, st.phase, sp.q.tolist(), sp.qdot.tolist(), sp.qddot.tolist()
+            packets = [
+                *(
+                    pack("AEROCARRY_FLEET_ESTIMATE", f)
+                    for f in self._fleet_values(t_us, v.system_id, self.neighbours[i], relays, m)
                 ),
-                d.MAVLink_aerocarry_envelope_message(
-                    t_us,
-                    v.system_id,
-                    *map(  # a tiny estimate's envelope is beyond float32: +inf
-                        mavproto.float32_field,
-                        (st.consensus_mass_kg, m, plan.x_bar_m, plan.z_bar_m),
-                    ),
-                    plan.x_e_m,
-                    plan.z_e_m,
-                    plan.h_x,
-                    plan.h_z,
+                *(mavproto.pack(v.mav, c) for c in commands[i]),
+                pack(
+                    "AEROCARRY_TRAJECTORY",
+                    [
+                        t_us,
+                        v.system_id,
+                        st.phase,
+                        *sp.q.tolist(),
+                        *sp.qdot.tolist(),
+                        *sp.qddot.tolist(),
+                    ],
+                ),
+                pack(
+                    "AEROCARRY_ENVELOPE",
+                    [
+                        t_us,
+                        v.system_id,
+                        *map(  # a tiny estimate's envelope is beyond float32: +inf
+                            mavproto.float32_field,
+                            (st.consensus_mass_kg, m, plan.x_bar_m, plan.z_bar_m),
+                        ),
+                        plan.x_e_m,
+                        plan.z_e_m,
+                        plan.h_x,
+                        plan.h_z,
+                    ],
                 ),
             ]
             if self.forward_mocap and v.pose is not None and v.pose_rx_ns != v.forwarded_ns:
-                frames.append(_mocap_message(d, v.pose))  # each pose once, as it came
+                packets.append(pack("ATT_POS_MOCAP", _mocap_values(v.pose)))  # once, as it came
                 v.forwarded_ns = v.pose_rx_ns
-            frames += [  # the fleet's failsafe events, to every vehicle
-                d.MAVLink_aerocarry_failsafe_message(
-                    ev.t_ns // 1000, 0, ev.subject, ev.trigger, ev.action
+            packets += [  # the fleet's failsafe events, to every vehicle
+                mavproto.pack(
+                    v.mav,
+                    d.MAVLink_aerocarry_failsafe_message(
+                        ev.t_ns // 1000, 0, ev.subject, ev.trigger, ev.action
+                    ),
                 )
                 for ev in self._fs_out
             ]
-            for f in frames:
-                v.radio.send(mavproto.pack(v.mav, f))
+            for packet in packets:
+                v.radio.send(packet)
         self._fs_out.clear()
 
-    def _fleet_frames(
+    def _fleet_values(
         self,
         t_us: int,
         target: int,
         neighbours: Sequence[int],
         relays: dict[int, float],
         own_mass_kg: float,
-    ) -> list[Any]:
-        """AEROCARRY_FLEET_ESTIMATE frames for one vehicle with neighbours, one a cycle at
-        least: its neighbours' estimates that came in this cycle, eight to a frame (one
-        frame up to nine vehicles), each with its own estimate (the echo, kg)."""
+    ) -> list[list[float]]:
+        """AEROCARRY_FLEET_ESTIMATE frames' fields for one vehicle with neighbours, one a
+        cycle at least: its neighbours' estimates that came in this cycle, eight to a frame
+        (one frame up to nine vehicles), each with its own estimate (the echo, kg)."""
         if not neighbours:
             return []
         got = [(self.vehicles[j].system_id, relays[j]) for j in neighbours if j in relays]
         out = []
         for k in range(0, max(len(got), 1), FLEET_ENTRIES):
             chunk = got[k : k + FLEET_ENTRIES]
-            pad = FLEET_ENTRIES - len(chunk)
-            out.append(
-                self.dialect.MAVLink_aerocarry_fleet_estimate_message(
-                    t_us,
-                    target,
-                    own_mass_kg,
-                    len(chunk),
-                    [m for _, m in chunk] + [0.0] * pad,
-                    [sid for sid, _ in chunk] + [0] * pad,
-                )
-            )
+            pad = [0.0] * (FLEET_ENTRIES - len(chunk))
+            masses = [m for _, m in chunk] + pad
+            ids = [sid for sid, _ in chunk] + pad
+            out.append([t_us, target, own_mass_kg, len(chunk), *masses, *ids])
         return out
 
     # -- for the operator -------------------------------------------------------
@@ -763,21 +777,12 @@ class GroundStation:
 UNKNOWN_COVARIANCE = (float("nan"),) + (0.0,) * 20  # ATT_POS_MOCAP: NaN first, unknown
 
 
-def _mocap_fields(pose: MocapFrame) -> tuple[int, list[float], float, float, float]:
-    """ATT_POS_MOCAP's time_usec, q and x, y, z (NED) of a pose."""
+def _mocap_values(pose: MocapFrame) -> list[float]:
+    """ATT_POS_MOCAP's fields of a pose (MavCodec.pack's order): time_usec, q and x, y,
+    z in NED, and the unknown covariance."""
     q = mavproto.quat_to_ned(quat_wxyz_from_rotation(pose.R_W))
     p = mavproto.vec_to_ned(pose.p_W_m)
-    return (
-        pose.t_capture_ns // 1000,
-        [float(x) for x in q],
-        float(p[0]),
-        float(p[1]),
-        float(p[2]),
-    )
-
-
-def _mocap_message(d: Any, pose: MocapFrame) -> Any:
-    return d.MAVLink_att_pos_mocap_message(*_mocap_fields(pose), list(UNKNOWN_COVARIANCE))
+    return [pose.t_capture_ns // 1000, *q.tolist(), *p.tolist(), *UNKNOWN_COVARIANCE]
 
 
 MOCAP_COMPONENT_ID = 197  # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY: the mocap bridge
@@ -788,11 +793,11 @@ class MocapBridge:
     vehicle, from that vehicle's system id (component MOCAP_COMPONENT_ID)."""
 
     def __init__(self) -> None:
-        self._links: dict[int, FcCodec] = {}
+        self._links: dict[int, MavCodec] = {}
 
     def frame(self, pose: MocapFrame, system_id: int) -> bytes:
         codec = self._links.get(system_id)
         if codec is None:
             mav = mavproto.new_link(system_id, MOCAP_COMPONENT_ID)
-            codec = self._links[system_id] = FcCodec(mav)
-        return codec.pack_att_pos_mocap(*_mocap_fields(pose), UNKNOWN_COVARIANCE)
+            codec = self._links[system_id] = MavCodec(mav)
+        return codec.pack("ATT_POS_MOCAP", _mocap_values(pose))

@@ -72,7 +72,7 @@ from onboard.model.params import N_DOF, Setup
 from onboard.periodic import Periodic
 from onboard.protocol import arm_can, px4
 from onboard.protocol import mavlink as mavproto
-from onboard.protocol.fc_codec import FcCodec
+from onboard.protocol.mav_codec import MavCodec
 from onboard.protocol.signing import Signing
 from onboard.telemetry import (
     LinkCounters,
@@ -80,7 +80,7 @@ from onboard.telemetry import (
     Schedule,
     calibration_frame,
     health_frames,
-    state_frames,
+    state_values,
     status_frame,
 )
 
@@ -132,11 +132,13 @@ class VehicleNode:
         self.fc, self.radio, self.arm_bus = fc, radio, arm_bus
         self.mocap = mocap  # a direct mocap link (ATT_POS_MOCAP), when there is one
         self.dialect = mavproto.dialect()
-        self.fc_mav = mavproto.new_link(config.system_id, 191)  # onboard computer component
-        self.fc_codec = FcCodec(self.fc_mav)  # the hot frames in C (onboard.protocol.fc_codec)
-        self.radio_mav = mavproto.new_link(config.system_id, 191)
+        # the flight controller's and the radio's links, as the onboard computer component
+        # (191), their hot frames in C (onboard.protocol.mav_codec)
+        self.fc_codec = MavCodec(mavproto.new_link(config.system_id, 191))
+        self.radio_codec = MavCodec(mavproto.new_link(config.system_id, 191))
+        self.fc_mav, self.radio_mav = self.fc_codec.mav, self.radio_codec.mav
         # the direct mocap link, its ATT_POS_MOCAP in C
-        self.mocap_codec = FcCodec(mavproto.new_link(config.system_id, 191))
+        self.mocap_codec = MavCodec(mavproto.new_link(config.system_id, 191))
         self.signing = signing
         if signing is not None:
             signing.attach(self.radio_mav)
@@ -311,7 +313,7 @@ class VehicleNode:
                 c.arm_hardware_error = ev.hardware_error
 
     def _read_radio(self, t_ns: int) -> None:
-        msgs = mavproto.parse(self.radio_mav, self.radio.receive())
+        msgs = self.radio_codec.parse(self.radio.receive())
         c, sid = self.counters, self.config.system_id
         if msgs:
             c.last_radio_ns = t_ns
@@ -593,16 +595,11 @@ class VehicleNode:
         att = out.attitude
         q_ned = mavproto.quat_to_ned(quat_wxyz_from_euler(att.roll_rad, att.pitch_rad, att.yaw_rad))
         thrust = min(max(att.thrust_n / (self.thrust_scale * self.max_thrust_n), 0.0), 1.0)
-        return self.fc_codec.pack_set_attitude_target(
-            (t_ns // 1_000_000) & 0xFFFFFFFF,
-            self.config.system_id,
-            1,
-            0b00000111,  # ignore body rates
-            q_ned.tolist(),
-            0.0,
-            0.0,
-            0.0,
-            thrust,
+        t_ms = (t_ns // 1_000_000) & 0xFFFFFFFF
+        sid, ignore_rates = self.config.system_id, 0b00000111
+        q = q_ned.tolist()
+        return self.fc_codec.pack(
+            "SET_ATTITUDE_TARGET", [t_ms, sid, 1, ignore_rates, *q, 0.0, 0.0, 0.0, thrust]
         )
 
     def _fc_heartbeat(self, t_ns: int) -> None:
@@ -684,9 +681,10 @@ class VehicleNode:
     def _report(self, t_ns: int) -> None:
         """The radio's reports when due, and the answers to the groundstation's commands."""
         d, sch, phase = self.dialect, self.schedule, int(self.phase)
-        frames: list[Any] = []
+        packets, frames = [], []  # packets: the hot frames, packed first, in C
         if sch.report.due(t_ns) and self.output is not None:
-            frames += state_frames(d, t_ns, phase, self.config.system_id, self.output)
+            state = state_values(t_ns, phase, self.config.system_id, self.output)
+            packets += [self.radio_codec.pack(name, values) for name, values in state]
             self._sent_masses.append((t_ns, float(np.float32(self.output.mass_estimate_kg))))
         if sch.status.due(t_ns):
             rejected = self.signing.rejected if self.signing else 0
@@ -715,5 +713,6 @@ class VehicleNode:
             if self.calibrator is not None:  # a calibration hover's, at 1 Hz
                 frames.append(calibration_frame(d, t_ns, self.calibrator))
             self.window.periods.clear()  # the next report: the periods since this one
-        for f in frames:  # one radio packet per frame
-            self.radio.send(mavproto.pack(self.radio_mav, f))
+        packets += [mavproto.pack(self.radio_mav, f) for f in frames]
+        for packet in packets:  # one radio packet per frame
+            self.radio.send(packet)

@@ -125,19 +125,18 @@ def age_ms(t_ns: int, then_ns: int | None) -> int:
     return min(65535, max(0, math.ceil((t_ns - then_ns) / 1e6)))
 
 
-def state_frames(d: Any, t_ns: int, phase: int, system_id: int, out: OnboardOutput) -> list[Any]:
-    """AEROCARRY_STATE (with the consensus-free estimate) and AEROCARRY_MASS_ESTIMATE (25 Hz)."""
-    t_us = t_ns // 1000
+def state_values(
+    t_ns: int, phase: int, system_id: int, out: OnboardOutput
+) -> list[tuple[str, list[float]]]:
+    """AEROCARRY_STATE (with the consensus-free estimate) and AEROCARRY_MASS_ESTIMATE (25
+    Hz): each message's name and fields, as MavCodec.pack takes them."""
+    t_us, m = t_ns // 1000, out.mass_estimate_kg
     return [
-        d.MAVLink_aerocarry_state_message(
-            t_us,
-            phase,
-            out.q.tolist(),
-            out.qdot.tolist(),
-            out.mass_estimate_kg,
-            out.local_mass_kg,
+        (
+            "AEROCARRY_STATE",
+            [t_us, phase, *out.q.tolist(), *out.qdot.tolist(), m, out.local_mass_kg],
         ),
-        d.MAVLink_aerocarry_mass_estimate_message(t_us, system_id, out.mass_estimate_kg),
+        ("AEROCARRY_MASS_ESTIMATE", [t_us, system_id, m]),
     ]
 
 

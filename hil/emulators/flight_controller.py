@@ -35,7 +35,7 @@ from onboard.model.params import VehicleParams
 from onboard.periodic import Periodic
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import px4
-from onboard.protocol.fc_codec import FcCodec
+from onboard.protocol.mav_codec import MavCodec
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,7 @@ class FlightControllerEmulator:
         self.imu = FcImu(sensing, rng) if isinstance(sensing, ImuModel) else None
         self._estimate: AttitudeEstimate | None = None
         self.mav = mavproto.new_link(system_id, 1)
-        self.codec = FcCodec(self.mav)  # the hot frames in C, as the node's
+        self.codec = MavCodec(self.mav)  # the hot frames in C, as the node's
         self.dialect = mavproto.dialect()
         self.allocator = Allocator(vehicle.hexacopter)
         self.inertia = np.array(vehicle.hexacopter.inertia_kgm2)
@@ -352,9 +352,9 @@ class FlightControllerEmulator:
             g_frd = mavproto.vec_to_ned(est.gyro_B_rad_s).tolist()
             a_frd = mavproto.vec_to_ned(est.accel_B_m_s2).tolist()
         codec, out = self.codec, self._out
-        out.append(codec.pack_attitude_quaternion(t_ms, q_ned, r_frd, [1.0, 0.0, 0.0, 0.0]))
-        imu = [*a_frd, *g_frd, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 25.0]
-        out.append(codec.pack_highres_imu(t_ns // 1000, imu, 0b111111, 0))
+        out.append(codec.pack("ATTITUDE_QUATERNION", [t_ms, *q_ned, *r_frd, 1.0, 0.0, 0.0, 0.0]))
+        imu = [t_ns // 1000, *a_frd, *g_frd, 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 25.0, 0b111111, 0]
+        out.append(codec.pack("HIGHRES_IMU", imu))
 
     # -- what ground stations read (PX4's estimator output: position from mocap) ----
 

@@ -1,6 +1,6 @@
 """A link's C frames: a generator's C library and a wrapper of ours, compiled once
 with the C compiler ($CC, default cc) into a shared library cached by digest, and
-loaded with ctypes. Used by fc_codec (mavgen's C) and arm_can (cantools' C)."""
+loaded with ctypes. Used by mav_codec (mavgen's C) and arm_can (cantools' C)."""
 
 from __future__ import annotations
 

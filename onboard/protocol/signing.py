@@ -237,6 +237,29 @@ def _make_check(signing: Signing) -> Any:
     return check_signature
 
 
+def accepts(
+    mav: Any, frame: bytearray | None, msg_id: int, src_system: int, src_component: int
+) -> bool:
+    """Whether mav's signing takes a frame that was framed and checked elsewhere (the C
+    frames of onboard.protocol.mav_codec): the rule of pymavlink's MAVLink.decode, its
+    counters included. frame: the signed frame's bytes as they came (None: unsigned).
+    Only for a link with a key (mav.signing.secret_key set)."""
+    s = mav.signing
+    if frame is not None:
+        s.sig_count += 1
+        if mav.check_signature(frame, src_system, src_component):
+            s.goodsig_count += 1
+            return True
+        s.badsig_count += 1
+    if s.allow_unsigned_callback is None:
+        return False
+    if s.allow_unsigned_callback(mav, msg_id):
+        s.unsigned_count += 1
+        return True
+    s.reject_count += 1
+    return False
+
+
 @dataclass(frozen=True)
 class SigningTable:
     """The optional [signing] table of a daemon or mission file: the fleet key file and

@@ -4,8 +4,9 @@ flight, vehicle 1):
   the same filter with its conversions made by NumPy (quaternion to matrix, Euler
   angles, the IMU's specific force turned to W and its Euler rates by solving
   T(Phi) Phi-dot = omega) as they were before they were compiled;
-- the bytes on its flight-controller link both ways, parsed and packed by the C frames
-  (onboard.protocol.fc_codec) and by pymavlink;
+- the bytes on its flight-controller link and its radio both ways, and the mocap
+  bridge's, parsed and packed by the C frames (onboard.protocol.mav_codec) and by
+  pymavlink;
 - the CAN frames on every arm bus both ways, encoded and decoded by the C frames
   (onboard.protocol.arm_can.ArmCodec) and by cantools."""
 
@@ -19,9 +20,10 @@ import numpy as np
 import pytest
 
 from groundstation.station import GroundStation
+from hil.channels import Channel
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.lockstep import Lockstep
-from hil.plant_side import RunOptions
+from hil.plant_side import RunOptions, SeedStreams
 from hil.scenarios import get_scenario
 from onboard.core.state_filter import (
     AttitudeSample,
@@ -39,7 +41,8 @@ from onboard.model.params import GRAVITY_M_S2
 from onboard.protocol import arm_can
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol.arm_can import ArmCodec
-from onboard.protocol.fc_codec import FIELDS, FcCodec, library
+from onboard.protocol.mav_codec import FIELDS, MavCodec, library, values_of
+from onboard.protocol.signing import Signing
 
 
 class Recording:
@@ -53,7 +56,36 @@ class Recording:
         self.down: list[bytes] = []
         self.up: list[bytes] = []
         self.mocap: list[bytes] = []  # what the mocap bridge sent the groundstation
+        self.radio_up: list[bytes] = []  # vehicle 1's radio packets, to the groundstation
+        self.radio_down: list[bytes] = []  # and from it (signed, with the run's key)
         self.can: list[tuple[str, dict[str, float]]] = []  # every arm bus: what was encoded
+
+
+def _record_links(rec: Recording, mp: pytest.MonkeyPatch) -> None:
+    """Vehicle 1's flight-controller link and radio, each way, into rec."""
+    fc_receive, fc_tick = FlightControllerEmulator.receive, FlightControllerEmulator.tick
+
+    def receive(self: FlightControllerEmulator, t_ns: int, data: bytes) -> None:
+        if self.system_id == 1 and data:
+            rec.up.append(data)
+        fc_receive(self, t_ns, data)
+
+    def tick(self: FlightControllerEmulator, *a: Any) -> Any:
+        frames, rpm = fc_tick(self, *a)
+        if self.system_id == 1 and frames:
+            rec.down.append(frames)
+        return frames, rpm
+
+    channel_send = Channel.send
+    radio = {"radio0.up": rec.radio_up, "radio0.down": rec.radio_down}
+
+    def send(self: Channel, data: bytes) -> None:
+        radio.get(self.name, []).append(data)  # vehicle 1's radio, each way
+        channel_send(self, data)
+
+    mp.setattr(FlightControllerEmulator, "receive", receive)
+    mp.setattr(FlightControllerEmulator, "tick", tick)
+    mp.setattr(Channel, "send", send)
 
 
 @pytest.fixture(scope="module")
@@ -68,19 +100,6 @@ def recording() -> Recording:
             rec.steps.append((t_ns, list(measurements)))
         return original(self, t_ns, measurements, *a)
 
-    fc_receive, fc_tick = FlightControllerEmulator.receive, FlightControllerEmulator.tick
-
-    def receive(self: FlightControllerEmulator, t_ns: int, data: bytes) -> None:
-        if self.system_id == 1 and data:
-            rec.up.append(data)
-        fc_receive(self, t_ns, data)
-
-    def tick(self: FlightControllerEmulator, *a: Any) -> Any:
-        frames, rpm = fc_tick(self, *a)
-        if self.system_id == 1 and frames:
-            rec.down.append(frames)
-        return frames, rpm
-
     can_encode = ArmCodec.encode
 
     def encode(self: ArmCodec, name: str, signals: dict[str, float]) -> tuple[int, bytes]:
@@ -93,19 +112,12 @@ def recording() -> Recording:
         rec.mocap.append(data)
         on_mocap(self, data, t_ns)
 
-    OnboardCore.step = step  # type: ignore[method-assign,assignment]
-    ArmCodec.encode = encode  # type: ignore[method-assign]
-    GroundStation.on_mocap = mocap  # type: ignore[method-assign]
-    FlightControllerEmulator.receive = receive  # type: ignore[method-assign]
-    FlightControllerEmulator.tick = tick  # type: ignore[method-assign,assignment]
-    try:
+    with pytest.MonkeyPatch.context() as mp:  # each undone after the run
+        _record_links(rec, mp)
+        mp.setattr(OnboardCore, "step", step)
+        mp.setattr(ArmCodec, "encode", encode)
+        mp.setattr(GroundStation, "on_mocap", mocap)
         Lockstep(get_scenario("paper-i-rod-short"), RunOptions(seed=0, duration_s=3.0)).run()
-    finally:
-        OnboardCore.step = original  # type: ignore[method-assign]
-        FlightControllerEmulator.receive = fc_receive  # type: ignore[method-assign]
-        FlightControllerEmulator.tick = fc_tick  # type: ignore[method-assign]
-        ArmCodec.encode = can_encode  # type: ignore[method-assign]
-        GroundStation.on_mocap = on_mocap  # type: ignore[method-assign]
     return rec
 
 
@@ -222,64 +234,79 @@ def _fields(msg: Any) -> dict[str, Any]:
     return {"head": head, **{n: _comparable(getattr(msg, n)) for n in names}}
 
 
+def _fleet_key() -> bytes:
+    """The recorded run's radio signing key (Lockstep's first draw of its seed's key)."""
+    return SeedStreams.from_seed(0, 2).key.bytes(32)
+
+
+def _link(use_c: bool, signed: bool) -> MavCodec:
+    mav = mavproto.new_link(9, 1)
+    if signed:
+        Signing(_fleet_key(), link_id=9).attach(mav)
+    return MavCodec(mav, use_c=use_c)
+
+
+HOT = {
+    "down": {"HIGHRES_IMU", "ATTITUDE_QUATERNION"},
+    "up": {"SET_ATTITUDE_TARGET"},
+    "mocap": {"ATT_POS_MOCAP"},
+    "radio_down": {
+        "AEROCARRY_TRAJECTORY", "AEROCARRY_FLEET_ESTIMATE", "AEROCARRY_ENVELOPE", "ATT_POS_MOCAP",
+    },
+    "radio_up": {"AEROCARRY_STATE", "AEROCARRY_MASS_ESTIMATE"},
+}  # fmt: skip
+
+
 @pytest.mark.skipif(library() is None, reason="no C compiler: the C frames are not built")
-@pytest.mark.parametrize("direction", ["down", "up", "mocap"])
+@pytest.mark.parametrize("direction", list(HOT))
 def test_c_frames_parse_as_pymavlink_on_a_recorded_run(
     recording: Recording, direction: str
 ) -> None:
     """Every frame of the link, as the flight controller sent it (down: HIGHRES_IMU,
     ATTITUDE_QUATERNION, HEARTBEAT, ...) or received it (up: SET_ATTITUDE_TARGET,
-    COMMAND_LONG, ...), and every frame the mocap bridge sent the groundstation
-    (ATT_POS_MOCAP), decodes to the same types, ids and field values both ways."""
+    COMMAND_LONG, ...), every frame the mocap bridge sent the groundstation
+    (ATT_POS_MOCAP), and every signed radio frame between vehicle 1 and the
+    groundstation (their signatures checked with the run's key), decodes to the same
+    types, ids and field values both ways."""
     chunks = getattr(recording, direction)
-    c, ref = FcCodec(mavproto.new_link(9, 1)), FcCodec(mavproto.new_link(9, 1), use_c=False)
+    signed = direction.startswith("radio")
+    c, ref = _link(True, signed), _link(False, signed)
     assert c.backend == "c" and ref.backend == "pymavlink"
     got = [_fields(m) for chunk in chunks for m in c.parse(chunk)]
     want = [_fields(m) for chunk in chunks for m in ref.parse(chunk)]
-    hot = {
-        "down": {"HIGHRES_IMU", "ATTITUDE_QUATERNION"},
-        "up": {"SET_ATTITUDE_TARGET"},
-        "mocap": {"ATT_POS_MOCAP"},
-    }
-    assert hot[direction] <= {f["head"][0] for f in got}
-    assert len(got) == len(want) > 500
+    assert HOT[direction] <= {f["head"][0] for f in got}
+    assert len(got) == len(want) > (100 if signed else 500)
     assert got == want
+    assert getattr(c.mav, "bad_frames", 0) == getattr(ref.mav, "bad_frames", 0) == 0
 
 
 @pytest.mark.skipif(library() is None, reason="no C compiler: the C frames are not built")
 def test_c_frames_pack_the_recorded_bytes(recording: Recording) -> None:
     """Each hot frame of the run, decoded by pymavlink and packed again by the C frames
-    with its own sequence number and ids, is the same bytes."""
-    ref = FcCodec(mavproto.new_link(9, 1), use_c=False)
+    with its own sequence number and ids (and a radio frame with its own link id and
+    signing timestamp, signed with the run's key), is the same bytes."""
+    ref = MavCodec(mavproto.new_link(9, 1), use_c=False)
+    key = _fleet_key()
     n, kinds = 0, set()
-    for chunk in recording.down + recording.up + recording.mocap:
+    chunks = recording.down + recording.up + recording.mocap
+    for chunk in chunks + recording.radio_down + recording.radio_up:
         for msg in ref.parse(chunk):
             kind = msg.get_type()
             if kind not in {f[0] for f in FIELDS.values()}:
                 continue
-            c = FcCodec(mavproto.new_link(msg.get_srcSystem(), msg.get_srcComponent()))
+            c = MavCodec(mavproto.new_link(msg.get_srcSystem(), msg.get_srcComponent()))
             c.mav.seq = msg.get_seq()
-            if kind == "HIGHRES_IMU":
-                values = [getattr(msg, f) for f in msg.get_fieldnames()[1:14]]
-                packed = c.pack_highres_imu(msg.time_usec, values, msg.fields_updated, msg.id)
-            elif kind == "ATTITUDE_QUATERNION":
-                q = [msg.q1, msg.q2, msg.q3, msg.q4]
-                rates = [msg.rollspeed, msg.pitchspeed, msg.yawspeed]
-                packed = c.pack_attitude_quaternion(msg.time_boot_ms, q, rates, msg.repr_offset_q)
-            elif kind == "ATT_POS_MOCAP":
-                packed = c.pack_att_pos_mocap(
-                    msg.time_usec, msg.q, msg.x, msg.y, msg.z, msg.covariance
-                )
-            else:
-                packed = c.pack_set_attitude_target(
-                    msg.time_boot_ms, msg.target_system, msg.target_component, msg.type_mask,
-                    msg.q, msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust,
-                )  # fmt: skip
-            assert packed == bytes(msg.get_msgbuf()), kind
+            frame = bytes(msg.get_msgbuf())
+            if frame[2] & 0x01:  # signed: as its sender's link was at the time
+                c.mav.signing.secret_key, c.mav.signing.sign_outgoing = key, True
+                c.mav.signing.link_id = frame[-13]
+                c.mav.signing.timestamp = int.from_bytes(frame[-12:-6], "little")
+                kinds.add("signed")
+            assert c.pack(kind, values_of(msg)) == frame, kind
             n += 1
             kinds.add(kind)
     assert n > 1000
-    assert kinds == {f[0] for f in FIELDS.values()}  # every hot frame, mocap's too
+    assert kinds == {f[0] for f in FIELDS.values()} | {"signed"}  # every hot frame
 
 
 @pytest.mark.skipif(arm_can.library() is None, reason="no C compiler: the C frames are not built")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ import pytest
 from onboard.errors import ConfigError
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol import signing as sg
+from onboard.protocol.mav_codec import MavCodec, library
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
@@ -33,74 +35,112 @@ def _pair(tmp_path: Path | None = None):
     return tx, tx_mav, rx, rx_mav
 
 
-def _types(mav, data: bytes) -> list[str]:
-    return [m.get_type() for m in mavproto.parse(mav, data)]
+@dataclass(frozen=True)
+class Frames:
+    """How a test's frames are made and read: pymavlink's HEARTBEAT (the reference), or
+    a hot frame (C-framed in onboard.protocol.mav_codec) packed and parsed by pymavlink
+    or the C frames, each way: the C frames' signing must refuse and count exactly
+    what pymavlink's does."""
+
+    name: str
+    c_pack: bool
+    c_parse: bool
+
+    def frame(self, mav) -> bytes:
+        if self.name == "HEARTBEAT":
+            return _heartbeat(mav)
+        values = [123_456, 3, 2.5]  # AEROCARRY_MASS_ESTIMATE: time_usec, vehicle_id, mass_kg
+        if self.c_pack:
+            return MavCodec(mav).pack(self.name, values)
+        msg = mavproto.dialect().MAVLink_aerocarry_mass_estimate_message(*values)
+        return mavproto.pack(mav, msg)
+
+    def types(self, mav, data: bytes) -> list[str]:
+        msgs = MavCodec(mav).parse(data) if self.c_parse else mavproto.parse(mav, data)
+        return [m.get_type() for m in msgs]
 
 
-def test_genuine_frames_flow_and_are_signed():
+FRAMES = {
+    "pymavlink": Frames("HEARTBEAT", False, False),
+    "hot-pymavlink": Frames("AEROCARRY_MASS_ESTIMATE", False, False),
+    "hot-c-packed": Frames("AEROCARRY_MASS_ESTIMATE", True, False),
+    "hot-c-parsed": Frames("AEROCARRY_MASS_ESTIMATE", False, True),
+    "hot-c": Frames("AEROCARRY_MASS_ESTIMATE", True, True),
+}
+
+
+@pytest.fixture(params=list(FRAMES))
+def link(request: pytest.FixtureRequest) -> Frames:
+    frames = FRAMES[request.param]
+    if (frames.c_pack or frames.c_parse) and library() is None:
+        pytest.skip("no C compiler: the C frames are not built")
+    return frames
+
+
+def test_genuine_frames_flow_and_are_signed(link: Frames):
     _, tx_mav, rx, rx_mav = _pair()
-    frames = [_heartbeat(tx_mav) for _ in range(5)]
+    frames = [link.frame(tx_mav) for _ in range(5)]
     assert all(f[2] & 0x01 for f in frames)  # MAVLINK_IFLAG_SIGNED
-    assert _types(rx_mav, b"".join(frames)) == ["HEARTBEAT"] * 5
+    assert link.types(rx_mav, b"".join(frames)) == [link.name] * 5
     assert rx.rejected == 0
 
 
-def test_unsigned_frames_are_refused_but_radio_status_passes():
+def test_unsigned_frames_are_refused_but_radio_status_passes(link: Frames):
     _, _, rx, rx_mav = _pair()
     plain = mavproto.new_link(255, 190)
     d = mavproto.dialect()
     radio_status = mavproto.pack(plain, d.MAVLink_radio_status_message(200, 180, 90, 10, 5, 0, 0))
-    assert _types(rx_mav, _heartbeat(plain)) == []
-    assert _types(rx_mav, radio_status) == ["RADIO_STATUS"]
+    assert link.types(rx_mav, link.frame(plain)) == []
+    assert link.types(rx_mav, radio_status) == ["RADIO_STATUS"]
     assert rx.rejected == 1
 
 
-def test_wrong_key_is_refused():
+def test_wrong_key_is_refused(link: Frames):
     _, _, rx, rx_mav = _pair()
     forger_mav = mavproto.new_link(255, 190)
     sg.Signing(OTHER, link_id=7).attach(forger_mav)
-    assert _types(rx_mav, _heartbeat(forger_mav)) == []
+    assert link.types(rx_mav, link.frame(forger_mav)) == []
     assert rx.rejected == 1 and rx.rejected_bad_signature == 1
 
 
-def test_replayed_frames_are_refused():
+def test_replayed_frames_are_refused(link: Frames):
     _, tx_mav, rx, rx_mav = _pair()
-    frame = _heartbeat(tx_mav)
-    assert _types(rx_mav, frame) == ["HEARTBEAT"]
-    assert _types(rx_mav, frame) == []
+    frame = link.frame(tx_mav)
+    assert link.types(rx_mav, frame) == [link.name]
+    assert link.types(rx_mav, frame) == []
     assert rx.rejected_replay == 1
-    assert _types(rx_mav, _heartbeat(tx_mav)) == ["HEARTBEAT"]  # genuine traffic goes on
+    assert link.types(rx_mav, link.frame(tx_mav)) == [link.name]  # genuine traffic goes on
 
 
-def test_a_forged_future_timestamp_does_not_block_genuine_frames():
+def test_a_forged_future_timestamp_does_not_block_genuine_frames(link: Frames):
     """pymavlink stores a stream's timestamp before checking the signature: not here."""
     tx, tx_mav, _, rx_mav = _pair()
     forger_mav = mavproto.new_link(255, 190)
     forger = sg.Signing(OTHER, link_id=7, initial_timestamp=2**47)
     forger.attach(forger_mav)
-    assert _types(rx_mav, _heartbeat(forger_mav)) == []
-    assert _types(rx_mav, _heartbeat(tx_mav)) == ["HEARTBEAT"]
+    assert link.types(rx_mav, link.frame(forger_mav)) == []
+    assert link.types(rx_mav, link.frame(tx_mav)) == [link.name]
     assert tx.state.tx_timestamp < 2**47
 
 
-def test_tampered_payload_is_refused():
+def test_tampered_payload_is_refused(link: Frames):
     _, tx_mav, rx, rx_mav = _pair()
-    frame = bytearray(_heartbeat(tx_mav))
+    frame = bytearray(link.frame(tx_mav))
     frame[12] ^= 0x01  # a payload byte (the CRC is then wrong too)
-    assert _types(rx_mav, bytes(frame)) == []
+    assert link.types(rx_mav, bytes(frame)) == []
     # a frame re-signed with a new timestamp but the old signature
-    good = bytearray(_heartbeat(tx_mav))
+    good = bytearray(link.frame(tx_mav))
     lo, hi = struct.unpack("<IH", good[-12:-6])
     good[-12:-6] = struct.pack("<IH", lo + 1000, hi)
-    assert _types(rx_mav, bytes(good)) == []
+    assert link.types(rx_mav, bytes(good)) == []
     assert rx_mav.bad_frames == 2  # the first fails its CRC, the second its signature
     assert rx.rejected_bad_signature == 1
 
 
-def test_after_a_restart_old_frames_are_refused_and_new_ones_flow(tmp_path: Path):
+def test_after_a_restart_old_frames_are_refused_and_new_ones_flow(tmp_path: Path, link: Frames):
     tx, tx_mav, rx, rx_mav = _pair(tmp_path)
-    recorded = [_heartbeat(tx_mav) for _ in range(3)]
-    assert _types(rx_mav, b"".join(recorded)) == ["HEARTBEAT"] * 3
+    recorded = [link.frame(tx_mav) for _ in range(3)]
+    assert link.types(rx_mav, b"".join(recorded)) == [link.name] * 3
     tx.tick(2_000_000_000)
     rx.tick(2_000_000_000)
     tx.save()
@@ -112,9 +152,9 @@ def test_after_a_restart_old_frames_are_refused_and_new_ones_flow(tmp_path: Path
     tx2_mav = mavproto.new_link(255, 190)
     tx2 = sg.Signing(KEY, link_id=7, state_path=tmp_path / "tx.json")
     tx2.attach(tx2_mav)
-    assert _types(rx2_mav, b"".join(recorded)) == []
+    assert link.types(rx2_mav, b"".join(recorded)) == []
     assert rx2.rejected_replay == 3
-    assert _types(rx2_mav, _heartbeat(tx2_mav)) == ["HEARTBEAT"]
+    assert link.types(rx2_mav, link.frame(tx2_mav)) == [link.name]
 
 
 def test_keys_are_stored_0600_and_loose_ones_refused(tmp_path: Path):
@@ -138,7 +178,7 @@ def test_keys_are_stored_0600_and_loose_ones_refused(tmp_path: Path):
     assert key.hex() not in sg.fingerprint(key)
 
 
-def test_a_mavlink_1_downgrade_is_refused_and_counted():
+def test_a_mavlink_1_downgrade_is_refused_and_counted(link: Frames):
     """MAVLink 1 carries no signature: a downgraded frame is unsigned, so refused."""
     _, tx_mav, rx, rx_mav = _pair()
     d = mavproto.dialect()
@@ -146,22 +186,22 @@ def test_a_mavlink_1_downgrade_is_refused_and_counted():
     msg = d.MAVLink_heartbeat_message(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
     v1 = bytes(msg.pack(plain, force_mavlink1=True))
     assert v1[0] == 0xFE  # a MAVLink 1 frame
-    assert _types(rx_mav, v1) == []
+    assert link.types(rx_mav, v1) == []
     assert rx.rejected == 1
-    assert _types(rx_mav, _heartbeat(tx_mav)) == ["HEARTBEAT"]  # genuine traffic goes on
+    assert link.types(rx_mav, link.frame(tx_mav)) == [link.name]  # genuine traffic goes on
 
 
-def test_a_frame_from_an_unknown_link_id_is_refused_even_with_the_key():
+def test_a_frame_from_an_unknown_link_id_is_refused_even_with_the_key(link: Frames):
     rx_mav = mavproto.new_link(1, 191)
     rx = sg.Signing(KEY, link_id=1, known_link_ids=frozenset({0, 1, 2}))
     rx.attach(rx_mav)
     stranger = mavproto.new_link(255, 190)
     sg.Signing(KEY, link_id=9).attach(stranger)  # the fleet's key, on a link not the fleet's
-    assert _types(rx_mav, _heartbeat(stranger)) == []
+    assert link.types(rx_mav, link.frame(stranger)) == []
     assert rx.rejected_link_id == 1 and rx.rejected == 1
     gcs = mavproto.new_link(255, 190)
     sg.Signing(KEY, link_id=0).attach(gcs)
-    assert _types(rx_mav, _heartbeat(gcs)) == ["HEARTBEAT"]
+    assert link.types(rx_mav, link.frame(gcs)) == [link.name]
 
 
 def test_setup_signing_over_the_radio_changes_no_key_and_is_counted():
