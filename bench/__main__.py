@@ -13,7 +13,9 @@ import platform
 import sys
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,7 +30,10 @@ from onboard.failsafe import Monitor, Trigger, VehicleObservation, vehicle_condi
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces
 from onboard.model.params import resolve_setup
 from onboard.protocol import arm_can
+from onboard.protocol import mavlink as mavproto
 from onboard.protocol.arm_can import ArmCodec
+from onboard.protocol.mav_codec import MavCodec
+from onboard.protocol.signing import Signing
 
 TARGETS_US = {"onboard_step": 30.0, "planner_step": 500.0}  # issue 14: onboard_step <= 30 us
 
@@ -126,6 +131,7 @@ def benchmarks() -> dict[str, Callable[[], object]]:
     c_can, py_can = ArmCodec(), ArmCodec(use_c=False)
     state = c_can.encode(arm_can.STATE, {k.replace("goal", "present"): v for k, v in goal.items()})
 
+    radio = _radio_frames()
     return {
         "onboard_step": onboard_step,
         "failsafe_rows": failsafe_rows,
@@ -140,7 +146,36 @@ def benchmarks() -> dict[str, Callable[[], object]]:
         "arm_goal_encode_cantools": lambda: py_can.encode(arm_can.GOAL, goal),
         f"arm_state_decode_{c_can.backend}": lambda: c_can.decode(*state),
         "arm_state_decode_cantools": lambda: py_can.decode(*state),
+        # the radio's AEROCARRY_TRAJECTORY (25 Hz a vehicle), signed: packed at the
+        # groundstation, parsed and checked at the vehicle, by the C frames and pymavlink
+        **radio,
     }
+
+
+def _radio_frames() -> dict[str, Callable[[], object]]:
+    """A signed AEROCARRY_TRAJECTORY packed, and parsed with its signature checked, by the
+    C frames (backend "c" where a compiler is) and by pymavlink. The receiver forgets the
+    stream's timestamp before each parse: the same frame again is not a replay."""
+    key = bytes(range(32))
+    values = [1_700_000_000_000, 1, 3, *np.linspace(-1.0, 1.0, 24).tolist()]
+    out: dict[str, Callable[[], object]] = {}
+    for use_c in (True, False):
+        tx, rx = mavproto.new_link(255, 190), mavproto.new_link(1, 191)
+        Signing(key, link_id=0, initial_timestamp=10**12).attach(tx)
+        Signing(key, link_id=1, initial_timestamp=10**12).attach(rx)
+        sender, receiver = MavCodec(tx, use_c=use_c), MavCodec(rx, use_c=use_c)
+        frame = sender.pack("AEROCARRY_TRAJECTORY", values)
+        streams = rx.signing.stream_timestamps
+        assert len(receiver.parse(frame)) == 1, "the benchmark's frame is refused"
+
+        def parse(r: MavCodec = receiver, f: bytes = frame, st: dict[Any, int] = streams) -> object:
+            st.clear()
+            return r.parse(f)
+
+        name = sender.backend
+        out[f"radio_trajectory_pack_{name}"] = partial(sender.pack, "AEROCARRY_TRAJECTORY", values)
+        out[f"radio_trajectory_parse_{name}"] = parse
+    return out
 
 
 def _micro(rounds: int, n: int) -> dict[str, object]:
