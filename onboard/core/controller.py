@@ -39,14 +39,13 @@ class Setpoint(NamedTuple):
 
 
 @jit
-def ahead_kernel(q: Array, qdot: Array, qddot: Array, dt_s: float) -> Array:
-    """q + q-dot dt + q-ddot dt^2 / 2 and q-dot + q-ddot dt (see Setpoint.ahead): the
-    rows of one new (2, n) array."""
-    out = np.empty((2, q.size))
+def ahead_kernel(q: Array, qdot: Array, qddot: Array, dt_s: float) -> tuple[Array, Array]:
+    """q + q-dot dt + q-ddot dt^2 / 2 and q-dot + q-ddot dt (see Setpoint.ahead)."""
+    q_out, qdot_out = np.empty(q.size), np.empty(q.size)
     for i in range(q.size):
-        out[0, i] = q[i] + qdot[i] * dt_s + 0.5 * qddot[i] * dt_s * dt_s
-        out[1, i] = qdot[i] + qddot[i] * dt_s
-    return out
+        q_out[i] = q[i] + qdot[i] * dt_s + 0.5 * qddot[i] * dt_s * dt_s
+        qdot_out[i] = qdot[i] + qddot[i] * dt_s
+    return q_out, qdot_out
 
 
 class ControllerState(NamedTuple):

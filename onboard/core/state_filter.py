@@ -280,10 +280,9 @@ def joint_kernel(X: Array, P: Array, eta: Array, eta_dot: Array, r: float, r_rat
 
 
 @jit
-def state_kernel(X: Array) -> Array:
-    """X's value, rate and acceleration columns as the rows of one new (3, n) array (one
-    array handed to Python, not three)."""
-    return X[:, :3].T.copy()
+def state_kernel(X: Array) -> tuple[Array, Array, Array]:
+    """Copies of X's value, rate and acceleration columns (n,) each."""
+    return X[:, 0].copy(), X[:, 1].copy(), X[:, 2].copy()
 
 
 class StateFilter:
@@ -340,6 +339,5 @@ class StateFilter:
         return self.X[0:3, BIAS].copy()
 
     def state(self) -> tuple[Array, Array, Array]:
-        """q, q-dot, q-ddot (8,) each, paper order (copies: rows of a new array)."""
-        q, qd, qdd = state_kernel(self.X)
-        return q, qd, qdd
+        """q, q-dot, q-ddot (8,) each, paper order (copies)."""
+        return state_kernel(self.X)

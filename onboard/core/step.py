@@ -198,13 +198,11 @@ def core_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     blend: float,
     dt: float,
     realised: bool,
-) -> tuple[Array, float, float, float, bool, float, float]:
+) -> tuple[Array, Array, float, float, float, bool, Array, float, float]:
     """One step of OnboardCore after the filter: the realised force, Pinocchio's terms in
     the paper's order, control_kernel, the attitude of (7) and the servo goals, in one
     call. The state (tau_applied, vectors, scalars) is updated in place.
-    Returns the rows tau, s and the arm goals (rad, the first two) of one new (3, 8)
-    array (one array handed to Python, not three), roll, pitch (rad), thrust (N), tilt
-    limited, m_hat
+    Returns tau, s, roll, pitch (rad), thrust (N), tilt limited, arm goals (rad), m_hat
     and m_local (kg)."""
     if realised:  # the last thrust along the estimated body z: R_WB e3 T
         R_WB = rotation_zyx_kernel(q[ROLL], q[ROLL + 1], q[YAW])
@@ -275,11 +273,7 @@ def core_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
         consts[TRIM_LEAK],
         consts[TRIM_CAP],
     )
-    out = np.zeros((3, 8))
-    out[0] = tau
-    out[1] = s
-    out[2, :2] = goal
-    return out, roll, pitch, thrust, limited, m_hat, m_local
+    return tau, s, roll, pitch, thrust, limited, goal, m_hat, m_local
 
 
 class OnboardCore:
@@ -407,7 +401,7 @@ class OnboardCore:
             self._blend = (dt, self.controller.blend(dt))
         M, C, grav, J, Jdot = self.dynamics.pin_terms(q.take(PERM), qd.take(PERM))
         R_WE = self._oMf[self._ee].rotation
-        rows, roll, pitch, thrust, limited, m_hat, m_local = core_kernel(
+        tau, s, roll, pitch, thrust, limited, arm_goal, m_hat, m_local = core_kernel(
             q,
             qd,
             qdd,
@@ -435,11 +429,10 @@ class OnboardCore:
             dt,
             realised,
         )
-        tau, s, goal = rows
         return OnboardOutput(
             t_ns=t_ns,
             attitude=AttitudeSetpoint(roll, pitch, float(setpoint.q[YAW]), thrust, limited),
-            arm_goal_rad=goal[:2],
+            arm_goal_rad=arm_goal,
             arm_goal_rate_rad_s=NO_RATE,  # profile velocity 0: the goals stream at 200 Hz
             tau=tau,
             mass_estimate_kg=m_hat,
