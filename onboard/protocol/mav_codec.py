@@ -166,7 +166,6 @@ def _frame_class(msg_id: int, name: str, fields: tuple[Field, ...]) -> type[CFra
         integers += range(k, k + width) if integer else []
         k += width
     attrs["INTEGERS"] = tuple(integers)
-    attrs["SIZE"] = k - 4
     return type(name, (CFrame,), attrs)
 
 
