@@ -2,8 +2,9 @@
 
 Every equation has one implementation, a numba function; the NumPy-facing API
 (payload_forces, estimator_step, SlidingModeController) wraps the same
-functions the onboard step calls. Compiled code is cached on disk beside the
-sources, so only the first run on a machine pays the compile time.
+functions the onboard step calls. Compiled code is cached on disk, one folder per
+version of the sources (onboard.cache: numba's own cache would keep a caller's copy
+of a changed callee), so only the first run of a version pays the compile time.
 """
 
 from __future__ import annotations
@@ -14,7 +15,10 @@ from typing import TypeVar, cast
 import numba
 import numpy as np
 
+from onboard.cache import use_kernel_cache
 from onboard.model.frames import Array
+
+use_kernel_cache()  # before any kernel is decorated
 
 F = TypeVar("F", bound=Callable[..., object])
 
@@ -25,17 +29,26 @@ def jit(fn: F) -> F:
 
 
 @jit
-def mm(A: Array, B: Array) -> Array:
-    """A @ B for small matrices of any layout (A.T is a view: mm(A.T, B) for A^T B)."""
+def mm_into(A: Array, B: Array, out: Array) -> None:
+    """out = A @ B for small matrices of any layout, out (n, m) a view of scratch that
+    overlaps neither: mm's arithmetic, with no array made (numba allocates each one)."""
     n, k = A.shape
     m = B.shape[1]
-    out = np.zeros((n, m))
     for i in range(n):
+        for j in range(m):
+            out[i, j] = 0.0
         for p in range(k):
             a = A[i, p]
             if a != 0.0:
                 for j in range(m):
                     out[i, j] += a * B[p, j]
+
+
+@jit
+def mm(A: Array, B: Array) -> Array:
+    """A @ B for small matrices of any layout (A.T is a view: mm(A.T, B) for A^T B)."""
+    out = np.empty((A.shape[0], B.shape[1]))
+    mm_into(A, B, out)
     return out
 
 
@@ -62,22 +75,33 @@ def dot(a: Array, b: Array) -> float:
 
 
 @jit
-def cross(a: Array, b: Array) -> Array:
-    """a x b of 3-vectors."""
-    out = np.empty(3)
+def cross_into(a: Array, b: Array, out: Array) -> None:
+    """out = a x b of 3-vectors (out overlapping neither)."""
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@jit
+def cross(a: Array, b: Array) -> Array:
+    """a x b of 3-vectors."""
+    out = np.empty(3)
+    cross_into(a, b, out)
     return out
+
+
+@jit
+def cross_cols_into(a: Array, B: Array, out: Array) -> None:
+    """out = a x each column of B (3, k) (out overlapping neither)."""
+    for j in range(B.shape[1]):
+        out[0, j] = a[1] * B[2, j] - a[2] * B[1, j]
+        out[1, j] = a[2] * B[0, j] - a[0] * B[2, j]
+        out[2, j] = a[0] * B[1, j] - a[1] * B[0, j]
 
 
 @jit
 def cross_cols(a: Array, B: Array) -> Array:
     """a x each column of B (3, k)."""
-    k = B.shape[1]
-    out = np.empty((3, k))
-    for j in range(k):
-        out[0, j] = a[1] * B[2, j] - a[2] * B[1, j]
-        out[1, j] = a[2] * B[0, j] - a[0] * B[2, j]
-        out[2, j] = a[0] * B[1, j] - a[1] * B[0, j]
+    out = np.empty((3, B.shape[1]))
+    cross_cols_into(a, B, out)
     return out

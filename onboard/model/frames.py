@@ -4,7 +4,7 @@ World frame W is ENU-like (z up, gravity along -z). Body frame B: x forward,
 z up. Euler angles Phi = (roll phi, pitch theta, yaw psi) in rad, ZYX order:
 R_WB = Rz(psi) @ Ry(theta) @ Rx(phi). Quaternions are w-first (as MAVLink).
 
-The conversions the 1 kHz path makes are compiled (numba, cached like onboard.jit's;
+The conversions the 1 kHz path makes are compiled (numba, cached as onboard.cache says;
 division by zero gives NaN as NumPy's does); the functions below call them.
 """
 
@@ -17,6 +17,10 @@ from typing import TypeVar, cast
 import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from onboard.cache import use_kernel_cache
+
+use_kernel_cache()  # before any kernel is decorated
 
 Array = NDArray[np.float64]
 _F = TypeVar("_F", bound=Callable[..., object])

@@ -19,8 +19,8 @@ import numpy as np
 from cantools.database.can.c_source import generate as generate_c_source
 from cantools.database.errors import DecodeError
 
+from onboard.cache import cache_dir
 from onboard.protocol import cbuild
-from onboard.protocol.mavlink import cache_dir
 
 DBC = Path(__file__).with_name("arm_bridge.dbc")
 SOURCE = Path(__file__).with_name("c") / "arm_frames.c"

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from onboard.cache import cache_dir
 from onboard.protocol import cbuild
 from onboard.protocol import mavlink as mavproto
 from onboard.protocol.signing import accepts
@@ -215,7 +216,7 @@ def library() -> ctypes.PyDLL | None:
     """The compiled frames (None: pymavlink only, AEROCARRY_MAVLINK_C=0 or no compiler)."""
     lib = cbuild.library(
         "AEROCARRY_MAVLINK_C",
-        mavproto.cache_dir() / "mavlink",
+        cache_dir() / "mavlink",
         (mavproto.xml_digest().encode(),),
         partial(mavproto.generate, language="C"),
         SOURCE,

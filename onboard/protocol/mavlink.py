@@ -25,18 +25,13 @@ from typing import Any
 
 import numpy as np
 
+from onboard.cache import cache_dir
 from onboard.model.frames import Array
 
 os.environ.setdefault("MAVLINK20", "1")
 
 XML = Path(__file__).with_name("aerocarry.xml")
 _FLIP = np.diag([1.0, -1.0, -1.0])  # W (x fwd, y left, z up) <-> NED-like, FLU <-> FRD
-
-
-def cache_dir() -> Path:
-    """Where generated code is kept: $AEROCARRY_CACHE or ~/.cache/aerocarry."""
-    root = os.environ.get("AEROCARRY_CACHE") or Path.home() / ".cache" / "aerocarry"
-    return Path(root)
 
 
 def generate(out: Path, language: str = "Python3") -> None:

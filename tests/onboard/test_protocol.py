@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from onboard.cache import cache_dir
 from onboard.model.frames import quat_wxyz_from_euler, rotation_from_quat_wxyz, rotation_zyx
 from onboard.protocol import arm_can
 from onboard.protocol import mavlink as mavproto
@@ -18,7 +19,7 @@ def test_dialect_is_generated_once_and_cached() -> None:
     assert d is mavproto.dialect()
     assert d.MAVLINK_MSG_ID_AEROCARRY_TRAJECTORY == 43000
     assert d.WIRE_PROTOCOL_VERSION == "2.0"
-    cached = list((mavproto.cache_dir() / "mavlink").glob("*/aerocarry.py"))
+    cached = list((cache_dir() / "mavlink").glob("*/aerocarry.py"))
     assert cached, "the generated module lives in the cache"
 
 
