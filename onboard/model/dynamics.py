@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from onboard.jit import cross, cross_cols, jit, mm
+from onboard.jit import cross_cols_into, cross_into, jit, mm, mm_into
 from onboard.model.frames import Array, rotation_zyx, skew
 from onboard.model.params import GRAVITY_M_S2, N_DOF, Setup, VehicleParams
 
@@ -286,6 +286,12 @@ class PayloadForces(NamedTuple):
 
 
 @jit
+def _carve(scratch: Array, at: int, rows: int, cols: int) -> tuple[Array, int]:
+    """A (rows, cols) view of scratch from at, and where the next one starts."""
+    return scratch[at : at + rows * cols].reshape((rows, cols)), at + rows * cols
+
+
+@jit
 def payload_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     R_OW: Array,
     JJdot: Array,
@@ -299,34 +305,66 @@ def payload_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     gravity: float,
 ) -> Array:
     """The generalised forces per kg of payload_forces, as columns
-    [H1 acc (ka) | H2 vel (kv) | H3 | delta s (ks)], (8, ka + kv + 1 + ks)."""
+    [H1 acc (ka) | H2 vel (kv) | H3 | delta s (ks)], (8, ka + kv + 1 + ks).
+
+    Every temporary is a view of one scratch array (numba allocates each array it
+    makes: twenty-odd a call made this a third of the 1 kHz step's allocations); the
+    arithmetic is that of the array expressions in the comments."""
     n = JJdot.shape[1] // 2
-    JJ = np.empty((6, 2 * n))
-    JJ[:3] = mm(R_OW, JJdot[:3])
-    JJ[3:] = mm(R_OW, JJdot[3:])
+    nx = X.shape[1]
+    ks = nx - 1 - ka - kv
+    kr, kw = kv + 1 + ks, ka + kv + 1 + ks  # the columns of rhs and of the wrench
+    scratch = np.empty(6 * (2 * n + nx + ka + kv + 2 * kr + kw) + 6 + 3 * kv + 12 * ks)
+    JJ, o = _carve(scratch, 0, 6, 2 * n)
+    tw, o = _carve(scratch, o, 6, nx)
+    acc_like, o = _carve(scratch, o, 6, ka + kv)  # E^-T J acc, E^-T J-dot vel: through K1
+    rhs, o = _carve(scratch, o, 6, kr)
+    other, o = _carve(scratch, o, 6, kr)
+    wrench, o = _carve(scratch, o, 6, kw)
+    omega_w_r, o = _carve(scratch, o, 2, 3)
+    omega, w_r = omega_w_r[0], omega_w_r[1]
+    I_w, o = _carve(scratch, o, 3, kv)
+    I_js, o = _carve(scratch, o, 3, ks)
+    w_js, o = _carve(scratch, o, 3, ks)
+    I_w_js, o = _carve(scratch, o, 3, ks)
+    w_I_js, o = _carve(scratch, o, 3, ks)
+    mm_into(R_OW, JJdot[:3], JJ[:3])  # JJ = [R_OW JJdot_top; R_OW JJdot_bottom]
+    mm_into(R_OW, JJdot[3:], JJ[3:])
     J, Jdot = JJ[:, :n], JJ[:, n:]
-    tw = mm(J, X)
-    omega = tw[3:, 0].copy()
-    ks = X.shape[1] - 1 - ka - kv
+    mm_into(J, X, tw)  # tw = J X
+    for i in range(3):
+        omega[i] = tw[3 + i, 0]
     vel = X[:, 1 + ka : 1 + ka + kv]
     w_ang = tw[3:, 1 + ka : 1 + ka + kv]
     js = tw[3:, 1 + ka + kv :]
-    acc_like = np.empty((6, ka + kv))  # E^-T J acc and E^-T J-dot vel go through K1
-    acc_like[:, :ka] = tw[:, 1 : 1 + ka]
-    acc_like[:, ka:] = mm(Jdot, vel)
+    for i in range(6):  # acc_like = [tw[:, 1 : 1 + ka] | Jdot vel]
+        for c in range(ka):
+            acc_like[i, c] = tw[i, 1 + c]
+    mm_into(Jdot, vel, acc_like[:, ka:])
     # B J vel with B = [[0, S(omega x r)], [0, S(omega) Ibar]]; G_o per kg (+g e3, z up,
     # in O); and the skew part of (24) times J s
-    rhs = np.zeros((6, kv + 1 + ks))
-    rhs[:3, :kv] = cross_cols(cross(omega, r_O), w_ang)
-    rhs[3:, :kv] = cross_cols(omega, mm(Ibar_O, w_ang))
-    rhs[:3, kv] = R_OW[:, 2] * gravity
-    Ijs = mm(Ibar_O, js)
-    rhs[3:, kv + 1 :] = -0.5 * (cross_cols(omega, Ijs) + mm(Ibar_O, cross_cols(omega, js)))
-    wrench = np.empty((6, ka + kv + 1 + ks))
-    wrench[:, : ka + kv] = mm(K1_O, acc_like)
-    other = mm(cpinv_O, rhs)
-    wrench[:, ka : ka + kv] += other[:, :kv]
-    wrench[:, ka + kv :] = other[:, kv:]
+    cross_into(omega, r_O, w_r)
+    cross_cols_into(w_r, w_ang, rhs[:3, :kv])  # (omega x r) x w_ang
+    mm_into(Ibar_O, w_ang, I_w)
+    cross_cols_into(omega, I_w, rhs[3:, :kv])  # omega x (Ibar w_ang)
+    for i in range(3):
+        rhs[i, kv] = R_OW[i, 2] * gravity
+        rhs[3 + i, kv] = 0.0
+    mm_into(Ibar_O, js, I_js)
+    cross_cols_into(omega, I_js, w_I_js)
+    cross_cols_into(omega, js, w_js)
+    mm_into(Ibar_O, w_js, I_w_js)
+    for i in range(3):  # -0.5 (omega x Ibar js + Ibar (omega x js))
+        for c in range(ks):
+            rhs[i, kv + 1 + c] = 0.0
+            rhs[3 + i, kv + 1 + c] = -0.5 * (w_I_js[i, c] + I_w_js[i, c])
+    mm_into(K1_O, acc_like, wrench[:, : ka + kv])
+    mm_into(cpinv_O, rhs, other)
+    for i in range(6):  # wrench[:, ka : ka + kv] += other[:, :kv]; the rest other's
+        for c in range(kv):
+            wrench[i, ka + c] += other[i, c]
+        for c in range(kv, kr):
+            wrench[i, ka + c] = other[i, c]
     return mm(J.T, wrench)
 
 
