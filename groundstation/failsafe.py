@@ -26,6 +26,9 @@ class FleetFailsafeParams:
     peer_timeout_s: Seconds = 0.5  # no frame from a vehicle
     peer_lost_action: ActionName = "hold"
     peer_failsafe_action: ActionName = "hold"  # a vehicle reports hold or worse
+    # a vehicle reports fc-land: its flight controller lands it, so the rest hand over to
+    # theirs at once and all come down by one law (a hold drags the payload down one end)
+    peer_fc_land_action: ActionName = "fc-land"
     mass_margin_kg: Annotated[float, In(0.0, 100.0)] = 0.2  # beyond [0, fleet capacity]
     estimate_timeout_s: Seconds = 0.5
     estimate_action: ActionName = "hold"
@@ -69,6 +72,8 @@ class FleetRow(NamedTuple):
     hold_for: str  # the parameter the test must hold for ("": it has its own timeout)
     per_vehicle: Callable[[PeerObservation, FleetFailsafeParams, float], bool] | None
     fleet: Callable[[Sequence[PeerObservation], FleetFailsafeParams], bool] | None = None
+    # the parameter naming the action instead, for a vehicle that reports fc-land
+    fc_land_action: str = ""
 
 
 def _diverged(o: PeerObservation, p: FleetFailsafeParams, capacity_kg: float) -> bool:
@@ -103,7 +108,8 @@ FLEET_ROWS: tuple[FleetRow, ...] = (
              "peer_lost_action", "",
              lambda o, p, _c: o.radio_age_ns > p.peer_timeout_s * NS),
     FleetRow(Trigger.PEER_FAILSAFE, "AEROCARRY_FAILSAFE, or a hold or landing not asked for",
-             "", "peer_failsafe_action", "", lambda o, _p, _c: o.reported >= Action.HOLD),
+             "", "peer_failsafe_action", "", lambda o, _p, _c: o.reported >= Action.HOLD,
+             fc_land_action="peer_fc_land_action"),
     FleetRow(Trigger.ESTIMATE_DIVERGED, "m-hat not finite or outside [0, fleet capacity]",
              "mass_margin_kg", "estimate_action", "estimate_timeout_s", _diverged),
     FleetRow(Trigger.ESTIMATES_DISAGREE, "spread of the estimates beyond spread_max of their "
@@ -126,16 +132,20 @@ def fleet_conditions(
 ) -> dict[Key, Action]:
     """The fleet's active rows (key -> action; subject: the vehicle's system id, 0 for the
     fleet). A test with hold_for must hold that long (since_ns keeps when it first held);
-    the disagreement is judged in transport only."""
-    tests: list[tuple[FleetRow, int, bool]] = []
+    the disagreement is judged in transport only; a row with fc_land_action takes that
+    action for a vehicle that reports fc-land."""
+    tests: list[tuple[FleetRow, int, bool, str]] = []
     for row in FLEET_ROWS:
         if row.per_vehicle is not None:
-            tests += [(row, o.system_id, row.per_vehicle(o, p, capacity_kg)) for o in peers]
+            for o in peers:
+                handed = row.fc_land_action and o.reported >= Action.FC_LAND
+                action = row.fc_land_action if handed else row.action
+                tests.append((row, o.system_id, row.per_vehicle(o, p, capacity_kg), action))
         elif row.fleet is not None:
-            tests.append((row, 0, transport and row.fleet(peers, p)))
+            tests.append((row, 0, transport and row.fleet(peers, p), row.action))
     out: dict[Key, Action] = {}
-    for row, subject, on in tests:
+    for row, subject, on, action in tests:
         key = (row.trigger, subject)
         if held(on, p, row.hold_for, key, since_ns, t_ns):
-            out[key] = ACTION_NAMES[getattr(p, row.action)]
+            out[key] = ACTION_NAMES[getattr(p, action)]
     return out

@@ -155,6 +155,7 @@ class StationState:
 
 
 FAILSAFE_STAGES = (Stage.HOVER, Stage.TRANSPORT, Stage.HOLD, Stage.LANDING, Stage.TOUCHDOWN)
+FLYING_STAGES = (Stage.HOVER, Stage.TRANSPORT, Stage.HOLD, Stage.LANDING)  # before NAV_LAND
 
 STAGE_PHASE = {  # what the groundstation's AEROCARRY_TRAJECTORY says of each stage
     Stage.CONNECTING: Phase.PREFLIGHT,
@@ -385,7 +386,8 @@ class GroundStation:
 
     def _check_failsafes(self, t_ns: int) -> None:
         """The fleet's rows in flight; a latched hold holds every vehicle where it is,
-        a land lands them together (the groundstation's landing)."""
+        a land lands them together (the groundstation's landing), an fc-land hands every
+        vehicle to its flight controller's landing (NAV_LAND) at once."""
         st = self.state
         if st.stage not in FAILSAFE_STAGES:
             return
@@ -410,6 +412,9 @@ class GroundStation:
         if fs.action == Action.HOLD and st.stage in (Stage.HOVER, Stage.TRANSPORT):
             st.abort_reason = f"failsafe: {st.failsafe}"
             self._enter(Stage.HOLD)
+        elif fs.action >= Action.FC_LAND and st.stage in FLYING_STAGES:
+            st.abort_reason = st.abort_reason or f"failsafe: {st.failsafe}"
+            self._enter(Stage.TOUCHDOWN)  # every flight controller's own landing, now
         elif fs.action >= Action.LAND and st.stage in (Stage.HOVER, Stage.TRANSPORT, Stage.HOLD):
             st.abort_reason = st.abort_reason or f"failsafe: {st.failsafe}"
             self._enter(Stage.LANDING)

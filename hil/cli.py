@@ -107,7 +107,7 @@ def cmd_faults(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse hand
     print("  T: start, D: duration, in mission seconds (from the grasped hover's start; no D:")
     print("  to the end); vehicle=N: that vehicle's system id only (default: every vehicle)\n")
     for kind in KINDS.values():
-        where = [w for w, ok in (("lockstep", kind.lockstep), ("realtime", kind.realtime)) if ok]
+        where = ["lockstep", "realtime"] if kind.realtime else ["lockstep"]
         print(f"{kind.name}: {kind.help}  [{', '.join(where)}; {', '.join(kind.plants)}]")
         for prm in kind.params:
             print(f"    {prm.name}={prm.default:g}  {prm.help}, in [{prm.lo:g}, {prm.hi:g}]")

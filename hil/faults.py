@@ -5,7 +5,8 @@ grasped hover; without D, to the end); `vehicle=N` picks one vehicle (system id,
 from 1), the default is all. Each kind is applied once, on the plant side, where
 the hardware would fail: the radio's channels, the mocap system, the flight
 controller's link and emulator, the arm bridge, the CAN bus, the plant's rotors,
-or (in real time) the daemon's process. Ground truth never reaches the programs.
+or the daemon's process (in lockstep: its node's steps). Ground truth never
+reaches the programs.
 """
 
 from __future__ import annotations
@@ -48,8 +49,7 @@ class FaultKind:
     name: str
     help: str
     params: tuple[Param, ...] = ()
-    lockstep: bool = True
-    realtime: bool = True
+    realtime: bool = True  # every kind runs in lockstep; some not in real time
     plants: tuple[str, ...] = ("mujoco", "fmu")
 
     def param(self, name: str) -> Param | None:
@@ -110,9 +110,10 @@ KINDS: dict[str, FaultKind] = {
                    Param("up", 0.0, -90.0, 90.0, "elevation (deg)")), plants=("mujoco",)),
         FaultKind("loop-overrun", "the vehicle's 1 kHz loop runs late: every other step is "
                   "missed", realtime=False),
-        FaultKind("kill-onboard", "SIGKILL of the vehicle's daemon", lockstep=False),
-        FaultKind("stall-onboard", "SIGSTOP of the vehicle's daemon for D, then SIGCONT",
-                  lockstep=False),
+        FaultKind("kill-onboard", "SIGKILL of the vehicle's daemon (lockstep: its node "
+                  "steps no more)"),
+        FaultKind("stall-onboard", "SIGSTOP of the vehicle's daemon for D, then SIGCONT "
+                  "(lockstep: its node skips the steps of D)"),
     )
 }  # fmt: skip
 
@@ -212,8 +213,6 @@ def check_faults(faults: Sequence[Fault], realtime: bool, plant: str, n_vehicles
         kind, where = KINDS[f.kind], f"--fault {f.text or f.kind!r}"
         if realtime and not kind.realtime:
             raise ConfigError(f"{where}: {f.kind} is injected in lockstep only")
-        if not realtime and not kind.lockstep:
-            raise ConfigError(f"{where}: {f.kind} needs --realtime (a daemon's process)")
         if plant not in kind.plants:
             raise ConfigError(f"{where}: {f.kind} needs the {' or '.join(kind.plants)} plant")
         if f.vehicle is not None and f.vehicle > n_vehicles:

@@ -339,10 +339,15 @@ class PlantSide:
         b.error_frames_per_s = 0.0 if storm is None else storm.get("rate")
 
     def skips_step(self, i: int, t_ns: int) -> bool:
-        """Whether vehicle i's program misses this step (loop-overrun: every other one)."""
-        if not self.options.faults or (t_ns // self.dt_ns) % 2 == 0:
+        """Whether vehicle i's program misses this step (loop-overrun: every other one;
+        stall-onboard: every one in its window, as a SIGSTOP's; kill-onboard: every one
+        from its start)."""
+        if not self.options.faults:
             return False
-        return self.faults.active("loop-overrun", i) is not None
+        fs = self.faults
+        if fs.active("stall-onboard", i) is not None or fs.active("kill-onboard", i) is not None:
+            return True
+        return (t_ns // self.dt_ns) % 2 == 1 and fs.active("loop-overrun", i) is not None
 
     def bus_off(self, i: int) -> bool:
         """Whether vehicle i's onboard CAN controller is bus-off now (an injected fault)."""

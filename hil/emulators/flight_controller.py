@@ -7,7 +7,9 @@ mc_rate_control) and the hexacopter mixer (30), and sends HEARTBEAT (1 Hz),
 SYS_STATUS (1 Hz), ATTITUDE_QUATERNION and HIGHRES_IMU (telemetry_hz). With no
 setpoint for offboard_loss_timeout_s in offboard (PX4's COM_OF_LOSS_T, 1 s) it
 fails safe to land (COM_OBL_RC_ACT = 4, as a lab sets it for offboard flight with
-no RC), level at the last thrust, descending. Standard messages are NED/FRD.
+no RC), level, from the last offboard thrust, descending. Out of offboard (its
+land, its hold) it flies its own setpoint and ignores the companion's, as PX4
+does. Standard messages are NED/FRD.
 Thrust 1.0 is six rotors at full speed.
 """
 
@@ -157,7 +159,8 @@ class FlightControllerEmulator:
         self._R_sp = np.eye(3)  # attitude setpoint R_WB (W z up, FLU)
         g = self.gains
         self._gain_table = np.array([g.attitude_p, g.rate_p, g.rate_i, g.rate_max_rad_s])
-        self._thrust = 0.0
+        self._thrust = 0.0  # the companion's (offboard) thrust setpoint, of max
+        self._own_thrust: float | None = None  # its own in hold or land (None: offboard)
         self._setpoint_t_ns: int | None = None
         self._integral = np.zeros(3)
         self._telemetry = Periodic(self.telemetry_period_ns, grid=True)
@@ -276,15 +279,20 @@ class FlightControllerEmulator:
         if not self.armed:
             self.rotor_speed_cmd_rpm = np.zeros(6)
             self._integral[:] = 0.0
+            self._own_thrust = None
         else:
             if self.offboard:
                 R_sp, thrust = self._R_sp, self._thrust
-            else:  # hold or land: level at the current heading, the last thrust
+                self._own_thrust = None
+            else:  # hold or land: level at the current heading, from the last offboard
+                # thrust; setpoints that come on are not its own (PX4 ignores them)
                 yaw = math.atan2(R_WB[1, 0], R_WB[0, 0])
                 R_sp = rotation_zyx(0.0, 0.0, yaw)
+                if self._own_thrust is None:
+                    self._own_thrust = self._thrust
                 if self.custom_mode == px4.MODE_LAND:  # descend: thrust down 2 %/s
-                    self._thrust = max(0.0, self._thrust - 0.02 * dt)
-                thrust = self._thrust
+                    self._own_thrust = max(0.0, self._own_thrust - 0.02 * dt)
+                thrust = self._own_thrust
             a = self.allocator
             speed, saturated = fc_kernel(
                 R_WB,

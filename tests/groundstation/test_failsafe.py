@@ -73,6 +73,29 @@ def test_each_fleet_row_acts_within_its_timeout_naming_the_vehicle(trigger: Trig
     assert timeout_s - 1e-9 <= t <= timeout_s + 0.041  # one 25 Hz step late at most
 
 
+@pytest.mark.parametrize(
+    ("reported", "config", "want"),
+    [
+        (Action.FC_LAND, {}, Action.FC_LAND),
+        (Action.LAND, {}, Action.HOLD),
+        (Action.HOLD, {}, Action.HOLD),
+        (Action.FC_LAND, {"peer_fc_land_action": "hold"}, Action.HOLD),
+        (Action.HOLD, {"peer_failsafe_action": "land"}, Action.LAND),
+    ],
+    ids=["fc-land", "land", "hold", "fc-land-configured-hold", "hold-configured-land"],
+)
+def test_a_vehicle_its_flight_controller_lands_takes_the_fleet_to_theirs(
+    reported: Action, config: dict[str, str], want: Action
+) -> None:
+    """A vehicle that reports fc-land is being landed by its flight controller: holding
+    the others would drag the payload down at its end, so the fleet's action is
+    peer_fc_land_action (fc-land); any other report gets peer_failsafe_action."""
+    params = FleetFailsafeParams(**config)  # type: ignore[arg-type]
+    peers = _fleet(0.0, lambda o, _s: o._replace(reported=reported))
+    cond = fleet_conditions(params, peers, CAPACITY_KG, True, {}, 0)
+    assert cond == {(Trigger.PEER_FAILSAFE, 2): want}
+
+
 def test_estimates_disagreeing_in_the_hover_are_not_a_failsafe() -> None:
     """In the hover the estimates are still converging: judged in transport only."""
     fault, timeout_s, _ = FAULTS[Trigger.ESTIMATES_DISAGREE]

@@ -53,7 +53,6 @@ def test_scenarios_lists_every_scenario(capsys: pytest.CaptureFixture[str]) -> N
         (["run", "--fault", "radio-loss:q=1"], "'q=1': write key=value, key one of vehicle, p,"),
         (["run", "--fault", "radio-cut@x"], "T: 'x' is not a finite number"),
         (["run", "--fault", "radio-cut@3+0"], "D = 0: must be in (0, 3600] s"),
-        (["run", "--fault", "kill-onboard@3"], "kill-onboard needs --realtime"),
         (["run", "--fault", "stall-onboard@3"], "stall-onboard needs a duration (@T+D)"),
         (["run", "--realtime", "--fault", "can-bus-off@3"], "can-bus-off is injected in lockstep"),
         (["run", "--plant", "fmu", "--fault", "gust@3"], "gust needs the mujoco plant"),

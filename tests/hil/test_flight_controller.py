@@ -134,6 +134,34 @@ def test_offboard_loss_lands_after_com_of_loss_t(i_rod: Setup, plant: MujocoPlan
     assert "setpoint timeout" in fc.failsafe_reason
 
 
+@pytest.mark.parametrize("own_mode", ["land", "hold"])
+def test_out_of_offboard_the_companions_setpoints_are_not_flown(
+    i_rod: Setup, plant: MujocoPlant, own_mode: str
+) -> None:
+    """Once it has left offboard (its own land, or an injected hold), setpoints that come
+    on (a stalled daemon that resumes) do not move the rotors: two emulators in the same
+    state, one fed full thrust and a 30 deg roll, command the same speeds, and the land's
+    thrust still falls from the last offboard one."""
+    twins, gcs = [_fc(i_rod), _fc(i_rod)], Companion()
+    for fc in twins:
+        fc.receive(0, gcs.arm() + gcs.setpoint(0.0, 0.0, 0.4) + gcs.offboard())
+    speeds: list[list[np.ndarray]] = [[], []]
+    for k in range(1_600):
+        t = k * MS
+        for j, fc in enumerate(twins):
+            if own_mode == "hold" and k == 100:
+                fc.leave_offboard(t, "injected")
+            if j == 1 and k > 1_100 and k % 4 == 0:  # after COM_OF_LOSS_T: resumed
+                fc.receive(t, gcs.setpoint(math.radians(30.0), 0.0, 1.0))
+            speeds[j].append(fc.tick(t, MS, plant.vehicle(0))[1].copy())
+    want = px4.MODE_LAND if own_mode == "land" else px4.MODE_HOLD
+    assert [fc.custom_mode for fc in twins] == [want, want]
+    assert not twins[1].offboard
+    np.testing.assert_array_equal(np.array(speeds[1]), np.array(speeds[0]))
+    if own_mode == "land":  # the descent: thrust down from 0.4 at 2 %/s, about 0.5 s in
+        assert (speeds[0][-1] ** 2).sum() < (speeds[0][1_050] ** 2).sum()
+
+
 def test_telemetry_rates_and_frames(i_rod: Setup, plant: MujocoPlant) -> None:
     fc, gcs = _fc(i_rod), Companion()
     counts: dict[str, int] = {}
