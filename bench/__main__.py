@@ -266,6 +266,13 @@ def _instructions() -> dict[str, object]:
         return dict(json.loads(out.read_text()))
 
 
+def _wake() -> dict[str, dict[str, float]]:
+    """How late a 500 us sleep wakes, without and with the keep-awake spinners."""
+    from bench.wake import report
+
+    return report(2000)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
     ap.add_argument(
@@ -357,6 +364,7 @@ def main() -> int:
 
         print("OnboardCore.step in the daemon's loop, alone, 2 x 10 s: ...", file=sys.stderr)
         results["cold_step"] = cold_report(10.0)
+        results["wake"] = _wake()
         results["realtime_daemon_loops"] = _realtime()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -353,6 +353,7 @@ def _fly(
                 fifo_priority=args.rt_priority,
                 spin_us=args.rt_spin_us,
                 plant_fifo_priority=args.plant_rt_priority,
+                keep_awake=not args.no_rt_keep_awake,
             ),
         )
     try:
@@ -618,6 +619,13 @@ def parser() -> argparse.ArgumentParser:
         default=0,
         metavar="US",
         help="--realtime: the daemons spin this long before each deadline (default %(default)s)",
+    )
+    r.add_argument(
+        "--no-rt-keep-awake",
+        action="store_true",
+        help="--realtime: no SCHED_IDLE spinner on each CPU during the run (by default one "
+        "keeps a VM's vCPUs from halting, whose wake-ups a 1 kHz loop cannot ride through; "
+        "it takes only time nothing else wants)",
     )
     r.add_argument(
         "--workers",

@@ -21,6 +21,7 @@ import socket
 import sys
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ import tomli_w
 from groundstation.mission import MissionFile, MissionTable, MocapTable, OutputTable, VehicleEntry
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.emulators.slcan import SlcanDevice
+from hil.keep_awake import KeepAwake
 from hil.plant_side import PlantSide, RunOptions, SeedStreams, bench_rules
 from hil.processes import Supervisor
 from hil.programs import RadioTap, mission_time_s
@@ -212,6 +214,7 @@ class ProcessOptions:
     # it would otherwise wait behind the plant's catch-up bursts (its 25 Hz checks late)
     gs_fifo_priority: int = 1
     spin_us: int = 0  # the daemons' spin before a deadline (SCHED_FIFO wakes on time)
+    keep_awake: bool = True  # a SCHED_IDLE spinner per CPU for the run (hil.keep_awake)
     mavsdk_port_base: int = MAVSDK_PORT_BASE  # flight controller i on UDP BASE + i
     python: str = sys.executable
 
@@ -279,6 +282,8 @@ class RealtimeBench:
         self.phases_seen: set[int] = set()
         self.plant_fifo_priority = procs.plant_fifo_priority
         self.gs_fifo_priority = procs.gs_fifo_priority
+        self.keep_awake = procs.keep_awake
+        self.awake_cpus = 0  # the keep-awake spinners of the run (0: none)
         self.plant_warnings: list[str] = []  # what the bench could not do (the priorities)
         self.plant_fifo = False
         self._signalled: set[tuple[str, int]] = set()  # (fault, vehicle index) done
@@ -477,6 +482,17 @@ class RealtimeBench:
         """Start the processes, step the plant side in real time until the groundstation is
         done (or stop() is true), then stop the daemons and collect what they report."""
         self.warm_up()
+        keeper = KeepAwake(self.supervisor.python) if self.keep_awake else nullcontext()
+        with keeper as awake:
+            self.awake_cpus = len(awake.cpus) if awake is not None else 0
+            return self._run(progress, stop, startup_timeout_s)
+
+    def _run(
+        self,
+        progress: Callable[[float, float], None] | None,
+        stop: Callable[[], bool] | None,
+        startup_timeout_s: float,
+    ) -> RealtimeResult:
         if self.spawn:
             self.start_processes()
         loop = _LoopState()
@@ -542,6 +558,7 @@ class RealtimeBench:
                 "catch_up_iterations_in_flight": lag.catch_up_iterations,
                 "max_lag_in_flight_ms": lag.max_lag_ns / 1e6,
                 "fifo_priority": self.plant_fifo_priority if self.plant_fifo else 0,
+                "keep_awake_cpus": self.awake_cpus,
                 "warnings": self.plant_warnings,
             },
             release_s=None if release is None else release * 1e-9,
