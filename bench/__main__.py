@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import write_json
 from groundstation.coordination import end_effector_target
 from groundstation.planner import VehiclePlanner
 from groundstation.trajectory import PaperTrajectory
@@ -366,9 +367,7 @@ def main() -> int:
         results["cold_step"] = cold_report(10.0)
         results["wake"] = _wake()
         results["realtime_daemon_loops"] = _realtime()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    out = write_json(args.out, results)
     print(f"wrote {out}", file=sys.stderr)
     return 0
 

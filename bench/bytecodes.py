@@ -12,12 +12,13 @@ counts are exact and repeatable: a run is deterministic.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import Counter
 from pathlib import Path
 from types import FrameType
 from typing import Any
+
+from bench import write_json
 
 ROOT = str(Path(__file__).resolve().parents[1]) + "/"
 
@@ -111,9 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--ticks must be in [10, 20000] and --skip-s in [0, 600] (simulated s)")
     r = count(args.scenario, args.skip_s, args.ticks)
     report(r, args.top)
-    out = Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(r, indent=2) + "\n")
+    write_json(args.json, r)
     return 0
 
 

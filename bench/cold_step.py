@@ -15,13 +15,12 @@ set against that figure, not the micro benchmark's.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
+from bench import write_json
 from bench.__main__ import _time, benchmarks
 from onboard.runtime import MonotonicClock, RealtimeLoop, request_realtime
 
@@ -93,9 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     for w in request_realtime(args.fifo, None):
         print(w, file=sys.stderr)
     rows = report(args.seconds)
-    out = Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(rows, indent=2) + "\n")
+    write_json(args.json, rows)
     return 0
 
 

@@ -10,14 +10,13 @@ period error cannot be better than it.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
+from bench import write_json
 from hil.keep_awake import KeepAwake
 from onboard.runtime import request_realtime
 
@@ -62,9 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=".bench/wake.json", help="results file")
     args = ap.parse_args(argv)
     rows = report(args.sleeps)
-    out = Path(args.json)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(rows, indent=2) + "\n")
+    out = write_json(args.json, rows)
     print(f"wrote {out}", file=sys.stderr)
     return 0
 
