@@ -18,21 +18,25 @@ TARGET_WORK_P50_US = 100.0  # issue 14: a step's work, median and 99th percentil
 TARGET_WORK_P99_US = 300.0
 
 
-def daemon_loops(duration_s: float = 60.0, fifo_priority: int = 10) -> dict[str, Any]:
-    """Each daemon's loop statistics over one real-time run, and the run's outcome."""
+def daemon_loops(
+    duration_s: float = 60.0, fifo_priority: int = 10, keep_awake: bool = True
+) -> dict[str, Any]:
+    """Each daemon's loop statistics over one real-time run, and the run's outcome
+    (keep_awake: the bench's SCHED_IDLE spinners, hil.keep_awake)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = run_realtime(
             get_scenario("paper-i-rod"),
             RunOptions(duration_s=duration_s),
             Path(tmp),
             write_log=False,
-            processes=ProcessOptions(fifo_priority=fifo_priority),
+            processes=ProcessOptions(fifo_priority=fifo_priority, keep_awake=keep_awake),
         )
     m = out.metrics
     return {
         "outcome": m["outcome"],
         "duration_s": duration_s,
         "fifo_priority": fifo_priority,
+        "keep_awake": keep_awake,
         "daemons": [d.get("loop", {}) for d in m["daemons"]],
         "plant_loop": m["plant_loop"],
         "track_rms_pos_m": m.get("track_rms_pos_m"),
