@@ -344,7 +344,9 @@ class GroundStation:
         return False
 
     def _vehicle_failsafe(self, v: VehicleLink, msg: Any) -> None:
-        """A vehicle's AEROCARRY_FAILSAFE (resent while latched: kept once)."""
+        """A vehicle's AEROCARRY_FAILSAFE (resent while latched: kept once). Its report is
+        the most severe while fresh: a vehicle's latch only rises (a stalled daemon, once
+        resumed, sends its latched fc-land and a new hold in one breath)."""
         try:
             trigger, action = Trigger(msg.trigger), Action(msg.action)
         except ValueError:
@@ -354,8 +356,9 @@ class GroundStation:
             self.vehicle_events.append(
                 (v.system_id, FailsafeEvent(int(msg.time_usec) * 1000, trigger, action))
             )
-        v.failsafe = label
-        v.reported, v.reported_ns = action, self._t_ns
+        if not (self._reported_fresh(v) and action < v.reported):
+            v.failsafe, v.reported = label, action
+        v.reported_ns = self._t_ns
 
     # -- failsafes ----------------------------------------------------------------
 

@@ -421,6 +421,39 @@ def test_a_vehicle_reporting_its_own_hold_does_not_refuse_the_resume_that_releas
         assert gs.state.stage in ("hold", "landing")
 
 
+@pytest.mark.parametrize(
+    "reports",
+    [
+        [(Trigger.FC_LEFT_OFFBOARD, Action.FC_LAND)],
+        [(Trigger.FC_LEFT_OFFBOARD, Action.FC_LAND), (Trigger.OVERRUN_STORM, Action.HOLD)],
+    ],
+    ids=["fc-land", "fc-land-then-a-hold"],
+)
+def test_a_vehicle_its_flight_controller_lands_hands_the_fleet_to_theirs(
+    station, reports: list[tuple[Trigger, Action]]
+) -> None:
+    """Vehicle 1 reports fc-land (its flight controller lands it): every vehicle gets
+    NAV_LAND at once, no hold first. A daemon resumed from a stall reports its latched
+    fc-land and a new hold in one breath: its report is the most severe of them."""
+    gs, radios, vehicles = station
+    d = mavproto.dialect()
+    t0 = _fly_to_hover(station)
+    _fly_until(station, t0 + 40 * MS, t0 + 2_500_000_000)
+    for r in radios:
+        _commands(r)
+    t = t0 + 2_540_000_000
+    _ready(station, t, gs.state.phase)
+    for trigger, action in reports:
+        radios[0].inbox += mavproto.pack(
+            vehicles[0], d.MAVLink_aerocarry_failsafe_message(t // 1000, 1, 1, trigger, action)
+        )
+    gs.step(t)
+    assert gs.state.stage == "touchdown", gs.state.failsafe
+    assert gs.state.failsafe == "peer-failsafe (vehicle 1) -> fc-land"
+    for r in radios:
+        assert [c.command for c in _commands(r)] == [d.MAV_CMD_NAV_LAND]
+
+
 def test_a_vehicles_radio_traffic_does_not_grow_with_the_fleet() -> None:
     """Every vehicle reports; in the cycle that follows each vehicle's radio carries one
     AEROCARRY_FLEET_ESTIMATE with its neighbours' estimates, whatever N."""

@@ -194,24 +194,27 @@ def _the_fleet_followed_to_the_flight_controllers_landing(m: dict[str, Any], veh
     own = [e for e in _events(m, vehicle=vehicle, action="fc-land") if "by" not in e]
     fleet = _events(m, vehicle=0, trigger="peer-failsafe", subject=vehicle)
     assert own and [e["action"] for e in fleet] == ["fc-land"], m["failsafe_events"]
-    assert 0.0 < fleet[0]["t_s"] - own[0]["t_s"] <= 0.04 + 0.04  # a 25 Hz period, the radio
+    assert 0.0 < fleet[0]["t_s"] - own[0]["t_s"] <= 0.04 + 0.04 + 1e-6  # a 25 Hz period, the radio
     assert m["outcome"].startswith("failsafe: ") and "lost control" not in m["outcome"]
     assert m["payload_tilt_max_deg"] <= 5.0
 
 
-def _fc_landed_alone_and_the_fleet_lost_it(m: dict[str, Any], fault_s: float) -> None:
+def _fc_landed_alone_and_the_fleet_lost_it(
+    m: dict[str, Any], fault_s: float, then: tuple[str, ...] = ("land",)
+) -> None:
     """Vehicle 1's flight controller lands on its own COM_OF_LOSS_T after its daemon went
     quiet; the groundstation, hearing nothing from it for peer_timeout_s, holds the fleet
-    and lands it after the hold delay; the payload stays within 20 deg."""
+    and (then: "land") lands it after the hold delay; the payload stays within 20 deg."""
     own = [e for e in m["failsafe_events"] if e.get("by") == "flight controller"]
     assert [(e["vehicle"], e["action"]) for e in own] == [(1, "fc-land")]
     assert own[0]["t_s"] - fault_s == pytest.approx(1.0, abs=0.011)  # COM_OF_LOSS_T
     lost = _events(m, vehicle=0, trigger="peer-lost", subject=1)
-    assert [e["action"] for e in lost] == ["hold", "land"], m["failsafe_events"]
+    assert [e["action"] for e in lost] == ["hold", *then], m["failsafe_events"]
     gs_period_s = 0.04  # the groundstation's 25 Hz, and vehicle 1's last frame's age
     timeout_s = FleetFailsafeParams().peer_timeout_s
     assert timeout_s - gs_period_s <= lost[0]["t_s"] - fault_s <= timeout_s + 2 * gs_period_s
-    assert lost[1]["t_s"] - lost[0]["t_s"] == pytest.approx(HOLD_DELAY_S, abs=0.011)
+    if then:
+        assert lost[1]["t_s"] - lost[0]["t_s"] == pytest.approx(HOLD_DELAY_S, abs=0.011)
     assert "lost control" not in m["outcome"] and m["outcome"].startswith("failsafe: ")
     assert m["payload_tilt_max_deg"] <= 20.0
 
@@ -228,14 +231,18 @@ def test_stall_onboard_in_lockstep_the_resumed_daemon_cannot_take_its_vehicle_ba
     """The real-time bench's SIGSTOP for 2 s, then SIGCONT, in lockstep: the resumed node
     sees the 2,000 periods it lost at its first step and its flight controller out of
     offboard; the full-thrust setpoints its wound-up controller then sends are not flown
-    (they were: vehicle 1 climbed 1.7 m in 0.8 s, tumbling vehicle 2 and the rod)."""
+    (they were: vehicle 1 climbed 1.7 m in 0.8 s, tumbling vehicle 2 and the rod). Its
+    fc-land, heard with the hold of its overrun-storm, hands the fleet to its flight
+    controllers' landing before the hold delay has run out."""
     m = _run(SHORT, f"stall-onboard:vehicle=1@{T_FAULT}+2")
     stall_s = _mission_start_s(m) + T_FAULT
-    _fc_landed_alone_and_the_fleet_lost_it(m, stall_s)
+    _fc_landed_alone_and_the_fleet_lost_it(m, stall_s, then=())
     storm = _events(m, vehicle=1, trigger="overrun-storm")
     assert storm and storm[0]["t_s"] - (stall_s + 2.0) == pytest.approx(0.0, abs=0.011)
-    assert _events(m, vehicle=1, trigger="fc-left-offboard", action="fc-land")
-    assert _events(m, vehicle=0, trigger="peer-failsafe", subject=1)  # heard again
+    own = _events(m, vehicle=1, trigger="fc-left-offboard", action="fc-land")
+    fleet = _events(m, vehicle=0, trigger="peer-failsafe", subject=1)  # heard again
+    assert own and [e["action"] for e in fleet] == ["fc-land"], m["failsafe_events"]
+    assert 0.0 < fleet[0]["t_s"] - own[0]["t_s"] <= 0.04 + 0.04 + 1e-6  # a 25 Hz period, the radio
 
 
 def test_an_fc_that_leaves_offboard_on_its_own_is_acted_on() -> None:
