@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -56,9 +59,33 @@ def _wait_for_a_quiet_machine() -> float:
     return idle
 
 
+STOLEN_MAX = 0.05  # a real-time host: the hypervisor takes at most this of a busy CPU
+
+
+def _stolen_share(seconds: float = 1.0) -> float:
+    """The share of CPU time the hypervisor took (steal) while every CPU was kept busy
+    for seconds (0.0 where /proc/stat is not): what this VM's host leaves it now."""
+    stat = Path("/proc/stat")
+    if not stat.exists():
+        return 0.0
+
+    def sample() -> list[int]:
+        return [int(x) for x in stat.read_text().split("\n", 1)[0].split()[1:]]
+
+    busy = f"import time\nt = time.monotonic()\nwhile time.monotonic() - t < {seconds}: pass"
+    a = sample()
+    spinners = [subprocess.Popen([sys.executable, "-c", busy]) for _ in os.sched_getaffinity(0)]
+    for p in spinners:
+        p.wait()
+    d = [y - x for x, y in zip(a, sample(), strict=True)]
+    return d[7] / max(sum(d), 1)  # steal
+
+
 def _attempts(fly: Callable[[Path], dict[str, Any]], tmp_path: Path) -> tuple[dict[str, Any], Path]:
     """fly(out) -> metrics until a run is valid (ATTEMPTS at most), each on a quiet
-    machine: the valid run's metrics and output directory."""
+    machine: the valid run's metrics and output directory. When none is valid, the test
+    fails, unless the host is not a real-time host now (its hypervisor takes more than
+    STOLEN_MAX of a busy CPU): then it says nothing of the stack, and is skipped so."""
     faults = []
     for attempt in range(ATTEMPTS):
         idle = _wait_for_a_quiet_machine()
@@ -67,7 +94,11 @@ def _attempts(fly: Callable[[Path], dict[str, Any]], tmp_path: Path) -> tuple[di
         if m["bench_valid"]:
             return m, out
         faults.append(f"{m['bench_fault']} (idle before it: {100 * idle:.0f} %)")
-    raise AssertionError(f"{ATTEMPTS} runs, each stalled by the machine: {faults}")
+    stolen = _stolen_share()
+    why = f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
+    if stolen > STOLEN_MAX:
+        pytest.skip(f"{why}; the hypervisor took {100 * stolen:.0f} % of the busy CPUs")
+    raise AssertionError(f"{why}; the hypervisor took {100 * stolen:.1f} % of the busy CPUs")
 
 
 def _valid_run(
