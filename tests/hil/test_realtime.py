@@ -35,19 +35,28 @@ QUIET_IDLE = 0.85  # a quiet machine: this share of its CPU time idle, over a se
 QUIET_WAIT_S = 60.0
 
 
-def _idle_share(interval_s: float = 1.0) -> float:
-    """The machine's idle share of CPU time over interval_s (1.0 where /proc/stat is not)."""
-    stat = Path("/proc/stat")
-    if not stat.exists():
-        return 1.0
+STAT = Path("/proc/stat")
+
+
+def _cpu_time_over(work: Callable[[], object]) -> list[int] | None:
+    """The machine's CPU time (all CPUs, by /proc/stat's columns: user, nice, system,
+    idle, iowait, irq, softirq, steal, ...) spent while work() ran (None where there is
+    no /proc/stat)."""
+    if not STAT.exists():
+        return None
 
     def sample() -> list[int]:
-        return [int(x) for x in stat.read_text().split("\n", 1)[0].split()[1:]]
+        return [int(x) for x in STAT.read_text().split("\n", 1)[0].split()[1:]]
 
     a = sample()
-    time.sleep(interval_s)
-    d = [y - x for x, y in zip(a, sample(), strict=True)]
-    return (d[3] + d[4]) / max(sum(d), 1)  # idle + iowait
+    work()
+    return [y - x for x, y in zip(a, sample(), strict=True)]
+
+
+def _idle_share(interval_s: float = 1.0) -> float:
+    """The machine's idle share of CPU time over interval_s (1.0 where /proc/stat is not)."""
+    d = _cpu_time_over(lambda: time.sleep(interval_s))
+    return 1.0 if d is None else (d[3] + d[4]) / max(sum(d), 1)  # idle + iowait
 
 
 def _wait_for_a_quiet_machine() -> float:
@@ -65,20 +74,15 @@ STOLEN_MAX = 0.05  # a real-time host: the hypervisor takes at most this of a bu
 def _stolen_share(seconds: float = 1.0) -> float:
     """The share of CPU time the hypervisor took (steal) while every CPU was kept busy
     for seconds (0.0 where /proc/stat is not): what this VM's host leaves it now."""
-    stat = Path("/proc/stat")
-    if not stat.exists():
-        return 0.0
-
-    def sample() -> list[int]:
-        return [int(x) for x in stat.read_text().split("\n", 1)[0].split()[1:]]
-
     busy = f"import time\nt = time.monotonic()\nwhile time.monotonic() - t < {seconds}: pass"
-    a = sample()
-    spinners = [subprocess.Popen([sys.executable, "-c", busy]) for _ in os.sched_getaffinity(0)]
-    for p in spinners:
-        p.wait()
-    d = [y - x for x, y in zip(a, sample(), strict=True)]
-    return d[7] / max(sum(d), 1)  # steal
+
+    def spin_every_cpu() -> None:
+        cmd = [sys.executable, "-c", busy]
+        for p in [subprocess.Popen(cmd) for _ in os.sched_getaffinity(0)]:
+            p.wait()
+
+    d = _cpu_time_over(spin_every_cpu)
+    return 0.0 if d is None else d[7] / max(sum(d), 1)  # steal
 
 
 def _attempts(fly: Callable[[Path], dict[str, Any]], tmp_path: Path) -> tuple[dict[str, Any], Path]:
