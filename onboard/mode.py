@@ -173,6 +173,12 @@ class ModeMachine:
             and not (self.fc_armed and self.fc_mode == px4.MODE_OFFBOARD)
         )
 
+    @property
+    def setpoints_flown(self) -> bool:
+        """The flight controller flies the node's setpoints: armed in offboard as it last
+        reported, and not asked for anything else."""
+        return self.fc_armed and self.fc_mode == px4.MODE_OFFBOARD and not self.handed_over
+
     # -- the groundstation --------------------------------------------------------------
 
     def gcs_arm(self, arm: bool) -> CommandResult:

@@ -90,6 +90,7 @@ SETPOINT_EXTRAPOLATION_MAX_NS = 200_000_000
 GCS_SYSTEM_ID = 255
 FAILSAFE_PERIOD_NS = 10_000_000  # the failsafe rows are evaluated at 100 Hz
 FAILSAFE_RESEND_NS = 500_000_000  # a latched failsafe's event, again, for a lossy radio
+FC_HEARD_NS = 20_000_000  # the estimate adapts only while the FC was heard this recently
 
 
 @dataclass(frozen=True)
@@ -549,7 +550,14 @@ class VehicleNode:
         measurements, self._pending = self._pending, []
         self._check_failsafes(t_ns, core)
         setpoint = self._current_setpoint(t_ns, core.filter.X[:, 0])
-        out = core.step(t_ns, measurements, setpoint, self._neighbours(t_ns), self._echo(t_ns))
+        out = core.step(
+            t_ns,
+            measurements,
+            setpoint,
+            self._neighbours(t_ns),
+            self._echo(t_ns),
+            flown=self._setpoints_flown(t_ns),
+        )
         self.output = out
         self._send_fc(self._fc_requests(t_ns), packed=self._attitude(t_ns, out))
         self._command_arm(t_ns, out)
@@ -557,6 +565,14 @@ class VehicleNode:
         if self.calibrator is not None:
             self._calibrate(t_ns, core, out)
         return out
+
+    def _setpoints_flown(self, t_ns: int) -> bool:
+        """The flight controller flies this node's setpoints, as far as the node can tell:
+        armed in offboard as last reported (ModeMachine.setpoints_flown), and heard within
+        FC_HEARD_NS (its attitude telemetry comes at 250 Hz; a link that went quiet
+        reports nothing, and its flight controller lands on its own)."""
+        last = self.counters.last_fc_ns
+        return self.mode.setpoints_flown and last is not None and t_ns - last <= FC_HEARD_NS
 
     def _calibrate_command(self, on: bool) -> int:
         """The groundstation asks for a calibration hover (on the ground only): fly it

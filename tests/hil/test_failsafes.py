@@ -186,6 +186,15 @@ def test_fc_link_cut_the_fc_lands_on_its_own_and_the_others_hold_then_land() -> 
     _the_fleet_followed_to_the_flight_controllers_landing(m, vehicle=1)
 
 
+def _the_estimates_held_while_not_flown(m: dict[str, Any]) -> None:
+    """A node whose flight controller flies its own setpoints holds its estimate: the
+    consensus-free estimates stay as close as in a flight without a fault (0.58 % on
+    paper-i-rod-short; the L rod's up to 1.07). While the nodes still integrated with a
+    thrust their flight controllers did not fly they parted by 3.5 % (fc-failsafe), 31 %
+    (kill), 51 % (fc-link-cut) and 194 % (stall: vehicle 1's m-hat to 21 kg)."""
+    assert m["consensus_free_spread_max_pct"] <= 2.0
+
+
 def _the_fleet_followed_to_the_flight_controllers_landing(m: dict[str, Any], vehicle: int) -> None:
     """The vehicle handed itself to its flight controller's landing (fc-land), and the
     groundstation handed the fleet to theirs at once (no hold: a hold kept the others up
@@ -197,6 +206,7 @@ def _the_fleet_followed_to_the_flight_controllers_landing(m: dict[str, Any], veh
     assert 0.0 < fleet[0]["t_s"] - own[0]["t_s"] <= 0.04 + 0.04 + 1e-6  # a 25 Hz period, the radio
     assert m["outcome"].startswith("failsafe: ") and "lost control" not in m["outcome"]
     assert m["payload_tilt_max_deg"] <= 5.0
+    _the_estimates_held_while_not_flown(m)
 
 
 def _fc_landed_alone_and_the_fleet_lost_it(
@@ -217,6 +227,7 @@ def _fc_landed_alone_and_the_fleet_lost_it(
         assert lost[1]["t_s"] - lost[0]["t_s"] == pytest.approx(HOLD_DELAY_S, abs=0.011)
     assert "lost control" not in m["outcome"] and m["outcome"].startswith("failsafe: ")
     assert m["payload_tilt_max_deg"] <= 20.0
+    _the_estimates_held_while_not_flown(m)
 
 
 def test_kill_onboard_in_lockstep_the_fc_lands_it_and_the_fleet_holds_then_lands() -> None:

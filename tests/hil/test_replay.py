@@ -93,12 +93,14 @@ def recording() -> Recording:
     rec = Recording()
     original = OnboardCore.step
 
-    def step(self: OnboardCore, t_ns: int, measurements: Sequence[Measurement], *a: Any) -> Any:
+    def step(
+        self: OnboardCore, t_ns: int, measurements: Sequence[Measurement], *a: Any, **k: Any
+    ) -> Any:
         if rec.core is None and self.realised_forces and self.grasp.weight > 0:
             rec.core, rec.q0 = self, self.filter.X[:, 0].copy()
         if self is rec.core:
             rec.steps.append((t_ns, list(measurements)))
-        return original(self, t_ns, measurements, *a)
+        return original(self, t_ns, measurements, *a, **k)
 
     can_encode = ArmCodec.encode
 

@@ -16,7 +16,7 @@ from onboard.core.controller import (
 )
 from onboard.core.estimator import EstimatorState, NeighbourEstimate, estimator_step
 from onboard.core.state_filter import AttitudeSample, JointSample, MocapPose
-from onboard.core.step import THRUST, TRIM_RATE, OnboardCore
+from onboard.core.step import DELTA_HAT, MASS_LOCAL, THRUST, TRIM_RATE, OnboardCore
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces, payload_terms
 from onboard.model.frames import quat_wxyz_from_rotation, rotation_zyx
 from onboard.model.params import Setup, resolve_setup
@@ -231,3 +231,38 @@ def test_a_fleet_with_internal_modes_flies_without_height_integral_or_arm_trim()
     core = OnboardCore(eight, 0, q_start(eight, 0))
     assert core.controller.k_delta[2] == 0.0 and core.consts[TRIM_RATE] == 0.0
     assert core.controller.xi_gain[2] == 0.0
+
+
+def test_while_its_setpoints_are_not_flown_the_core_adapts_nothing(i_rod: Setup) -> None:
+    """flown=False (the flight controller flies its own setpoints): the thrust that U
+    takes as realised is not the one flown, so m-hat, the consensus-free estimate, the
+    consensus integral and Delta_hat hold bit for bit through 500 steps of a vehicle off
+    its setpoint with a neighbour far off; flown again, each moves."""
+    q = q_start(i_rod, 0)
+    core = OnboardCore(i_rod, 0, q, realised_forces=True)
+    sp = Setpoint.hold(q)
+    off = q.copy()
+    off[:3] += (0.05, -0.03, -0.04)  # the vehicle sits off its setpoint: s != 0
+    far = [NeighbourEstimate(3.0 * i_rod.payload.mass_kg, 40_000_000)]
+
+    def held() -> tuple[float, float, float, list[float]]:
+        return (
+            core.mass_estimate_kg,
+            float(core.scalars[MASS_LOCAL]),
+            core.consensus_integral_kg,
+            core.vectors[DELTA_HAT].tolist(),
+        )
+
+    t = 0
+    for flown, steps in ((True, 200), (False, 500), (True, 200)):
+        before = held()
+        for _ in range(steps):
+            t += 1_000_000
+            out = core.step(t, _measurements(t, off, np.zeros(8)), sp, far, flown=flown)
+            assert np.isfinite(out.attitude.thrust_n)
+        after = held()
+        if flown:
+            assert all(a != b for a, b in zip(after[:3], before[:3], strict=True)), (before, after)
+            assert after[3] != before[3]
+        else:
+            assert after == before

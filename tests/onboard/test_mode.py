@@ -145,6 +145,21 @@ def test_arming_then_offboard_enters_hover() -> None:
     assert m.fc_mode == px4.MODE_OFFBOARD and m.phase == HV
 
 
+def test_setpoints_are_flown_only_armed_in_offboard_and_not_handed_over() -> None:
+    m = ModeMachine()
+    assert not m.setpoints_flown  # nothing reported yet
+    m.fc_heartbeat(False, px4.MODE_OFFBOARD)
+    assert not m.setpoints_flown  # disarmed
+    m.fc_heartbeat(True, px4.MODE_OFFBOARD)
+    assert m.setpoints_flown
+    for other in (px4.MODE_HOLD, px4.MODE_LAND, px4.MODE_MANUAL):
+        m.fc_heartbeat(True, other)  # its own failsafe, or a pilot's switch
+        assert not m.setpoints_flown, px4.mode_name(other)
+    m.fc_heartbeat(True, px4.MODE_OFFBOARD)
+    m.failsafe(Action.FC_LAND)  # asked to land: still offboard until it acknowledges
+    assert m.fc_mode == px4.MODE_OFFBOARD and not m.setpoints_flown
+
+
 def test_land_hands_over_at_once_and_clears_on_its_ack() -> None:
     m = _machine_in(TR)
     m.land()

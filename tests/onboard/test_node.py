@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from onboard.calibration import Calibration
+from onboard.core.step import OnboardOutput
 from onboard.links.transport import BufferLink
 from onboard.mode import FcRequest, Phase
 from onboard.model.frames import quat_wxyz_from_euler
@@ -44,6 +45,7 @@ class Harness:
         self.rx = mavproto.new_link(0, 0)
         self.q = q_start(setup, 0)
         self.stream = False
+        self.fc_quiet = False  # the flight controller's link sends nothing
 
     def close(self) -> None:
         self.bus.shutdown()
@@ -52,16 +54,7 @@ class Harness:
     def feed_sensors(self, t_ns: int) -> None:
         d, q = self.d, self.q
         quat = mavproto.quat_to_ned(quat_wxyz_from_euler(*q[3:6]))
-        self.fc.inbox += mavproto.pack(
-            self.fc_mav,
-            d.MAVLink_attitude_quaternion_message(t_ns // MS, *quat.tolist(), 0.0, 0.0, 0.0),
-        )
-        self.fc.inbox += mavproto.pack(
-            self.fc_mav,
-            d.MAVLink_highres_imu_message(
-                t_ns // 1000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 1013.0, 0, 0, 20.0, 63
-            ),
-        )
+        self._feed_fc(t_ns, quat)
         p = mavproto.vec_to_ned(q[:3] + 1e-4 * math.sin(t_ns * 1e-8))  # a mocap's noise
         self.radio.inbox += mavproto.pack(
             self.gcs_mav, d.MAVLink_att_pos_mocap_message(t_ns // 1000, quat.tolist(), *p.tolist())
@@ -78,6 +71,21 @@ class Harness:
         self.bridge.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
         fid, data = arm_can.encode(arm_can.HEARTBEAT, {"counter": 0, "mode": 1})
         self.bridge.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+    def _feed_fc(self, t_ns: int, quat: np.ndarray) -> None:
+        if self.fc_quiet:
+            return
+        d = self.d
+        self.fc.inbox += mavproto.pack(
+            self.fc_mav,
+            d.MAVLink_attitude_quaternion_message(t_ns // MS, *quat.tolist(), 0.0, 0.0, 0.0),
+        )
+        self.fc.inbox += mavproto.pack(
+            self.fc_mav,
+            d.MAVLink_highres_imu_message(
+                t_ns // 1000, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0, 0, 0, 0, 1013.0, 0, 0, 20.0, 63
+            ),
+        )
 
     def step(self, t_ns: int) -> object:
         """One node step, with its sensors every 10 ms as the hardware keeps them coming
@@ -299,6 +307,51 @@ def test_groundstation_commands_hold_land_and_refuse_disarm_in_flight(harness: H
     h.ack(d.MAV_CMD_NAV_LAND)
     h.step(t + 450 * MS)
     assert h.node.fc_mode == px4.MODE_LAND and h.node.fc_request == FcRequest.NONE
+
+
+def test_the_estimate_adapts_only_while_its_flight_controller_flies_its_setpoints(
+    harness: Harness,
+) -> None:
+    """m-hat and the consensus-free estimate move in offboard; they hold to the bit
+    while the flight controller's link is quiet (0.28 s, within its 0.5 s timeout), and
+    move again once it speaks in offboard; they hold once its heartbeat says HOLD (its own
+    failsafe, or a pilot's switch). A node that integrated on through a stall took its
+    m-hat to 21 kg while its flight controller landed the vehicle."""
+    h, d = harness, harness.d
+    t = _to_hover(h)
+    flags = d.MAV_MODE_FLAG_SAFETY_ARMED | d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    moved = []
+    for mode, quiet in (
+        (px4.MODE_OFFBOARD, False),
+        (px4.MODE_OFFBOARD, True),
+        (px4.MODE_OFFBOARD, False),
+        (px4.MODE_HOLD, False),
+    ):
+        h.fc_quiet = quiet
+        if not quiet:
+            h.fc.inbox += mavproto.pack(
+                h.fc_mav,
+                d.MAVLink_heartbeat_message(
+                    d.MAV_TYPE_HEXAROTOR, d.MAV_AUTOPILOT_PX4, flags, mode, d.MAV_STATE_ACTIVE, 3
+                ),
+            )
+        for _ in range(20):  # the last frames heard, FC_HEARD_NS
+            first = h.step(t)
+            t += MS
+        for _ in range(280):
+            out = h.step(t)
+            t += MS
+        assert h.node.fc_mode == mode
+        assert isinstance(first, OnboardOutput) and isinstance(out, OnboardOutput)
+        moved.append(
+            (
+                out.mass_estimate_kg - first.mass_estimate_kg,
+                out.local_mass_kg - first.local_mass_kg,
+            )
+        )
+    in_offboard, link_quiet, again, in_hold = moved
+    assert 0.0 not in in_offboard and 0.0 not in again, moved
+    assert link_quiet == (0.0, 0.0) and in_hold == (0.0, 0.0)
 
 
 def test_vehicle_status_tells_the_groundstation_what_its_checks_need(harness: Harness) -> None:
