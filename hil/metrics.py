@@ -150,7 +150,9 @@ def failsafe_figures(
     own: the payload's largest tilt (deg) from the attitude wanted (the trajectory's, and
     once a failsafe holds, the one it had then), its largest travel from where it was
     (m), and each vehicle's largest departure from its place relative to the payload at
-    release (m, in the payload's frame)."""
+    release (m, in the payload's frame). landing_tilt_max_deg: the payload's largest tilt
+    from the attitude held after that, while the flight controllers land, to the run's
+    end (the runner stops HANDED_OVER_NS after the hand-over)."""
     out: dict[str, Any] = {}
     t = np.array(series.t_s)
     serious = [e["t_s"] for e in events if e["action"] not in ("none", "warn")]
@@ -175,6 +177,9 @@ def failsafe_figures(
 
     out["failsafe_window_s"] = [t0, t1]
     out["payload_tilt_max_deg"] = max(_tilt_deg(series.R_WO[k], wanted(k)) for k in window)
+    landing = [int(k) for k in np.flatnonzero(t > t1)] if handed_over_s is not None else []
+    if landing:
+        out["landing_tilt_max_deg"] = max(_tilt_deg(series.R_WO[k], wanted(k)) for k in landing)
     out["payload_travel_max_m"] = float(
         max(np.linalg.norm(series.p_WO_m[k] - series.p_WO_m[first]) for k in window)
     )

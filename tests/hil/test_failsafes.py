@@ -261,6 +261,8 @@ def test_an_fc_that_leaves_offboard_on_its_own_is_acted_on() -> None:
     assert _events(m, vehicle=2, trigger="fc-left-offboard")
     assert _events(m, vehicle=2, trigger="fc-failsafe")  # its heartbeat: critical
     _the_fleet_followed_to_the_flight_controllers_landing(m, vehicle=2)
+    # and through the first second of the flight controllers' landings (1.8 deg)
+    assert m["landing_tilt_max_deg"] <= 5.0
 
 
 def test_a_rotor_at_60_percent_never_tumbles() -> None:
