@@ -23,7 +23,7 @@ import numpy as np
 
 from groundstation.coordination import EndEffectorTarget
 from groundstation.envelope import Envelope
-from groundstation.task_priority import Task, activation, solve
+from groundstation.task_priority import activation, solve_kernel
 from onboard.core.controller import Setpoint
 from onboard.jit import cross
 from onboard.model.dynamics import VehicleDynamics
@@ -31,6 +31,7 @@ from onboard.model.frames import Array, rotation_zyx, world_rate_matrix
 from onboard.model.params import N_DOF, VehicleParams
 
 N_NU = 5
+TASK_STARTS = np.array([0, 4, 5, 6])  # the tasks' first rows in the stacked T
 
 
 @dataclass(frozen=True)
@@ -101,14 +102,19 @@ class VehiclePlanner:
         p_WE = self.nu[:3] + arm_W
         sigma = float(eta[0] + eta[1])
 
-        T1 = np.zeros((4, N_NU))
-        T1[:3, :3] = np.eye(3)
-        T1[:3, 3:] = R @ J_eta
-        T1[3, 3:] = 1.0
+        # the three tasks' rows stacked (TASK_STARTS): task 1 (38)-(40), then 2 and 3
+        T = np.zeros((6, N_NU))
+        T[:3, :3] = np.eye(3)
+        T[:3, 3:] = R @ J_eta
+        T[3, 3:] = 1.0
+        T[4, 3:] = J_eta[0]
+        T[5, 3:] = J_eta[2]
         omega_W = world_rate_matrix(Phi) @ Phi_dot
-        g1 = np.empty(4)
-        g1[:3] = target.v_WE_m_s + p.task_gain * (target.p_WE_m - p_WE) - cross(omega_W, arm_W)
-        g1[3] = target.pitch_rate_rad_s + p.task_gain * (target.pitch_rad - sigma)
+        gamma_dot = np.empty(6)
+        gamma_dot[:3] = (
+            target.v_WE_m_s + p.task_gain * (target.p_WE_m - p_WE) - cross(omega_W, arm_W)
+        )
+        gamma_dot[3] = target.pitch_rate_rad_s + p.task_gain * (target.pitch_rad - sigma)
 
         eta_e = eta if eta_measured_rad is None else eta_measured_rad
         p_BE_e = p_BE if eta_measured_rad is None else self.dynamics.end_effector_in_body(eta_e)[0]
@@ -117,17 +123,13 @@ class VehiclePlanner:
         x_bar = self.envelope.x_limit_m(payload_share_kg, tau_arm)
         h_x = activation(x_e, x_bar, self.buffer_m)
         h_z = activation(z_e, self.z_bar_m, self.buffer_m)
-        T2 = np.zeros((1, N_NU))
-        T2[0, 3:] = J_eta[0]
-        T3 = np.zeros((1, N_NU))
-        T3[0, 3:] = J_eta[2]
         back = p.constraint_gain
-        tasks = [
-            Task(T1, g1),
-            Task(T2, np.array([back * (x_bar - self.buffer_m - x_e)]), h_x),
-            Task(T3, np.array([back * (self.z_bar_m - self.buffer_m - z_e)]), h_z),
-        ]
-        nu_dot_3 = solve(tasks, p.singular_value_threshold, p.damping).nu_dot
+        gamma_dot[4] = back * (x_bar - self.buffer_m - x_e)
+        gamma_dot[5] = back * (self.z_bar_m - self.buffer_m - z_e)
+        h = np.array([1.0, h_x, h_z])
+        nu_dot_3, _ = solve_kernel(
+            T, gamma_dot, TASK_STARTS, h, p.singular_value_threshold, p.damping
+        )
 
         wc = 2.0 * math.pi * p.lowpass_cutoff_hz
         nu_ddot = wc * (nu_dot_3 - self.nu_dot)

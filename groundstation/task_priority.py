@@ -15,20 +15,50 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from onboard.jit import jit, mm
 from onboard.model.frames import Array
 
 
+@jit
 def damped_pinv(A: Array, threshold: float, damping: float) -> Array:
     """Pseudo-inverse with singular values sigma < threshold damped by
     lambda^2 = damping^2 (1 - (sigma / threshold)^2); exact above the threshold."""
-    U, S, Vt = np.linalg.svd(A, full_matrices=False)
-    lam2 = np.zeros_like(S)
-    if threshold > 0.0:
-        near = threshold > S
-        lam2[near] = damping**2 * (1.0 - (S[near] / threshold) ** 2)
-    denom = S * S + lam2
-    S_inv = np.divide(S, denom, out=np.zeros_like(S), where=denom > 1e-24)
-    return (Vt.T * S_inv) @ U.T
+    U, S, Vt = np.linalg.svd(np.ascontiguousarray(A), full_matrices=False)
+    S_inv = np.zeros_like(S)
+    for i in range(S.size):
+        lam2 = 0.0
+        if threshold > 0.0 and threshold > S[i]:
+            lam2 = damping**2 * (1.0 - (S[i] / threshold) ** 2)
+        denom = S[i] * S[i] + lam2
+        if denom > 1e-24:
+            S_inv[i] = S[i] / denom
+    V_S = Vt.T.copy()
+    for j in range(S.size):
+        V_S[:, j] *= S_inv[j]
+    return mm(V_S, U.T)
+
+
+@jit
+def solve_kernel(
+    T: Array, gamma_dot: Array, starts: Array, h: Array, threshold: float, damping: float
+) -> tuple[Array, Array]:
+    """solve's arithmetic on the tasks stacked: task k is rows starts[k]:starts[k + 1]
+    of T (m, n) and gamma_dot (m,), with activation h[k]. Returns nu-dot (n,) and the
+    projectors P_1 ... P_k (k, n, n)."""
+    n, k = T.shape[1], h.size
+    nu = np.zeros(n)
+    P = np.eye(n)
+    projectors = np.empty((k, n, n))
+    for t in range(k):
+        if h[t] > 0.0:  # inactive: no motion, no redundancy taken
+            Tk = T[starts[t] : starts[t + 1]]
+            TP = mm(Tk, P)
+            TP_pinv = damped_pinv(TP, threshold, damping)
+            err = gamma_dot[starts[t] : starts[t + 1]] - mm(Tk, nu.reshape((n, 1)))[:, 0]
+            nu = nu + h[t] * mm(TP_pinv, err.reshape((err.size, 1)))[:, 0]
+            P = P - h[t] * mm(TP_pinv, TP)
+        projectors[t] = P
+    return nu, projectors
 
 
 def quintic(a: float) -> float:
@@ -61,18 +91,14 @@ class Solution:
 
 
 def solve(tasks: Sequence[Task], threshold: float = 0.0, damping: float = 0.0) -> Solution:
-    """The prioritised solution, first task first."""
-    n = tasks[0].T.shape[1]
-    nu = np.zeros(n)
-    P = np.eye(n)
-    projectors = []
-    for task in tasks:
-        if task.h <= 0.0:  # inactive: no motion, no redundancy taken
-            projectors.append(P)
-            continue
-        TP = task.T @ P
-        TP_pinv = damped_pinv(TP, threshold, damping)
-        nu = nu + task.h * (TP_pinv @ (task.gamma_dot - task.T @ nu))
-        P = P - task.h * (TP_pinv @ TP)
-        projectors.append(P)
+    """The prioritised solution, first task first (solve_kernel)."""
+    starts = np.cumsum([0] + [t.T.shape[0] for t in tasks])
+    nu, projectors = solve_kernel(
+        np.concatenate([np.asarray(t.T, dtype=np.float64) for t in tasks]),
+        np.concatenate([np.asarray(t.gamma_dot, dtype=np.float64) for t in tasks]),
+        starts,
+        np.array([t.h for t in tasks], dtype=np.float64),
+        threshold,
+        damping,
+    )
     return Solution(nu, tuple(projectors))

@@ -19,7 +19,7 @@ from functools import cache
 from importlib.metadata import version
 from pathlib import Path
 
-KERNEL_PACKAGES = ("onboard", "hil")  # every module with a numba kernel is in these
+KERNEL_PACKAGES = ("onboard", "hil", "groundstation")  # every module with a numba kernel
 ROOT = Path(__file__).resolve().parent.parent
 
 

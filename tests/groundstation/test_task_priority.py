@@ -18,6 +18,52 @@ def _random_tasks(rng: np.random.Generator) -> list[Task]:
     ]
 
 
+def _numpy_solve(tasks: list[Task], threshold: float, damping: float) -> np.ndarray:
+    """The reference: (9)-(11) in NumPy, as the planner solved them before the kernel."""
+
+    def pinv(A: np.ndarray) -> np.ndarray:
+        U, S, Vt = np.linalg.svd(A, full_matrices=False)
+        lam2 = np.zeros_like(S)
+        if threshold > 0.0:
+            near = threshold > S
+            lam2[near] = damping**2 * (1.0 - (S[near] / threshold) ** 2)
+        denom = S * S + lam2
+        S_inv = np.divide(S, denom, out=np.zeros_like(S), where=denom > 1e-24)
+        return (Vt.T * S_inv) @ U.T
+
+    n = tasks[0].T.shape[1]
+    nu, P = np.zeros(n), np.eye(n)
+    for task in tasks:
+        if task.h <= 0.0:
+            continue
+        TP = task.T @ P
+        TP_pinv = pinv(TP)
+        nu = nu + task.h * (TP_pinv @ (task.gamma_dot - task.T @ nu))
+        P = P - task.h * (TP_pinv @ TP)
+    return nu
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_kernel_is_the_numpy_solution_to_rounding(seed: int) -> None:
+    """The planner's shapes (4, 1 and 1 rows on 5 columns), activations anywhere in [0,
+    1], and a task made singular (a repeated row) half the time, damped or not."""
+    rng = np.random.default_rng(seed)
+    T1 = rng.normal(size=(4, 5))
+    if seed % 2:
+        T1[3] = T1[2]
+    tasks = [
+        Task(T1, rng.normal(size=4)),
+        Task(rng.normal(size=(1, 5)), rng.normal(size=1), float(rng.choice([0.0, 0.3, 1.0]))),
+        Task(rng.normal(size=(1, 5)), rng.normal(size=1), float(rng.uniform())),
+    ]
+    for threshold, damping in ((0.0, 0.0), (0.2, 0.05)):
+        want = _numpy_solve(tasks, threshold, damping)
+        got = solve(tasks, threshold, damping).nu_dot
+        # two LAPACK builds' SVDs (numba's is SciPy's), rounding amplified by the tasks'
+        # conditioning: 3e-12 relative at worst in these draws
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
 @pytest.mark.parametrize("seed", range(10))
 def test_projectors_are_idempotent_and_symmetric(seed: int) -> None:
     sol = solve(_random_tasks(np.random.default_rng(seed)))

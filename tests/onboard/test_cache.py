@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numba
 
-from onboard.cache import ROOT, cache_dir, source_digest
+from onboard.cache import KERNEL_PACKAGES, ROOT, cache_dir, source_digest
 
 CALLEE = "import numba\n\n@numba.njit(cache=True)\ndef f():\n    return {value}\n"
 CALLER = (
@@ -54,8 +54,19 @@ def test_a_changed_callee_reaches_its_cached_caller(tmp_path: Path) -> None:
         assert _run(root, cache, keyed) == (2 if keyed else 1)
 
 
+def test_every_module_with_a_kernel_is_in_a_kernel_package() -> None:
+    """A kernel outside KERNEL_PACKAGES would keep a changed callee's old code."""
+    outside = [
+        path.relative_to(ROOT).as_posix()
+        for path in ROOT.rglob("*.py")
+        if path.relative_to(ROOT).parts[0] not in (*KERNEL_PACKAGES, "tests", ".venv")
+        and ("@jit" in path.read_text() or "njit" in path.read_text())
+    ]
+    assert outside == []
+
+
 def test_the_digest_follows_every_source_of_the_kernel_packages(tmp_path: Path) -> None:
-    for package in ("onboard", "hil"):
+    for package in KERNEL_PACKAGES:
         for path in (ROOT / package).rglob("*.py"):
             copy = tmp_path / path.relative_to(ROOT)
             copy.parent.mkdir(parents=True, exist_ok=True)
