@@ -90,7 +90,7 @@ SETPOINT_EXTRAPOLATION_MAX_NS = 200_000_000
 GCS_SYSTEM_ID = 255
 FAILSAFE_PERIOD_NS = 10_000_000  # the failsafe rows are evaluated at 100 Hz
 FAILSAFE_RESEND_NS = 500_000_000  # a latched failsafe's event, again, for a lossy radio
-FC_HEARD_NS = 20_000_000  # the estimate adapts only while the FC was heard this recently
+FC_HEARD_NS = 20_000_000  # in flight the estimate adapts only while the FC was heard this recently
 
 
 @dataclass(frozen=True)
@@ -567,12 +567,16 @@ class VehicleNode:
         return out
 
     def _setpoints_flown(self, t_ns: int) -> bool:
-        """The flight controller flies this node's setpoints, as far as the node can tell:
-        armed in offboard as last reported (ModeMachine.setpoints_flown), and heard within
-        FC_HEARD_NS (its attitude telemetry comes at 250 Hz; a link that went quiet
-        reports nothing, and its flight controller lands on its own)."""
-        last = self.counters.last_fc_ns
-        return self.mode.setpoints_flown and last is not None and t_ns - last <= FC_HEARD_NS
+        """Whether the core adapts: before its first flight in offboard, always (on the
+        ground or the launch jig, where the estimate starts as the paper's does); in
+        flight, while the flight controller flies this node's setpoints as far as the
+        node can tell: armed in offboard as last reported (ModeMachine.setpoints_flown)
+        and heard within FC_HEARD_NS (its attitude telemetry comes at 250 Hz; a link that
+        went quiet reports nothing, and its flight controller lands on its own)."""
+        mode, last = self.mode, self.counters.last_fc_ns
+        if not mode.flying:
+            return True
+        return mode.setpoints_flown and last is not None and t_ns - last <= FC_HEARD_NS
 
     def _calibrate_command(self, on: bool) -> int:
         """The groundstation asks for a calibration hover (on the ground only): fly it
