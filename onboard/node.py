@@ -556,7 +556,7 @@ class VehicleNode:
             setpoint,
             self._neighbours(t_ns),
             self._echo(t_ns),
-            flown=self._setpoints_flown(t_ns),
+            adapt=self._adapting(t_ns),
         )
         self.output = out
         self._send_fc(self._fc_requests(t_ns), packed=self._attitude(t_ns, out))
@@ -566,7 +566,7 @@ class VehicleNode:
             self._calibrate(t_ns, core, out)
         return out
 
-    def _setpoints_flown(self, t_ns: int) -> bool:
+    def _adapting(self, t_ns: int) -> bool:
         """Whether the core adapts: before its first flight in offboard, always (on the
         ground or the launch jig, where the estimate starts as the paper's does); in
         flight, while the flight controller flies this node's setpoints as far as the

@@ -110,7 +110,7 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     cpinv_O: Array,
     K1_O: Array,
     gravity: float,
-    flown: bool,
+    adapt: bool,
 ) -> tuple[Array, Array, float, Array, float, Array, Array, Array]:
     """Estimator (17)-(18) then controller (20)-(26) at the filtered state, and beside
     them (17) alone on its own state (e_local, m_local): the consensus-free estimate.
@@ -118,8 +118,8 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     Rows where row_mask is 0 have no realised force to compare with (the flight
     controller's attitude loop makes them): they are left out of (15)-(18) and xi.
     share_scale is sigma_i of onboard.core.estimator: e and e_local are sigma_i e.
-    flown False (the flight controller does not fly these setpoints): e, m_hat,
-    e_local, m_local and Delta_hat hold, as U's realised force is not the one flown.
+    adapt False (the flight controller does not fly these setpoints, so U's realised
+    force is not the one flown): e, m_hat, e_local, m_local and Delta_hat hold.
     Returns tau, e, m_hat, e_local, m_local, xi_f, Delta_hat and s.
     """
     qr_dot, qr_ddot, s = sliding_kernel(q, qd, q_d, qd_d, qdd_d, lam)
@@ -134,7 +134,7 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     # columns: H1 acc | H2 vel | H3 | delta s
     Y = (gen[:, 0] + gen[:, 2] + gen[:, 4]) * (row_mask * share_scale)
     U = (tau_applied - mv(M, qdd) - mv(Q, qd) - W) * (row_mask * share_scale)
-    if flown:
+    if adapt:
         e_new, m_new, xi_scaled = estimator_kernel(
             e, m, Y, U, consensus_kg_s, dt, c_star, k_star, gamma1
         )
@@ -160,7 +160,7 @@ def control_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
         blend,
         dt,
     )
-    if not flown:
+    if not adapt:
         delta_new = delta_hat.copy()
     return tau, e_new, m_new, e_local_new, m_local_new, xi_f_new, delta_new, s
 
@@ -207,7 +207,7 @@ def core_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
     blend: float,
     dt: float,
     realised: bool,
-    flown: bool,
+    adapt: bool,
 ) -> tuple[Array, Array, float, float, float, bool, Array, float, float]:
     """One step of OnboardCore after the filter: the realised force, Pinocchio's terms in
     the paper's order, control_kernel, the attitude of (7) and the servo goals, in one
@@ -259,7 +259,7 @@ def core_kernel(  # noqa: PLR0913 (a compiled kernel takes flat arrays)
         cpinv_O,
         K1_O,
         consts[GRAVITY],
-        flown,
+        adapt,
     )
     vectors[E] = e
     vectors[E_LOCAL] = e_local
@@ -355,10 +355,10 @@ class OnboardCore:
         neighbours: Sequence[NeighbourEstimate],
         echo: NeighbourEstimate | None,
         dt: float,
-        flown: bool,
+        adapt: bool,
     ) -> float:
-        """(18)'s term in m_hat-dot (kg/s), its integral and the round trip advanced; while
-        not flown the term is 0 and the integral holds, as m_hat does."""
+        """(18)'s term in m_hat-dot (kg/s), its integral and the round trip advanced; not
+        adapting, the term is 0 and the integral holds, as m_hat does."""
         out, integral_kg, self.round_trip_s = consensus_term(
             self.vehicle.estimator,
             neighbours,
@@ -369,7 +369,7 @@ class OnboardCore:
             self.consensus_weight,
             dt,
         )
-        if not flown:
+        if not adapt:
             return 0.0
         self.consensus_integral_kg = integral_kg
         return out
@@ -385,12 +385,12 @@ class OnboardCore:
         setpoint: Setpoint,
         neighbours: Sequence[NeighbourEstimate] = (),
         echo: NeighbourEstimate | None = None,
-        flown: bool = True,
+        adapt: bool = True,
     ) -> OnboardOutput:
         """Advance to t_ns; setpoint roll and pitch are ignored (they come from (7)).
         neighbours: their estimates as received; echo: its own as relayed with them.
-        flown: the flight controller flies these setpoints (armed, in offboard); while
-        it does not, the estimate and the controller's Delta_hat hold (control_kernel)."""
+        adapt False: the estimate and the controller's Delta_hat hold (control_kernel;
+        the node's rule: while its flight controller does not fly these setpoints)."""
         dt_ns = NOMINAL_DT_NS if self._last_t_ns is None else t_ns - self._last_t_ns
         if dt_ns <= 0:
             raise ValueError(f"time must increase: t_ns={t_ns}, last {self._last_t_ns}")
@@ -400,7 +400,7 @@ class OnboardCore:
             self.filter.update(m)
         q, qd, qdd = self.filter.state()
         return self.control(
-            t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours, echo, self.realised_forces, flown
+            t_ns, dt_ns * 1e-9, q, qd, qdd, setpoint, neighbours, echo, self.realised_forces, adapt
         )
 
     def control(  # noqa: PLR0913 (the step's inputs, and whether the force is realised)
@@ -414,7 +414,7 @@ class OnboardCore:
         neighbours: Sequence[NeighbourEstimate] = (),
         echo: NeighbourEstimate | None = None,
         realised: bool = False,
-        flown: bool = True,
+        adapt: bool = True,
     ) -> OnboardOutput:
         """Estimator, controller and attitude mapping at a given state, dt in s. step()
         calls it with the filter's state and realised=realised_forces; analysis may call
@@ -447,11 +447,11 @@ class OnboardCore:
             g.cpinv_O,
             g.K1_O,
             g.R_EO,
-            self._consensus(neighbours, echo, dt, flown),
+            self._consensus(neighbours, echo, dt, adapt),
             self._blend[1],
             dt,
             realised,
-            flown,
+            adapt,
         )
         return OnboardOutput(
             t_ns=t_ns,

@@ -233,11 +233,11 @@ def test_a_fleet_with_internal_modes_flies_without_height_integral_or_arm_trim()
     assert core.controller.xi_gain[2] == 0.0
 
 
-def test_while_its_setpoints_are_not_flown_the_core_adapts_nothing(i_rod: Setup) -> None:
-    """flown=False (the flight controller flies its own setpoints): the thrust that U
+def test_told_not_to_adapt_the_core_holds_its_estimate_and_delta_hat(i_rod: Setup) -> None:
+    """adapt=False (the node: its flight controller flies its own setpoints): the thrust that U
     takes as realised is not the one flown, so m-hat, the consensus-free estimate, the
     consensus integral and Delta_hat hold bit for bit through 500 steps of a vehicle off
-    its setpoint with a neighbour far off; flown again, each moves."""
+    its setpoint with a neighbour far off; adapting again, each moves."""
     q = q_start(i_rod, 0)
     core = OnboardCore(i_rod, 0, q, realised_forces=True)
     sp = Setpoint.hold(q)
@@ -254,14 +254,14 @@ def test_while_its_setpoints_are_not_flown_the_core_adapts_nothing(i_rod: Setup)
         )
 
     t = 0
-    for flown, steps in ((True, 200), (False, 500), (True, 200)):
+    for adapt, steps in ((True, 200), (False, 500), (True, 200)):
         before = held()
         for _ in range(steps):
             t += 1_000_000
-            out = core.step(t, _measurements(t, off, np.zeros(8)), sp, far, flown=flown)
+            out = core.step(t, _measurements(t, off, np.zeros(8)), sp, far, adapt=adapt)
             assert np.isfinite(out.attitude.thrust_n)
         after = held()
-        if flown:
+        if adapt:
             assert all(a != b for a, b in zip(after[:3], before[:3], strict=True)), (before, after)
             assert after[3] != before[3]
         else:
