@@ -68,6 +68,12 @@ TARGETS: tuple[tuple[str, str, str, Any], ...] = (
 )
 # the issue's lockstep target for a fleet (ring-8's: faster than real time)
 FLEET_RTF: tuple[str, str, str, Any] = ("realtime_factor", "x", ">= 1", lambda v: v >= 1.0)
+# what a fault and its failsafe did (hil.metrics.failsafe_figures), in a run that had one
+FAILSAFE_ROWS: tuple[tuple[str, str, str, Any], ...] = (
+    ("payload_tilt_max_deg", "deg", "", None),
+    ("payload_travel_max_m", "m", "", None),
+    ("landing_tilt_max_deg", "deg", "", None),
+)
 
 
 def cmd_check(args: argparse.Namespace) -> int:  # noqa: ARG001 - argparse handler
@@ -209,10 +215,11 @@ def _fmt(v: Any) -> str:
 
 def summary_table(m: dict[str, Any]) -> str:
     """The run's figures against the issue's targets (the realtime factor's: 5x for two
-    vehicles, 1x for more)."""
+    vehicles, 1x for more), and what a failsafe did to the payload when one acted."""
     fleet = len(m.get("mass_estimate_kg") or ()) > 2
     rows = [("mass_estimate_kg", "kg", "", None)]
     rows += [FLEET_RTF if fleet and row[0] == FLEET_RTF[0] else row for row in TARGETS]
+    rows += [row for row in FAILSAFE_ROWS if row[0] in m]
     lines = [f"{'metric':29s} {'value':>18s}  {'unit':5s} {'target':9s} ok"]
     for key, unit, target, check in rows:
         v = m.get(key)

@@ -231,3 +231,15 @@ def test_the_summary_holds_two_vehicles_to_5x_and_a_fleet_to_1x() -> None:
     assert rtf_row([0.3, 0.3], 3.0)[-2:] == ["5", "NO"]
     assert rtf_row([0.3] * 8, 1.03)[-2:] == ["1", "yes"]
     assert rtf_row([0.3] * 8, 0.9)[-2:] == ["1", "NO"]
+
+
+def test_the_summary_shows_what_a_failsafe_did_only_when_one_acted() -> None:
+    from hil.cli import summary_table
+
+    figures = {"payload_tilt_max_deg": 7.6, "payload_travel_max_m": 0.12}
+    quiet = summary_table({"mass_estimate_kg": [0.3, 0.3]})
+    assert "payload_tilt_max_deg" not in quiet and "landing_tilt_max_deg" not in quiet
+    rows = summary_table({"mass_estimate_kg": [0.3, 0.3], **figures, "landing_tilt_max_deg": 31.6})
+    shown = {line.split()[0]: line.split()[1] for line in rows.splitlines()[1:-1]}
+    assert shown["payload_tilt_max_deg"] == "7.6" and shown["landing_tilt_max_deg"] == "31.6"
+    assert shown["payload_travel_max_m"] == "0.12"
