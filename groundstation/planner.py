@@ -50,6 +50,11 @@ class PlannerOutput:
     measured: bool = False  # x_e, z_e from the reported joints (else the planned ones)
 
 
+def warm_up_planner() -> None:
+    """solve_kernel loaded (or compiled and cached) for the planner's argument types."""
+    solve_kernel(np.eye(6, N_NU), np.zeros(6), TASK_STARTS, np.ones(3), 0.05, 0.05)
+
+
 def nu_from_target(dynamics: VehicleDynamics, target: EndEffectorTarget, eta_rad: Array) -> Array:
     """nu = [p_WB, eta] putting the end effector on target with arm angles eta, body level."""
     p_BE, _ = dynamics.end_effector_in_body(eta_rad)

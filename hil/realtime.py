@@ -31,6 +31,7 @@ import numpy as np
 import tomli_w
 
 from groundstation.mission import MissionFile, MissionTable, MocapTable, OutputTable, VehicleEntry
+from groundstation.planner import warm_up_planner
 from hil.emulators.flight_controller import FlightControllerEmulator
 from hil.emulators.slcan import SlcanDevice
 from hil.keep_awake import KeepAwake
@@ -52,6 +53,8 @@ from onboard.daemon import (
 )
 from onboard.links.transport import Link
 from onboard.links.uri import LinkUri, UdpLink
+from onboard.model.params import N_DOF
+from onboard.node import warm_up_core
 from onboard.periodic import Periodic
 from onboard.protocol import px4, signing
 from onboard.protocol.signing import SigningTable
@@ -398,12 +401,19 @@ class RealtimeBench:
     # -- the loop ---------------------------------------------------------------------
 
     def warm_up(self) -> None:
-        """Load (or compile) the emulators' compiled code before the clock starts: a first
-        compile takes seconds, which in real time would stall the plant."""
+        """Load (or compile) the compiled code before the clock starts: the emulators',
+        and the onboard core's and the groundstation planner's, so that on a version's
+        first run this process compiles and caches them alone, and the daemons and the
+        groundstation, started together, load them (each compiling them at once on two
+        CPUs took the daemons past the groundstation's 60 s wait for their status)."""
         fc = FlightControllerEmulator(250, self.setup.vehicle, np.random.default_rng(0))
         fc.armed, fc.custom_mode = True, px4.MODE_HOLD
         for k in range(3):
             fc.tick(k * self.side.dt_ns, self.side.dt_ns, self.side.plant.vehicle(0))
+        q0 = np.zeros(N_DOF)  # as the daemon's own warm-up
+        q0[2], q0[6:8] = 1.0, np.radians(self.setup.grasps[0].initial_arm_deg)
+        warm_up_core(self.setup, 0, q0, self.side.dt_ns)
+        warm_up_planner()
 
     def _advance(self, now_ns: int, k: int) -> tuple[int, str]:
         """Plant steps up to the wall clock (MAX_CATCH_UP_STEPS at most): the next step's

@@ -114,6 +114,23 @@ CONSENSUS_PHASES = (Phase.PREFLIGHT, Phase.HOVER, Phase.TRANSPORT)  # not in a h
 ECHO_HISTORY = 32  # the reports (25 Hz) an echo is looked for among: 1.28 s
 
 
+def warm_up_core(setup: Setup, index: int, q0: Array, period_ns: int, steps: int = 20) -> None:
+    """Step a throwaway core of vehicle index from q0 (its compiled code loaded, or
+    compiled and cached on a version's first run)."""
+    core = OnboardCore(setup, index, q0, realised_forces=True)
+    hold = Setpoint.hold(q0)
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    pose = MocapPose(0, q0[:3].copy(), level)  # the gate too
+    for k in range(steps):
+        t = k * period_ns
+        sensed: list[Measurement] = [
+            ImuSample(t, np.array([0.0, 0.0, 9.81]), np.zeros(3)),
+            AttitudeSample(t, level),
+            JointSample(t, q0[6:8].copy(), np.zeros(2), np.zeros(2)),
+        ]
+        core.step(t, ([pose] if k % 5 == 0 else []) + sensed, hold, [])
+
+
 class VehicleNode:
     """The estimator and controller of one vehicle behind its three links."""
 
@@ -524,11 +541,9 @@ class VehicleNode:
     def warm_up(self, q0: Array, steps: int = 20) -> None:
         """Run a throwaway core so that compiled code is loaded before the real-time loop
         (the first steps otherwise take hundreds of ms)."""
-        core = OnboardCore(self.setup, self.config.vehicle_index, q0, realised_forces=True)
-        hold = Setpoint.hold(q0)
-        pose = MocapPose(0, q0[:3].copy(), np.array([1.0, 0.0, 0.0, 0.0]))  # the gate too
-        for k in range(steps):
-            core.step(k * self.config.control_period_ns, [pose] if k % 5 == 0 else [], hold, [])
+        warm_up_core(
+            self.setup, self.config.vehicle_index, q0, self.config.control_period_ns, steps
+        )
 
     def step(self, t_ns: int) -> OnboardOutput | None:
         """One control period at t_ns (integer ns from the injected clock)."""
