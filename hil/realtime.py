@@ -53,7 +53,6 @@ from onboard.daemon import (
 )
 from onboard.links.transport import Link
 from onboard.links.uri import LinkUri, UdpLink
-from onboard.model.params import N_DOF
 from onboard.node import warm_up_core
 from onboard.periodic import Periodic
 from onboard.protocol import px4, signing
@@ -410,9 +409,7 @@ class RealtimeBench:
         fc.armed, fc.custom_mode = True, px4.MODE_HOLD
         for k in range(3):
             fc.tick(k * self.side.dt_ns, self.side.dt_ns, self.side.plant.vehicle(0))
-        q0 = np.zeros(N_DOF)  # as the daemon's own warm-up
-        q0[2], q0[6:8] = 1.0, np.radians(self.setup.grasps[0].initial_arm_deg)
-        warm_up_core(self.setup, 0, q0, self.side.dt_ns)
+        warm_up_core(self.setup, 0, self.side.dt_ns)  # as the daemon's own warm-up
         warm_up_planner()
 
     def _advance(self, now_ns: int, k: int) -> tuple[int, str]:

@@ -313,7 +313,7 @@ def serve(rx_fd: int, tx_fd: int, mem_fd: int, spin_s: float) -> None:
             buses.append(bus)
             hosted[i] = _Hosted(make_node(spec, i, fc, radio, bus, mocap), fc, radio, mocap, bus)
         for h in hosted.values():  # load the compiled code now, not in the run's first steps
-            h.node.warm_up(np.zeros(8))
+            h.node.warm_up()
         seen = dict.fromkeys(indices, 0)
         conn.send_bytes(pickle.dumps(("ready", None)))
         while True:

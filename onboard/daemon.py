@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import can
-import numpy as np
 from pydantic import Strict
 
 from onboard.calibration import Calibration, load_calibration, save
@@ -29,7 +28,7 @@ from onboard.links.transport import Link, LinkError
 from onboard.links.uri import parse_uri
 from onboard.log import ROWS_FILE, RowLog
 from onboard.mode import ShutdownAction, ShutdownStage
-from onboard.model.params import N_DOF, Setup, setup_named_by, setup_reference
+from onboard.model.params import Setup, setup_named_by, setup_reference
 from onboard.node import NodeConfig, VehicleNode
 from onboard.periodic import Periodic, period_ns
 from onboard.protocol import px4
@@ -241,9 +240,7 @@ class Daemon:
             signing=signing,
             arm_bus_reopen=self._reopen_bus,
         )
-        q0 = np.zeros(N_DOF)
-        q0[2], q0[6:8] = 1.0, np.radians(self.setup.grasps[cfg.vehicle_index].initial_arm_deg)
-        self.node.warm_up(q0)
+        self.node.warm_up()
         self.log_rows: list[dict[str, Any]] = []
         self._log_task = Periodic(40_000_000, 23_000_000)  # 25 Hz, between the node's tasks
         self._p99_task = Periodic(1_000_000_000)

@@ -114,9 +114,21 @@ CONSENSUS_PHASES = (Phase.PREFLIGHT, Phase.HOVER, Phase.TRANSPORT)  # not in a h
 ECHO_HISTORY = 32  # the reports (25 Hz) an echo is looked for among: 1.28 s
 
 
-def warm_up_core(setup: Setup, index: int, q0: Array, period_ns: int, steps: int = 20) -> None:
-    """Step a throwaway core of vehicle index from q0 (its compiled code loaded, or
-    compiled and cached on a version's first run)."""
+def resting_state(setup: Setup, index: int) -> Array:
+    """q (paper order) of vehicle index at rest: 1 m up, level, its grasp's first arm
+    angles (the state a warm-up steps from)."""
+    q0 = np.zeros(N_DOF)
+    q0[2], q0[6:8] = 1.0, np.radians(setup.grasps[index].initial_arm_deg)
+    return q0
+
+
+def warm_up_core(
+    setup: Setup, index: int, period_ns: int, q0: Array | None = None, steps: int = 20
+) -> None:
+    """Step a throwaway core of vehicle index from q0 (default: resting_state) so that its
+    compiled code is loaded, or compiled and cached on a version's first run."""
+    if q0 is None:
+        q0 = resting_state(setup, index)
     core = OnboardCore(setup, index, q0, realised_forces=True)
     hold = Setpoint.hold(q0)
     level = np.array([1.0, 0.0, 0.0, 0.0])
@@ -538,11 +550,11 @@ class VehicleNode:
         self._pending.clear()
         return True
 
-    def warm_up(self, q0: Array, steps: int = 20) -> None:
+    def warm_up(self, q0: Array | None = None, steps: int = 20) -> None:
         """Run a throwaway core so that compiled code is loaded before the real-time loop
-        (the first steps otherwise take hundreds of ms)."""
+        (the first steps otherwise take hundreds of ms); q0 as warm_up_core's."""
         warm_up_core(
-            self.setup, self.config.vehicle_index, q0, self.config.control_period_ns, steps
+            self.setup, self.config.vehicle_index, self.config.control_period_ns, q0, steps
         )
 
     def step(self, t_ns: int) -> OnboardOutput | None:

@@ -4,8 +4,9 @@ the full ones with -m slow), and their mass error is no worse than twice the two
 vehicles' on the same hover. CI flies the eight vehicles on the ring graph only (the
 sparser graph, the harder case for the spread): ring-8-short with every pair
 neighbours is a slow test. On a lab's vehicles (NAME-lab-short: drawn plants, the
-lab's sensors, a calibration hover first) all five, eight on the ring graph among
-them, meet every threshold in CI (README, "On a lab's vehicles")."""
+lab's sensors, a calibration hover first) the same four meet every threshold in CI,
+and eight with every pair neighbours in `make test-slow` (README, "On a lab's
+vehicles")."""
 
 from __future__ import annotations
 
@@ -72,7 +73,7 @@ def _lab_fleet(name: str) -> dict[str, Any]:
         "rod-3",
         "plate-4",
         "ring-6",
-        "ring-8",
+        pytest.param("ring-8", marks=pytest.mark.slow),  # CI: eight on the ring graph
         "ring-8-ring-graph",
     ],
 )

@@ -56,11 +56,18 @@ def test_a_changed_callee_reaches_its_cached_caller(tmp_path: Path) -> None:
 
 def test_every_module_with_a_kernel_is_in_a_kernel_package() -> None:
     """A kernel outside KERNEL_PACKAGES would keep a changed callee's old code."""
+    others = [  # the project's other folders; not .venv's or a cache's
+        top
+        for top in ROOT.iterdir()
+        if top.is_dir() and not top.name.startswith(".")
+        and top.name not in (*KERNEL_PACKAGES, "tests", "out")
+    ]  # fmt: skip
+    assert ROOT / "hil" not in others and ROOT / "bench" in others
     outside = [
         path.relative_to(ROOT).as_posix()
-        for path in ROOT.rglob("*.py")
-        if path.relative_to(ROOT).parts[0] not in (*KERNEL_PACKAGES, "tests", ".venv")
-        and ("@jit" in path.read_text() or "njit" in path.read_text())
+        for top in others
+        for path in top.rglob("*.py")
+        if "@jit" in (text := path.read_text()) or "njit" in text
     ]
     assert outside == []
 
