@@ -129,6 +129,7 @@ class Flight:
             failsafe=mission.failsafe,
         )
         self.gs.calibrate = calibrate_s is not None
+        self.gs.warm_up()  # its compiled code loaded (or compiled) now, not in flight
         self.abort_reason = ""
         self.interrupts = 0
         self.resume_requested = False

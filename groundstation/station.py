@@ -30,7 +30,7 @@ from pydantic import Strict
 
 from groundstation.coordination import end_effector_target
 from groundstation.failsafe import FleetFailsafeParams, PeerObservation, fleet_conditions
-from groundstation.planner import PlannerOutput, VehiclePlanner
+from groundstation.planner import PlannerOutput, VehiclePlanner, warm_up_planner
 from groundstation.trajectory import LandingTrajectory, ObjectSample, PaperTrajectory
 from onboard.config import TABLE, In
 from onboard.core.allocation import fleet_capacity_kg
@@ -39,7 +39,12 @@ from onboard.failsafe import Action, FailsafeEvent, Key, Monitor, Trigger
 from onboard.links.transport import Link
 from onboard.mode import Phase
 from onboard.model.dynamics import VehicleDynamics
-from onboard.model.frames import Array, quat_wxyz_from_rotation, rotation_from_quat_wxyz
+from onboard.model.frames import (
+    Array,
+    quat_wxyz_from_rotation,
+    rotation_from_quat_wxyz,
+    warm_up_frames,
+)
 from onboard.model.params import Setup
 from onboard.node import GCS_SYSTEM_ID
 from onboard.periodic import Periodic
@@ -634,6 +639,12 @@ class GroundStation:
         if m is None or not math.isfinite(m) or not -margin <= m <= self.state.capacity_kg + margin:
             return None
         return m
+
+    def warm_up(self) -> None:
+        """Load (or compile) the kernels the loop calls, before it starts (the planner's
+        solve, the mocap's conversions)."""
+        warm_up_planner()
+        warm_up_frames()
 
     def step(self, t_ns: int) -> None:
         """One planning period at t_ns."""

@@ -99,6 +99,9 @@ class RecordingPlant:
         log.rate.append(self._rate.copy())
         self._plant.step()
 
+    def warm_up(self) -> None:
+        self._plant.warm_up()
+
     def close(self) -> None:
         self._plant.close()
 

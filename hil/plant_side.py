@@ -44,6 +44,7 @@ from hil.sensors import MocapSimulator, SensorModels
 from onboard.calibration import Calibration
 from onboard.failsafe import Action, Trigger
 from onboard.links.transport import Link
+from onboard.model.frames import warm_up_frames
 from onboard.protocol import px4
 
 if TYPE_CHECKING:
@@ -413,6 +414,17 @@ class PlantSide:
         if not self.view.failsafe and mission_over(self.view, t_ns, self.scenario.duration_s):
             return ""
         return "" if self.release_ns is None else lost_control(self._truths)
+
+    def warm_up(self) -> None:
+        """Load (or compile) the emulators' and the plant's kernels without changing
+        their state: a throwaway flight controller ticked, the plant's warmed (a
+        real-time loop that met them in flight would stall on a version's first run)."""
+        fc = FlightControllerEmulator(250, self.setup.vehicle, np.random.default_rng(0))
+        fc.armed, fc.custom_mode = True, px4.MODE_HOLD
+        for k in range(3):
+            fc.tick(k * self.dt_ns, self.dt_ns, self.plant.vehicle(0))
+        self.plant.warm_up()
+        warm_up_frames()  # the flight controllers' setpoints, the recorder's truth
 
     def close(self) -> None:
         if self.wiring is not None:

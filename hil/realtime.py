@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 import tomli_w
 
 from groundstation.mission import MissionFile, MissionTable, MocapTable, OutputTable, VehicleEntry
@@ -55,7 +54,7 @@ from onboard.links.transport import Link
 from onboard.links.uri import LinkUri, UdpLink
 from onboard.node import warm_up_core
 from onboard.periodic import Periodic
-from onboard.protocol import px4, signing
+from onboard.protocol import signing
 from onboard.protocol.signing import SigningTable
 from onboard.runtime import MonotonicClock, request_realtime
 
@@ -405,10 +404,7 @@ class RealtimeBench:
         first run this process compiles and caches them alone, and the daemons and the
         groundstation, started together, load them (each compiling them at once on two
         CPUs took the daemons past the groundstation's 60 s wait for their status)."""
-        fc = FlightControllerEmulator(250, self.setup.vehicle, np.random.default_rng(0))
-        fc.armed, fc.custom_mode = True, px4.MODE_HOLD
-        for k in range(3):
-            fc.tick(k * self.side.dt_ns, self.side.dt_ns, self.side.plant.vehicle(0))
+        self.side.warm_up()
         warm_up_core(self.setup, 0, self.side.dt_ns)  # as the daemon's own warm-up
         warm_up_planner()
 

@@ -67,7 +67,13 @@ from onboard.failsafe import (
 )
 from onboard.links.transport import Link
 from onboard.mode import CommandResult, FcRequest, ModeMachine, Phase
-from onboard.model.frames import Array, euler_zyx, quat_wxyz_from_euler, rotation_from_quat_wxyz
+from onboard.model.frames import (
+    Array,
+    euler_zyx,
+    quat_wxyz_from_euler,
+    rotation_from_quat_wxyz,
+    warm_up_frames,
+)
 from onboard.model.params import N_DOF, Setup
 from onboard.periodic import Periodic
 from onboard.protocol import arm_can, px4
@@ -129,8 +135,9 @@ def warm_up_core(
     compiled code is loaded, or compiled and cached on a version's first run."""
     if q0 is None:
         q0 = resting_state(setup, index)
+    warm_up_frames()  # the core's start from the first pose (VehicleNode._start_core)
     core = OnboardCore(setup, index, q0, realised_forces=True)
-    hold = Setpoint.hold(q0)
+    hold = Setpoint.hold(q0).ahead(period_ns * 1e-9)  # as a fresh setpoint is carried
     level = np.array([1.0, 0.0, 0.0, 0.0])
     pose = MocapPose(0, q0[:3].copy(), level)  # the gate too
     for k in range(steps):

@@ -7,6 +7,22 @@ import pytest
 
 from onboard.model.params import Setup, resolve_setup
 
+# the modules of the longest flights, run first: the workers of `make test` then share the
+# short tests at the end instead of one of them waiting idle for the other's last flight
+LONGEST_FIRST = (
+    "tests/hil/test_fleets.py",
+    "tests/hil/test_workers.py",
+    "tests/hil/test_failsafes.py",
+    "tests/hil/test_campaign.py",
+    "tests/hil/test_calibration.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Stable: the LONGEST_FIRST modules' tests first, in that order, then the rest."""
+    rank = {module: k for k, module in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
+
 
 @pytest.fixture(scope="session")
 def i_rod() -> Setup:

@@ -118,6 +118,10 @@ class Plant(Protocol):
     def step(self) -> None:
         """Advance the physics by timestep_ns (PlantStopped: it cannot)."""
 
+    def warm_up(self) -> None:
+        """Load (or compile) what step() calls, the state unchanged (before a real-time
+        loop, which would stall on it)."""
+
     def close(self) -> None:
         """Free what the plant holds (FMU instances); its last state stays readable."""
 

@@ -271,6 +271,9 @@ class FmuPlant:
     def released(self) -> bool:
         return bool(self._plant_in.values[-1] != 1.0)
 
+    def warm_up(self) -> None:
+        """Nothing to load: the FMUs are compiled when built."""
+
     def step(self) -> None:
         """One communication step; PlantStopped when an FMU returns Discard, Error or Fatal."""
         if self.stopped is not None:

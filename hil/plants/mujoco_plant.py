@@ -330,6 +330,21 @@ class MujocoPlant:
     def released(self) -> bool:
         return not bool(self.data.eq_active[self._jig[1]])
 
+    def warm_up(self) -> None:
+        """actuator_kernel loaded, on copies of the motors' and servos' state."""
+        actuator_kernel(
+            self.omega_rad_s.copy(),
+            self._rpm_cmd.copy(),
+            self._motor_blend,
+            self._kf,
+            self._omega_min,
+            self._omega_max,
+            self._goal.copy(),
+            self._goal_target.copy(),
+            self._goal_rate.copy(),
+            self._dt,
+        )
+
     def step(self) -> None:
         thrust = actuator_kernel(
             self.omega_rad_s,

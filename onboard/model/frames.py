@@ -183,6 +183,15 @@ def rotation_from_quat_wxyz(q: Array) -> Array:
     return rotation_from_quat_kernel(np.asarray(q, dtype=np.float64))
 
 
+def warm_up_frames() -> None:
+    """Load (or compile) the conversions' kernels for the types the loops pass: a
+    rotation matrix (3, 3) and a quaternion (4,), each float64 and C-ordered."""
+    R = rotation_zyx(0.0, 0.0, 0.0)
+    euler_zyx(R)
+    quat_wxyz_from_rotation(R)
+    rotation_from_quat_wxyz(np.array([1.0, 0.0, 0.0, 0.0]))
+
+
 def wrap_angle(a: float) -> float:
     """Angle wrapped to [-pi, pi) rad."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi

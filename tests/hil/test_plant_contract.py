@@ -110,7 +110,9 @@ def test_servo_torque_is_held_to_its_limit(
 def test_the_same_inputs_give_the_same_states(
     plant_name: str, plant: Plant, i_rod: Setup, i_rod_start: InitialState
 ) -> None:
-    """Determinism: a second plant of the same kind, the same inputs, the same truth."""
+    """Determinism: a second plant of the same kind, the same inputs, the same truth;
+    the second warmed up on the way (a real-time run's does before its loop), which
+    changes nothing."""
     other = make_plant(plant_name, i_rod, i_rod_start)
     try:
         rng = np.random.default_rng(0)
@@ -123,6 +125,8 @@ def test_the_same_inputs_give_the_same_states(
                     p.command_rotors(i, rpm[i])
                 if k == 100:
                     p.command_servos(1, i_rod_start.q_vehicles[1][6:] + 0.1, np.full(2, 1.0))
+                if k in (0, 150) and p is other:
+                    p.warm_up()  # motors turning, servos on their way at 150
                 p.step()
         for i in range(2):
             a, b = plant.vehicle(i), other.vehicle(i)
