@@ -285,6 +285,7 @@ class RealtimeBench:
         self.gs_fifo_priority = procs.gs_fifo_priority
         self.keep_awake = procs.keep_awake
         self.awake_cpus = 0  # the keep-awake spinners of the run (0: none)
+        self.awake: KeepAwake | None = None
         self.plant_warnings: list[str] = []  # what the bench could not do (the priorities)
         self.plant_fifo = False
         self._signalled: set[tuple[str, int]] = set()  # (fault, vehicle index) done
@@ -487,8 +488,18 @@ class RealtimeBench:
         self.warm_up()
         keeper = KeepAwake(self.supervisor.python) if self.keep_awake else nullcontext()
         with keeper as awake:
+            self.awake = awake
             self.awake_cpus = len(awake.cpus) if awake is not None else 0
             return self._run(progress, stop, startup_timeout_s)
+
+    def _host_stall_in_flight_s(self) -> float:
+        """The longest stall the keep-awake watchers saw in flight (s): a CPU that
+        nothing of the guest could run, the host's (0.0 without watchers)."""
+        release = self.side.release_ns
+        if self.awake is None or release is None:
+            return 0.0
+        flight_ns = self.clock.t0_ns + release
+        return max((n * 1e-9 for _, t, n in self.awake.stalls() if t - n >= flight_ns), default=0.0)
 
     def _run(
         self,
@@ -550,6 +561,9 @@ class RealtimeBench:
                 f"{gs_status.get('failure') or gs_status.get('refusal') or ''}".strip()
             )
         release = self.side.release_ns
+        fault, host_stall_s = lag.fault() or self._machine_storm(), self._host_stall_in_flight_s()
+        if fault and host_stall_s:
+            fault += f" (the host took a CPU for {host_stall_s:.2f} s in flight)"
         return RealtimeResult(
             outcome=outcome,
             sim_s=k * self.side.dt_ns * 1e-9,
@@ -562,10 +576,11 @@ class RealtimeBench:
                 "max_lag_in_flight_ms": lag.max_lag_ns / 1e6,
                 "fifo_priority": self.plant_fifo_priority if self.plant_fifo else 0,
                 "keep_awake_cpus": self.awake_cpus,
+                "host_stall_max_in_flight_s": host_stall_s,
                 "warnings": self.plant_warnings,
             },
             release_s=None if release is None else release * 1e-9,
-            bench_fault=lag.fault() or self._machine_storm(),
+            bench_fault=fault,
         )
 
     def _machine_storm(self) -> str:

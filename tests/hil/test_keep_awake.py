@@ -53,12 +53,12 @@ def _zombie(pid: int) -> bool:
 
 
 def test_a_spinner_whose_bench_is_killed_exits_on_its_own() -> None:
-    """SIGKILL of the bench leaves no spinner behind: each watches its parent."""
+    """SIGKILL of the bench leaves no spinner or watcher behind: each watches its parent."""
     code = (
         "import sys, time\n"
         "from hil.keep_awake import KeepAwake\n"
         "k = KeepAwake().__enter__()\n"
-        "print(' '.join(str(p.pid) for p in k.spinners), flush=True)\n"
+        "print(' '.join(str(p.pid) for p in k.spinners + k.watchers), flush=True)\n"
         "time.sleep(60)\n"
     )
     bench = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
@@ -68,3 +68,32 @@ def test_a_spinner_whose_bench_is_killed_exits_on_its_own() -> None:
     bench.send_signal(signal.SIGKILL)
     bench.wait()
     assert _wait_until(lambda: all(_zombie(pid) for pid in pids), 5.0), pids
+
+
+def test_a_watcher_per_cpu_at_the_top_priority_notes_a_cpu_it_could_not_run() -> None:
+    """A watcher stopped for 0.4 s is what a vCPU the host took looks like to it: one
+    stall on its CPU, of about that length; the others note nothing."""
+    with KeepAwake() as awake:
+        pids = [p.pid for p in awake.watchers]
+        assert len(pids) == len(awake.cpus)
+        if os.geteuid() != 0:  # without SCHED_FIFO a watcher claims nothing
+            return
+        assert _wait_until(
+            lambda: all(_policy_and_cpus(pid)[0] == os.SCHED_FIFO for pid in pids), 10.0
+        )
+        assert [
+            (os.sched_getparam(pid).sched_priority, _policy_and_cpus(pid)[1]) for pid in pids
+        ] == [(99, {cpu}) for cpu in awake.cpus]
+        t0 = time.monotonic_ns()
+        os.kill(pids[0], signal.SIGSTOP)
+        time.sleep(0.4)
+        os.kill(pids[0], signal.SIGCONT)
+
+        def noted() -> list[tuple[int, int, int]]:  # the host may add stalls of its own
+            return [
+                (cpu, end_ns, n) for cpu, end_ns, n in awake.stalls()
+                if cpu == awake.cpus[0] and end_ns > t0 and 0.35e9 <= n <= 1.0e9
+            ]  # fmt: skip
+
+        assert _wait_until(lambda: noted() != [], 5.0), awake.stalls()
+    assert awake.watchers == [] and awake.stalls() == []

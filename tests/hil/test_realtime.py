@@ -69,6 +69,7 @@ def _wait_for_a_quiet_machine() -> float:
 
 
 STOLEN_MAX = 0.05  # a real-time host: the hypervisor takes at most this of a busy CPU
+HOST_STALL_S = 0.2  # a CPU the host took this long in flight: no 1 kHz loop rides it out
 
 
 def _stolen_share(seconds: float = 1.0) -> float:
@@ -88,9 +89,11 @@ def _stolen_share(seconds: float = 1.0) -> float:
 def _attempts(fly: Callable[[Path], dict[str, Any]], tmp_path: Path) -> tuple[dict[str, Any], Path]:
     """fly(out) -> metrics until a run is valid (ATTEMPTS at most), each on a quiet
     machine: the valid run's metrics and output directory. When none is valid, the test
-    fails, unless the host is not a real-time host now (its hypervisor takes more than
-    STOLEN_MAX of a busy CPU): then it says nothing of the stack, and is skipped so."""
-    faults = []
+    fails, unless the host is not a real-time host now: its hypervisor takes more than
+    STOLEN_MAX of a busy CPU, or it took a CPU for HOST_STALL_S or more in the flight of
+    every run (the keep-awake watchers, hil.keep_awake). Then the runs say nothing of
+    the stack, and the test is skipped so."""
+    faults, host_stalled = [], 0
     for attempt in range(ATTEMPTS):
         idle = _wait_for_a_quiet_machine()
         out = tmp_path / f"rt{attempt}"
@@ -98,8 +101,11 @@ def _attempts(fly: Callable[[Path], dict[str, Any]], tmp_path: Path) -> tuple[di
         if m["bench_valid"]:
             return m, out
         faults.append(f"{m['bench_fault']} (idle before it: {100 * idle:.0f} %)")
+        host_stalled += m["plant_loop"].get("host_stall_max_in_flight_s", 0.0) >= HOST_STALL_S
     stolen = _stolen_share()
     why = f"{ATTEMPTS} runs, each stalled by the machine: {faults}"
+    if host_stalled == ATTEMPTS:
+        pytest.skip(f"{why}; in each, the host took a CPU for {HOST_STALL_S} s or more")
     if stolen > STOLEN_MAX:
         pytest.skip(f"{why}; the hypervisor took {100 * stolen:.0f} % of the busy CPUs")
     raise AssertionError(f"{why}; the hypervisor took {100 * stolen:.1f} % of the busy CPUs")
