@@ -284,8 +284,7 @@ class RealtimeBench:
         self.plant_fifo_priority = procs.plant_fifo_priority
         self.gs_fifo_priority = procs.gs_fifo_priority
         self.keep_awake = procs.keep_awake
-        self.awake_cpus = 0  # the keep-awake spinners of the run (0: none)
-        self.awake: KeepAwake | None = None
+        self.awake: KeepAwake | None = None  # the run's spinners and watchers (None: none)
         self.plant_warnings: list[str] = []  # what the bench could not do (the priorities)
         self.plant_fifo = False
         self._signalled: set[tuple[str, int]] = set()  # (fault, vehicle index) done
@@ -400,7 +399,7 @@ class RealtimeBench:
     # -- the loop ---------------------------------------------------------------------
 
     def warm_up(self) -> None:
-        """Load (or compile) the compiled code before the clock starts: the emulators',
+        """Load (or compile) the compiled code before the clock starts: the plant side's,
         and the onboard core's and the groundstation planner's, so that on a version's
         first run this process compiles and caches them alone, and the daemons and the
         groundstation, started together, load them (each compiling them at once on two
@@ -489,7 +488,6 @@ class RealtimeBench:
         keeper = KeepAwake(self.supervisor.python) if self.keep_awake else nullcontext()
         with keeper as awake:
             self.awake = awake
-            self.awake_cpus = len(awake.cpus) if awake is not None else 0
             return self._run(progress, stop, startup_timeout_s)
 
     def _host_stall_in_flight_s(self) -> float:
@@ -575,7 +573,7 @@ class RealtimeBench:
                 "catch_up_iterations_in_flight": lag.catch_up_iterations,
                 "max_lag_in_flight_ms": lag.max_lag_ns / 1e6,
                 "fifo_priority": self.plant_fifo_priority if self.plant_fifo else 0,
-                "keep_awake_cpus": self.awake_cpus,
+                "keep_awake_cpus": 0 if self.awake is None else len(self.awake.cpus),
                 "host_stall_max_in_flight_s": host_stall_s,
                 "warnings": self.plant_warnings,
             },

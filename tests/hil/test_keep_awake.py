@@ -12,6 +12,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import pytest
+
 from hil.keep_awake import KeepAwake
 
 
@@ -71,13 +73,13 @@ def test_a_spinner_whose_bench_is_killed_exits_on_its_own() -> None:
 
 
 def test_a_watcher_per_cpu_at_the_top_priority_notes_a_cpu_it_could_not_run() -> None:
-    """A watcher stopped for 0.4 s is what a vCPU the host took looks like to it: one
-    stall on its CPU, of about that length; the others note nothing."""
+    """A watcher stopped for 0.4 s is what a vCPU the host took looks like to it: a
+    stall on its CPU, of about that length."""
+    if os.geteuid() != 0:
+        pytest.skip("a watcher needs SCHED_FIFO (root); without it, it claims nothing")
     with KeepAwake() as awake:
         pids = [p.pid for p in awake.watchers]
         assert len(pids) == len(awake.cpus)
-        if os.geteuid() != 0:  # without SCHED_FIFO a watcher claims nothing
-            return
         assert _wait_until(
             lambda: all(_policy_and_cpus(pid)[0] == os.SCHED_FIFO for pid in pids), 10.0
         )
