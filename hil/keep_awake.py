@@ -8,7 +8,8 @@ while it runs. Bench only: a companion computer with a core to itself spins its
 period instead (the daemon file's `[realtime] spin_us`).
 
 `python -m hil.keep_awake CPU PARENT_PID` is one spinner; it exits when its parent
-does (checked about every 0.1 s), so a killed bench leaves none behind.
+does (checked about every 0.1 s), so a killed bench leaves none behind, and no
+file: the watchers then remove theirs.
 
 Beside each spinner a watcher (`python -m hil.keep_awake watch CPU PARENT_PID FILE`)
 sleeps 10 ms at a time at SCHED_FIFO 99, the guest's highest priority: a sleep that
@@ -19,6 +20,7 @@ happened). Each such stall is a line of FILE, the bench's figure of the host's s
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -51,16 +53,27 @@ def watch(cpu: int, parent_pid: int, out: Path) -> None:
     os.sched_setaffinity(0, {cpu})
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
+        top = True
     except (PermissionError, OSError):
-        return
+        top = False
     while os.getppid() == parent_pid:
         t0 = time.monotonic_ns()
         time.sleep(WATCH_SLEEP_NS * 1e-9)
         t1 = time.monotonic_ns()
         late = t1 - t0 - WATCH_SLEEP_NS
-        if late >= HOST_STALL_MIN_NS:
+        if top and late >= HOST_STALL_MIN_NS:
             with out.open("a") as f:
                 f.write(f"{cpu} {t1} {late}\n")
+    _remove_orphaned(out)
+
+
+def _remove_orphaned(out: Path) -> None:
+    """A killed bench cleans nothing up: its watchers remove out and its folder (the
+    other watcher may have already; a bench that exited has removed both)."""
+    with contextlib.suppress(FileNotFoundError):
+        out.unlink()
+    with contextlib.suppress(FileNotFoundError, OSError):
+        out.parent.rmdir()
 
 
 def host_stalls(path: Path) -> list[tuple[int, int, int]]:
@@ -97,9 +110,15 @@ class KeepAwake:
             stderr=subprocess.DEVNULL,
         )
 
+    @property
+    def stalls_file(self) -> Path | None:
+        """The watchers' file (None: not entered, or exited)."""
+        return None if self._dir is None else Path(self._dir.name) / "stalls"
+
     def stalls(self) -> list[tuple[int, int, int]]:
         """(cpu, end monotonic ns, length ns) of each host stall the watchers saw."""
-        return [] if self._dir is None else host_stalls(Path(self._dir.name) / "stalls")
+        f = self.stalls_file
+        return [] if f is None else host_stalls(f)
 
     def __exit__(
         self,

@@ -55,21 +55,27 @@ def _zombie(pid: int) -> bool:
 
 
 def test_a_spinner_whose_bench_is_killed_exits_on_its_own() -> None:
-    """SIGKILL of the bench leaves no spinner or watcher behind: each watches its parent."""
+    """SIGKILL of the bench leaves no spinner or watcher behind: each watches its parent;
+    nor the watchers' file and its folder, which they remove as they go."""
     code = (
         "import sys, time\n"
         "from hil.keep_awake import KeepAwake\n"
         "k = KeepAwake().__enter__()\n"
+        "k.stalls_file.write_text('0 1 2\\n')\n"  # as a stall would leave it
+        "print(k.stalls_file, flush=True)\n"
         "print(' '.join(str(p.pid) for p in k.spinners + k.watchers), flush=True)\n"
         "time.sleep(60)\n"
     )
     bench = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     assert bench.stdout is not None
+    stalls = Path(bench.stdout.readline().strip())
     pids = [int(x) for x in bench.stdout.readline().split()]
     assert pids and all(Path(f"/proc/{pid}").exists() for pid in pids)
+    assert stalls.exists()
     bench.send_signal(signal.SIGKILL)
     bench.wait()
     assert _wait_until(lambda: all(_zombie(pid) for pid in pids), 5.0), pids
+    assert not stalls.parent.exists(), f"{stalls.parent} left behind"
 
 
 def test_a_watcher_per_cpu_at_the_top_priority_notes_a_cpu_it_could_not_run() -> None:
