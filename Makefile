@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= out
 
-.PHONY: test test-slow fuzz lint lock demo bench bench-scale bench-workers bench-instructions campaign-demo clean
+.PHONY: test test-slow fuzz lint lock demo bench bench-scale bench-workers bench-instructions bench-parts campaign-demo clean
 
 # the versions in constraints.txt (make lock rewrites it), so that a fresh machine
 # installs what the baselines were written with
@@ -85,6 +85,11 @@ bench-workers: $(STAMP)
 # 2 minutes); .bench/instructions.json
 bench-instructions: $(STAMP)
 	$(PY) -m bench.instructions
+
+# a vehicle's step part by part, in the real-time daemons and in the lockstep bench
+# (30 s of paper-i-rod each, about 1.5 minutes)
+bench-parts: $(STAMP)
+	$(PY) -m bench.daemon_parts
 
 # a small Monte Carlo sweep on a 2-worker local Dask cluster (4 runs, a few minutes):
 # out/campaign/demo/summary.md, plots/ and campaign.parquet; rerun it to resume
