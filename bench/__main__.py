@@ -8,6 +8,7 @@ and .bench/results.json keeps {name: {"median_us", "p99_us", "n", "target_us"}}.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import platform
 import sys
@@ -23,11 +24,14 @@ from bench import write_json
 from groundstation.coordination import end_effector_target
 from groundstation.planner import VehiclePlanner
 from groundstation.trajectory import PaperTrajectory
+from hil.emulators.slcan import SlcanDevice
 from onboard.core.controller import Setpoint
 from onboard.core.estimator import NeighbourEstimate
 from onboard.core.state_filter import MocapPose
 from onboard.core.step import OnboardCore
 from onboard.failsafe import Monitor, Trigger, VehicleObservation, vehicle_conditions
+from onboard.links.can_bus import open_can
+from onboard.links.uri import LinkUri, UdpLink
 from onboard.model.dynamics import GraspModel, VehicleDynamics, payload_forces
 from onboard.model.params import resolve_setup
 from onboard.protocol import arm_can
@@ -150,7 +154,25 @@ def benchmarks() -> dict[str, Callable[[], object]]:
         # the radio's AEROCARRY_TRAJECTORY (25 Hz a vehicle), signed: packed at the
         # groundstation, parsed and checked at the vehicle, by the C frames and pymavlink
         **radio,
+        **_empty_reads(),
     }
+
+
+def _empty_reads() -> dict[str, Callable[[], object]]:
+    """A read of a link with nothing waiting, as most of a daemon's reads each step: a
+    UDP link nobody sends to, and the daemon's slcan bus on the bench's adapter (a pty,
+    as in the real-time bench), opened and read empty. Closed at exit."""
+    udp = UdpLink(LinkUri("udpin", "127.0.0.1", 0, "", 0))
+    dev = SlcanDevice()
+    bus = open_can("slcan", dev.tty_path, 1_000_000)
+    for _ in range(100):  # the bus opens the channel ('O'); the adapter answers
+        dev.recv(timeout=0.0)
+        time.sleep(0.005)
+        while bus.recv(timeout=0.0) is not None:
+            pass
+    for close in (udp.close, dev.shutdown, bus.shutdown):
+        atexit.register(close)
+    return {"udp_receive_empty": udp.receive, "slcan_receive_empty": partial(bus.recv, 0.0)}
 
 
 def _radio_frames() -> dict[str, Callable[[], object]]:

@@ -10,7 +10,10 @@ of the interface are python-can's."""
 
 from __future__ import annotations
 
+import array
+import fcntl
 import os
+import termios
 from typing import Any
 
 import can
@@ -37,7 +40,27 @@ class BulkSlcanBus(slcanBus):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self.pending = bytearray()
+        self._count = array.array("i", [0])  # TIOCINQ's answer, read in place
         super().__init__(*args, **kwargs)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """python-can's, less its work when a read that may not wait finds nothing: no
+        line buffered or queued, and no byte in the port (one ioctl). Most of a 1 kHz
+        loop's reads find nothing; this costs a third of python-can's path for it."""
+        if not timeout and not self._buffer and not self._queue.qsize() and not self._waiting():
+            if self.pending:
+                self._drain()
+            return None
+        return super().recv(timeout)
+
+    def _waiting(self) -> int:
+        """Bytes waiting in the port: the TIOCINQ ioctl into a buffer kept for it
+        (pyserial's in_waiting packs and unpacks one each time)."""
+        fd = self._port_fd()
+        if fd is None:
+            return int(self.serialPortOrig.in_waiting)
+        fcntl.ioctl(fd, termios.TIOCINQ, self._count, True)
+        return self._count[0]
 
     def _port_fd(self) -> int | None:
         """pyserial's POSIX port opens its device non-blocking: its descriptor."""
@@ -83,7 +106,7 @@ class BulkSlcanBus(slcanBus):
         worst); with bytes waiting, one read takes them all (pyserial's would first
         select())."""
         port = self.serialPortOrig
-        waiting = port.in_waiting
+        waiting = self._waiting()
         if not waiting:
             return False
         fd = self._port_fd()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import select
 import socket
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -98,6 +99,8 @@ class UdpLink(Link):
         self.where = f"{where}: " if where else ""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
+        self._waiting = select.poll()  # whether a datagram (or an error) waits
+        self._waiting.register(self.sock, select.POLLIN)
         self.peer: tuple[str, int] | None = None
         try:
             if uri.scheme == "udpin":
@@ -124,11 +127,15 @@ class UdpLink(Link):
                 raise LinkError(f"{self.uri}: {exc.strerror}") from None
 
     def _receive(self) -> bytes:
+        """Each waiting datagram. A poll before each read: an empty socket's recvfrom
+        raises, which costs three times the poll (1.5 against 0.5 us here), and most of
+        a 1 kHz loop's reads find nothing."""
         chunks = []
-        while True:
+        waiting = self._waiting.poll
+        while waiting(0):
             try:
                 data, addr = self.sock.recvfrom(UDP_MAX)
-            except (BlockingIOError, ConnectionRefusedError):
+            except (BlockingIOError, ConnectionRefusedError):  # an ICMP error, taken
                 break
             chunks.append(data)
             if self.uri.scheme == "udpin":

@@ -127,3 +127,20 @@ def test_the_daemons_bus_never_waits_for_a_port_that_takes_nothing(
     assert not bus.pending
     got = _recv_all(dev, kept)
     assert [m.arbitration_id for m in got] == [0x100 + i for i in range(kept)]
+
+
+def test_a_read_that_finds_nothing_still_sends_what_waits(
+    pair: tuple[SlcanDevice, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The empty read's short path (no line buffered, no byte in the port) hands the
+    port the frames a full pty held back, as python-can's path does."""
+    dev, bus = pair
+    _recv_all(bus, 10**6)  # whatever the adapter answered on opening: 1 s of reads
+    monkeypatch.setattr(os, "write", lambda _fd, _data: 0)
+    for i in range(3):
+        bus.send(_frame(i))
+    assert bus.pending
+    monkeypatch.undo()
+    assert bus.recv(timeout=0.0) is None
+    assert not bus.pending
+    assert [m.arbitration_id for m in _recv_all(dev, 3)] == [0x100, 0x101, 0x102]
