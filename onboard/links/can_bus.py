@@ -5,8 +5,8 @@ python-can 4.6's slcan reader takes one byte per pyserial read, each behind a
 select(): about 0.5 ms a poll with a frame in flight, half the 1 kHz budget; its
 writer blocks until the port has taken and drained each frame (in the bench,
 13 ms at times: a pty's reader starved of CPU). `BulkSlcanBus` reads whatever
-has arrived at once and writes without blocking; the protocol and the rest
-of the interface are python-can's."""
+has arrived at once and writes without blocking, and a read that finds nothing
+costs one ioctl; the protocol and the rest of the interface are python-can's."""
 
 from __future__ import annotations
 
@@ -44,10 +44,17 @@ class BulkSlcanBus(slcanBus):
         super().__init__(*args, **kwargs)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """python-can's, less its work when a read that may not wait finds nothing: no
-        line buffered or queued, and no byte in the port (one ioctl). Most of a 1 kHz
-        loop's reads find nothing; this costs a third of python-can's path for it."""
-        if not timeout and not self._buffer and not self._queue.qsize() and not self._waiting():
+        """python-can's, less its work when a read that may not wait (timeout 0; None
+        waits for ever) finds nothing: no line buffered or queued, and no byte in the
+        port (one ioctl). Most of a 1 kHz loop's reads find nothing; this costs a third
+        of python-can's path for it."""
+        if (
+            timeout is not None
+            and timeout <= 0
+            and not self._buffer
+            and not self._queue.qsize()
+            and not self._waiting()
+        ):
             if self.pending:
                 self._drain()
             return None

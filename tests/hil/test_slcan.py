@@ -5,6 +5,7 @@ skipped, not fatal."""
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -144,3 +145,22 @@ def test_a_read_that_finds_nothing_still_sends_what_waits(
     assert bus.recv(timeout=0.0) is None
     assert not bus.pending
     assert [m.arbitration_id for m in _recv_all(dev, 3)] == [0x100, 0x101, 0x102]
+
+
+def test_a_read_that_may_wait_still_waits(pair: tuple[SlcanDevice, Any]) -> None:
+    """The short path is for reads that may not wait: recv() (timeout None) and
+    recv(timeout=0.5) wait for a frame that comes 50 ms later."""
+    dev, bus = pair
+    _recv_all(bus, 10**6)  # whatever the adapter answered on opening
+
+    def later(i: int) -> None:
+        time.sleep(0.05)
+        dev.send(_frame(i))
+        dev.flush()
+
+    for i, timeout in ((1, None), (2, 0.5)):
+        sender = threading.Thread(target=later, args=(i,))
+        sender.start()
+        got = bus.recv(timeout=timeout)
+        sender.join()
+        assert got is not None and got.arbitration_id == 0x100 + i, (timeout, got)
