@@ -36,6 +36,7 @@ from bench import write_json
 ROOT = Path(__file__).resolve().parents[1]
 DIR_ENV = "AEROCARRY_PARTS_DIR"  # where each daemon writes parts_PID.json
 SKIP_STEPS = 2000  # the first 2 s of a 1 kHz loop
+MIN_SECONDS = 2 * SKIP_STEPS * 1e-3  # a run's shortest: as much kept as left out
 NODE_PARTS = (
     "step",
     "_read_fc",
@@ -50,6 +51,22 @@ NODE_PARTS = (
     "_report",
 )
 SPY = "from bench.daemon_parts import install\ninstall()\n"
+
+
+def _targets() -> list[tuple[type, str, str]]:
+    """(class, method, label) of each part timed."""
+    from onboard.core.state_filter import StateFilter
+    from onboard.core.step import OnboardCore
+    from onboard.node import VehicleNode
+
+    node = [(VehicleNode, name, f"node.{name.lstrip('_')}") for name in NODE_PARTS]
+    return [
+        *node,
+        (OnboardCore, "step", "core.step"),
+        (OnboardCore, "control", "core.control"),
+        (StateFilter, "predict", "filter.predict"),
+        (StateFilter, "update", "filter.update"),
+    ]
 
 
 class Parts:
@@ -73,25 +90,10 @@ class Parts:
 
     def install(self) -> Callable[[], None]:
         """The node's, the core's and the filter's parts wrapped; a call undoes it."""
-        from onboard.core.state_filter import StateFilter
-        from onboard.core.step import OnboardCore
-        from onboard.node import VehicleNode
-
-        saved = [
-            (cls, name, getattr(cls, name))
-            for cls, names in (
-                (VehicleNode, NODE_PARTS),
-                (OnboardCore, ("step", "control")),
-                (StateFilter, ("predict", "update")),
-            )
-            for name in names
-        ]
-        for name in NODE_PARTS:
-            self.wrap(VehicleNode, name, f"node.{name.lstrip('_')}")
-        self.wrap(OnboardCore, "step", "core.step")
-        self.wrap(OnboardCore, "control", "core.control")
-        self.wrap(StateFilter, "predict", "filter.predict")
-        self.wrap(StateFilter, "update", "filter.update")
+        targets = _targets()
+        saved = [(cls, name, getattr(cls, name)) for cls, name, _ in targets]
+        for cls, name, label in targets:
+            self.wrap(cls, name, label)
 
         def undo() -> None:
             for cls, name, fn in saved:
@@ -215,8 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         help="results (default .bench/daemon_parts.json)",
     )
     args = ap.parse_args(argv)
-    if args.seconds <= 2.0 + SKIP_STEPS * 1e-3:
-        ap.error(f"--seconds must be more than {2.0 + SKIP_STEPS * 1e-3:g} (the skipped start)")
+    if args.seconds <= MIN_SECONDS:
+        ap.error(f"--seconds must be more than {MIN_SECONDS:g} (twice the 2 s left out)")
     print(f"lockstep, {args.seconds:g} s ...", flush=True)
     ls = lockstep_parts(args.seconds)
     print(f"real time, {args.seconds:g} s ...", flush=True)

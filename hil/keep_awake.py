@@ -72,7 +72,7 @@ def _remove_orphaned(out: Path) -> None:
     other watcher may have already; a bench that exited has removed both)."""
     with contextlib.suppress(FileNotFoundError):
         out.unlink()
-    with contextlib.suppress(FileNotFoundError, OSError):
+    with contextlib.suppress(OSError):  # gone already, or not empty
         out.parent.rmdir()
 
 
@@ -98,7 +98,7 @@ class KeepAwake:
     def __enter__(self) -> KeepAwake:
         me = str(os.getpid())
         self._dir = tempfile.TemporaryDirectory(prefix="aerocarry-watch-")
-        stalls = str(Path(self._dir.name) / "stalls")
+        stalls = str(self.stalls_file)
         self.spinners = [self._start(str(cpu), me) for cpu in self.cpus]
         self.watchers = [self._start("watch", str(cpu), me, stalls) for cpu in self.cpus]
         return self

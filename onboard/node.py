@@ -118,6 +118,7 @@ class NodeConfig:
 
 CONSENSUS_PHASES = (Phase.PREFLIGHT, Phase.HOVER, Phase.TRANSPORT)  # not in a hold or landing
 ECHO_HISTORY = 32  # the reports (25 Hz) an echo is looked for among: 1.28 s
+WARM_UP_STEPS = 20  # a throwaway core's steps before a real-time loop (warm_up_core)
 
 
 def resting_state(setup: Setup, index: int) -> Array:
@@ -128,19 +129,16 @@ def resting_state(setup: Setup, index: int) -> Array:
     return q0
 
 
-def warm_up_core(
-    setup: Setup, index: int, period_ns: int, q0: Array | None = None, steps: int = 20
-) -> None:
-    """Step a throwaway core of vehicle index from q0 (default: resting_state) so that its
-    compiled code is loaded, or compiled and cached on a version's first run."""
-    if q0 is None:
-        q0 = resting_state(setup, index)
+def warm_up_core(setup: Setup, index: int, period_ns: int) -> None:
+    """Step a throwaway core of vehicle index from resting_state, WARM_UP_STEPS times, so
+    that its compiled code is loaded, or compiled and cached on a version's first run."""
+    q0 = resting_state(setup, index)
     warm_up_frames()  # the core's start from the first pose (VehicleNode._start_core)
     core = OnboardCore(setup, index, q0, realised_forces=True)
     hold = Setpoint.hold(q0).ahead(period_ns * 1e-9)  # as a fresh setpoint is carried
     level = np.array([1.0, 0.0, 0.0, 0.0])
     pose = MocapPose(0, q0[:3].copy(), level)  # the gate too
-    for k in range(steps):
+    for k in range(WARM_UP_STEPS):
         t = k * period_ns
         sensed: list[Measurement] = [
             ImuSample(t, np.array([0.0, 0.0, 9.81]), np.zeros(3)),
@@ -557,12 +555,10 @@ class VehicleNode:
         self._pending.clear()
         return True
 
-    def warm_up(self, q0: Array | None = None, steps: int = 20) -> None:
-        """Run a throwaway core so that compiled code is loaded before the real-time loop
-        (the first steps otherwise take hundreds of ms); q0 as warm_up_core's."""
-        warm_up_core(
-            self.setup, self.config.vehicle_index, self.config.control_period_ns, q0, steps
-        )
+    def warm_up(self) -> None:
+        """Run a throwaway core (warm_up_core) so that compiled code is loaded before the
+        real-time loop (the first steps otherwise take hundreds of ms)."""
+        warm_up_core(self.setup, self.config.vehicle_index, self.config.control_period_ns)
 
     def step(self, t_ns: int) -> OnboardOutput | None:
         """One control period at t_ns (integer ns from the injected clock)."""
