@@ -1,6 +1,13 @@
 # Two commands on a fresh machine: `make demo` and `make test`. Each makes the
 # virtual environment .venv and installs the project with what it needs.
-PYTHON ?= python3
+# The interpreter the venv is made from (`make PYTHON=...` chooses another): the
+# distribution's /usr/bin/python3 where it is 3.11 or newer, else python3 on the PATH.
+# Debian builds its CPython with PGO and LTO and links libpython into the executable;
+# pyenv's default build (python3 on this VM's PATH) does neither, and the lockstep bench
+# runs about a tenth slower on it (README, "Performance": "The interpreter").
+SYSTEM_PYTHON := /usr/bin/python3
+PYTHON ?= $(if $(shell $(SYSTEM_PYTHON) -c 'import sys; assert sys.version_info >= (3, 11)' \
+	2>/dev/null && echo yes),$(SYSTEM_PYTHON),python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
