@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import json
+import os
 import platform
 import sys
 import time
@@ -337,7 +338,8 @@ def main() -> int:
     args = ap.parse_args()
     results: dict[str, object] = {}
     print(
-        f"python {platform.python_version()} on {platform.machine()}, "
+        f"python {platform.python_version()} ({os.path.realpath(sys.executable)}) on "
+        f"{platform.machine()}, "
         f"{args.rounds} x {args.n} calls each",
         file=sys.stderr,
     )
