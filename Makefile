@@ -17,8 +17,17 @@ OUT ?= out
 
 # the versions in constraints.txt (make lock rewrites it), so that a fresh machine
 # installs what the baselines were written with
-$(STAMP): pyproject.toml constraints.txt
-	$(PYTHON) -m venv $(VENV)
+# a venv made from another interpreter than PYTHON (pyvenv.cfg's executable) is made
+# again, from scratch
+PYTHON_EXE := $(shell $(PYTHON) -c 'import os, sys; print(os.path.realpath(sys.executable))' \
+	2>/dev/null)
+VENV_EXE := $(shell sed -n 's/^executable = //p' $(VENV)/pyvenv.cfg 2>/dev/null)
+REMAKE_VENV := $(if $(and $(PYTHON_EXE),$(VENV_EXE)),$(if $(filter-out $(PYTHON_EXE),$(VENV_EXE)),remake-venv))
+.PHONY: remake-venv
+remake-venv: ;
+
+$(STAMP): pyproject.toml constraints.txt $(REMAKE_VENV)
+	$(PYTHON) -m venv --clear $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[test]'
 	touch $(STAMP)
