@@ -6,8 +6,10 @@
 # pyenv's default build (python3 on this VM's PATH) does neither, and the lockstep bench
 # runs about a tenth slower on it (README, "Performance": "The interpreter").
 SYSTEM_PYTHON := /usr/bin/python3
-PYTHON ?= $(if $(shell $(SYSTEM_PYTHON) -c 'import sys; assert sys.version_info >= (3, 11)' \
+ifeq ($(origin PYTHON),undefined)  # decided once (a recursive ?= would ask at each use)
+PYTHON := $(if $(shell $(SYSTEM_PYTHON) -c 'import sys; assert sys.version_info >= (3, 11)' \
 	2>/dev/null && echo yes),$(SYSTEM_PYTHON),python3)
+endif
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp

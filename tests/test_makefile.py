@@ -47,10 +47,6 @@ def _venv_from(where: Path, executable: str) -> None:
     (venv / ".installed-stamp").touch()
 
 
-def _this_python() -> str:
-    return os.path.realpath(sys.executable)
-
-
 def test_a_fresh_checkout_makes_its_venv_from_the_chosen_interpreter(checkout: Path) -> None:
     plan = _plan(checkout, f"PYTHON={sys.executable}")
     assert plan[0] == f"{sys.executable} -m venv --clear .venv"
@@ -67,7 +63,7 @@ def test_python3_on_the_path_where_there_is_no_system_python(checkout: Path) -> 
 
 
 def test_a_venv_from_the_same_interpreter_is_kept(checkout: Path) -> None:
-    _venv_from(checkout, _this_python())
+    _venv_from(checkout, os.path.realpath(sys.executable))
     assert _plan(checkout, f"PYTHON={sys.executable}") == []
 
 
